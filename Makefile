@@ -1,0 +1,44 @@
+# Two commands are all the set-up: `make run` and `make test`.
+PYTHON ?= python3
+VENV ?= .venv
+BIN := $(VENV)/bin
+# The torch wheel to put in the venv before the project. The pyproject range (torch>=2.4) is what users get;
+# this pin only makes the dev/CI environment reproducible. Override: make test TORCH_SPEC="torch==2.9.1".
+TORCH_SPEC ?= torch==2.13.0
+# Default dependency set: constraints/latest.txt (transformers 5). The other tested set:
+#   make test CONSTRAINTS=constraints/transformers4.txt VENV=.venv-tf4
+CONSTRAINTS ?= constraints/latest.txt
+PYTEST_ARGS ?=
+
+.PHONY: run test test-slow test-compat lint bench clean
+
+$(BIN)/python:
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/pip install -q --upgrade pip
+
+$(VENV)/.installed-%: pyproject.toml $(CONSTRAINTS) | $(BIN)/python
+	$(BIN)/python -c "import torch" 2>/dev/null || $(BIN)/pip install -q "$(TORCH_SPEC)"
+	$(BIN)/pip install -q -c $(CONSTRAINTS) -e ".[$*]"
+	touch $@
+
+run: $(VENV)/.installed-app
+	$(BIN)/python -m chord_pipeline.cli demo
+
+test: $(VENV)/.installed-dev,app,notebooks
+	$(BIN)/python -m pytest -m "not slow and not weights" $(PYTEST_ARGS)
+
+test-slow: $(VENV)/.installed-dev,app,notebooks
+	$(BIN)/python -m pytest -m "slow" $(PYTEST_ARGS)
+
+# The second tested dependency set, in its own venv.
+test-compat:
+	$(MAKE) test VENV=.venv-tf4 CONSTRAINTS=constraints/transformers4.txt
+
+lint: $(VENV)/.installed-dev,app,notebooks
+	$(BIN)/ruff check chord_pipeline tests benchmarks demo app.py
+
+bench: $(VENV)/.installed-dev
+	$(BIN)/python benchmarks/bench_grid_search.py
+
+clean:
+	rm -rf $(VENV) .venv-tf4 build *.egg-info .pytest_cache

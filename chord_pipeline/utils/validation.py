@@ -1,0 +1,62 @@
+"""Argument checks shared by the public API: each raises a `ValueError` that names the argument."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import torch
+
+
+def check_image_tensor(
+    name: str,
+    value: object,
+    channels: int | Sequence[int] | None = None,
+    value_range: tuple[float, float] | None = (0.0, 1.0),
+    min_size: int = 1,
+) -> torch.Tensor:
+    """Checks that `value` is a floating-point `[B, C, H, W]` tensor and returns it.
+
+    Args:
+        name: The argument's name, used in the error message.
+        value: What the caller passed.
+        channels: Allowed channel counts (`None`: any).
+        value_range: Inclusive range every finite value must lie in (`None`: no range check). NaN and inf always
+            fail.
+        min_size: Smallest allowed height and width.
+    """
+    if not isinstance(value, torch.Tensor):
+        raise ValueError(f"`{name}` must be a torch.Tensor of shape [B, C, H, W], got {type(value).__name__}.")
+    if value.ndim != 4:
+        raise ValueError(f"`{name}` must have shape [B, C, H, W], got shape {tuple(value.shape)}.")
+    if not value.is_floating_point():
+        raise ValueError(f"`{name}` must be a floating-point tensor, got dtype {value.dtype}.")
+    if channels is not None:
+        allowed = (channels,) if isinstance(channels, int) else tuple(channels)
+        if value.shape[1] not in allowed:
+            expected = " or ".join(str(c) for c in allowed)
+            raise ValueError(f"`{name}` must have {expected} channels, got shape {tuple(value.shape)}.")
+    if value.shape[0] < 1 or value.shape[2] < min_size or value.shape[3] < min_size:
+        raise ValueError(
+            f"`{name}` must have a batch of at least 1 and height and width of at least {min_size}, "
+            f"got shape {tuple(value.shape)}."
+        )
+    if not torch.isfinite(value).all():
+        raise ValueError(f"`{name}` contains NaN or infinite values.")
+    if value_range is not None:
+        lo, hi = value_range
+        vmin, vmax = value.min().item(), value.max().item()
+        if vmin < lo or vmax > hi:
+            raise ValueError(f"`{name}` must have values in [{lo}, {hi}], got values in [{vmin:.4g}, {vmax:.4g}].")
+    return value
+
+
+def check_same_size(**tensors: torch.Tensor) -> None:
+    """Checks that `[B, C, H, W]` tensors agree on batch size, height and width."""
+    items = list(tensors.items())
+    first_name, first = items[0]
+    for name, value in items[1:]:
+        if value.shape[0] != first.shape[0] or value.shape[-2:] != first.shape[-2:]:
+            raise ValueError(
+                f"`{name}` must have the batch size and spatial size of `{first_name}` "
+                f"({first.shape[0]}, {tuple(first.shape[-2:])}), got shape {tuple(value.shape)}."
+            )

@@ -1,0 +1,52 @@
+"""Shared fixtures: the reference vectors of the official Chord v1 implementation, read in place.
+
+The vectors ship with the project's shared folder (`<repo>/../shared/golden`), not with the package, so a user's
+clone skips the tests that need them. On CI (`CI` set) a missing folder is a failure, never a silent skip.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+import torch
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+GOLDEN_ENV = "CHORD_GOLDEN_DIR"
+GOLDEN_CASES_FILE = "official_tiny_cases.safetensors"
+
+
+def _on_ci() -> bool:
+    return os.environ.get("CI", "").strip().lower() not in ("", "0", "false", "no")
+
+
+def _missing(path: Path) -> None:
+    message = (
+        f"reference vectors not found at {path}: they ship with the project's shared folder, not with the package; "
+        f"set {GOLDEN_ENV}"
+    )
+    if _on_ci():
+        pytest.fail(message + " (CI is set, so missing reference vectors are an error, not a skip)")
+    pytest.skip(message)
+
+
+@pytest.fixture(scope="session")
+def golden_dir() -> Path:
+    """The folder of the reference vectors: `$CHORD_GOLDEN_DIR`, else `<repo root>/../shared/golden`."""
+    override = os.environ.get(GOLDEN_ENV)
+    path = Path(override).expanduser() if override else REPO_ROOT.parent / "shared" / "golden"
+    if not path.is_dir():
+        _missing(path)
+    return path
+
+
+@pytest.fixture(scope="session")
+def golden_cases(golden_dir: Path) -> dict[str, torch.Tensor]:
+    """The tensors of `official_tiny_cases.safetensors` (`case{i}.*`, `render.*`), float32."""
+    from safetensors.torch import load_file
+
+    path = golden_dir / GOLDEN_CASES_FILE
+    if not path.is_file():
+        _missing(path)
+    return {key: value.float() for key, value in load_file(str(path)).items()}
