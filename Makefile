@@ -9,6 +9,7 @@ TORCH_SPEC ?= torch==2.13.0
 #   make test CONSTRAINTS=constraints/transformers4.txt VENV=.venv-tf4
 CONSTRAINTS ?= constraints/latest.txt
 PYTEST_ARGS ?=
+LINT_PATHS := $(wildcard chord_pipeline tests benchmarks demo app.py)
 
 .PHONY: run test test-slow test-compat lint bench clean
 
@@ -25,6 +26,7 @@ run: $(VENV)/.installed-app
 	$(BIN)/python -m chord_pipeline.cli demo
 
 test: $(VENV)/.installed-dev,app,notebooks
+	$(BIN)/ruff check $(LINT_PATHS)
 	$(BIN)/python -m pytest -m "not slow and not weights" $(PYTEST_ARGS)
 
 test-slow: $(VENV)/.installed-dev,app,notebooks
@@ -35,7 +37,7 @@ test-compat:
 	$(MAKE) test VENV=.venv-tf4 CONSTRAINTS=constraints/transformers4.txt
 
 lint: $(VENV)/.installed-dev,app,notebooks
-	$(BIN)/ruff check chord_pipeline tests benchmarks demo app.py
+	$(BIN)/ruff check $(LINT_PATHS)
 
 bench: $(VENV)/.installed-dev
 	$(BIN)/python benchmarks/bench_grid_search.py

@@ -42,7 +42,8 @@ if device == "cuda":
     peak_mib = (torch.cuda.max_memory_allocated() - base) / 2**20
 else:
     peak_mib = (resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - base) / 1024
-print(json.dumps({"size": size, "best_s": min(times), "median_s": sorted(times)[len(times) // 2], "peak_mib": peak_mib}))
+median = sorted(times)[len(times) // 2]
+print(json.dumps({"size": size, "best_s": min(times), "median_s": median, "peak_mib": peak_mib}))
 """
 
 

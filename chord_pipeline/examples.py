@@ -36,8 +36,10 @@ def example_maps(size: int = 256, tiles: int = 4, seed: int = 0) -> dict[str, to
         raise ValueError(f"`size` must be an integer >= 16 and a multiple of `tiles` ({tiles}), got {size!r}.")
     generator = torch.Generator().manual_seed(seed)
     cell = size // tiles
-    local = (torch.arange(size) % cell).float() / cell  # position inside a tile, [0, 1)
-    tile_index = torch.arange(size) // cell
+    # Shifted by half a tile, so the wrap-around runs through tile centres and the tiled preview shows it.
+    pixel = torch.arange(size) + cell // 2
+    local = (pixel % cell).float() / cell  # position inside a tile, [0, 1)
+    tile_index = (pixel // cell) % tiles
     u, v = torch.meshgrid(local, local, indexing="ij")
     ti, tj = torch.meshgrid(tile_index, tile_index, indexing="ij")
     # Tiles are raised squares with rounded bevels; mortar is the groove between them.

@@ -117,7 +117,12 @@ def _search_chunk(
     def cosine(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
         return _dot(a, b).transpose(1, 2)  # [B,1,n]
 
-    cos_nl, cos_nv, cos_nh, cos_hv = cosine(normal, light), cosine(normal, view), cosine(normal, half), cosine(half, view)
+    cos_nl, cos_nv, cos_nh, cos_hv = (
+        cosine(normal, light),
+        cosine(normal, view),
+        cosine(normal, half),
+        cosine(half, view),
+    )
     shading = irradiance * cos_nl  # [B,3,n]
     ambient = REFERENCE_AMBIENT * albedo
     # m = 0: dielectric, F0 = 0.04; m = 1: metal, F0 = albedo and no diffuse.

@@ -120,7 +120,11 @@ class Lights:
         azimuth, elevation = torch.broadcast_tensors(azimuth, elevation)
         # The frame is (row, col, z): "up" on screen is -row.
         direction = torch.stack(
-            [-torch.sin(azimuth) * torch.cos(elevation), torch.cos(azimuth) * torch.cos(elevation), torch.sin(elevation)],
+            [
+                -torch.sin(azimuth) * torch.cos(elevation),
+                torch.cos(azimuth) * torch.cos(elevation),
+                torch.sin(elevation),
+            ],
             dim=-1,
         )
         return cls.directional(direction, color, power)

@@ -1,0 +1,49 @@
+"""chord_pipeline: Chord (chain of rendering decomposition) PBR material estimation, diffusers-style.
+
+The physics of the chain (renderer, approximate irradiance, light search, roughness/metalness grid search, height
+integration) and materials on disk are importable from here.
+"""
+
+__version__ = "0.1.0.dev0"
+
+from .io.export import export_material, zip_material
+from .io.gltf import export_glb, load_glb
+from .io.images import load_image, save_image
+from .io.preview import seam_score, tile_preview
+from .material import MAP_NAMES, Material
+from .physics.color import linear_to_srgb, srgb_to_linear
+from .physics.grid_search import METALNESS_CANDIDATES, ROUGHNESS_CANDIDATES, search_roughness_metalness
+from .physics.height import height_to_normal, normal_to_height
+from .physics.irradiance import approximate_irradiance
+from .physics.lighting import estimate_light_direction
+from .physics.normals import convert_normal_convention, decode_normal, encode_normal, renormalize_normal
+from .physics.render import Lights, relight, render
+
+__all__ = [
+    "MAP_NAMES",
+    "METALNESS_CANDIDATES",
+    "ROUGHNESS_CANDIDATES",
+    "Lights",
+    "Material",
+    "approximate_irradiance",
+    "convert_normal_convention",
+    "decode_normal",
+    "encode_normal",
+    "estimate_light_direction",
+    "export_glb",
+    "export_material",
+    "height_to_normal",
+    "linear_to_srgb",
+    "load_glb",
+    "load_image",
+    "normal_to_height",
+    "relight",
+    "render",
+    "renormalize_normal",
+    "save_image",
+    "search_roughness_metalness",
+    "seam_score",
+    "srgb_to_linear",
+    "tile_preview",
+    "zip_material",
+]

@@ -1,0 +1,50 @@
+"""`chord demo`: the built-in example material, saved, exported and previewed, with no download."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import torch
+
+
+def add_parser(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser(
+        "demo",
+        help="write the built-in example material with previews and engine exports (offline)",
+        description=__doc__,
+    )
+    parser.add_argument("--out", type=Path, default=Path("outputs/demo"), help="output folder (default: %(default)s)")
+    parser.add_argument("--size", type=int, default=512, help="map size in pixels (default: %(default)s)")
+    parser.add_argument("--seed", type=int, default=0, help="example variation seed (default: %(default)s)")
+    parser.set_defaults(run=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..examples import example_maps
+    from ..io.gltf import export_glb
+    from ..io.images import save_image
+    from ..material import Material
+    from ..physics.render import Lights, relight
+
+    out: Path = args.out
+    out.mkdir(parents=True, exist_ok=True)
+    material = Material(
+        **example_maps(args.size, seed=args.seed), tileable=True, metadata={"source": "built-in example"}
+    )
+    material_dir = out / "material"
+    material.save(material_dir, formats=("png", "exr"), overwrite=True)
+    export_glb(material, out / "material.glb")
+    save_image(out / "basecolor_tiled_3x3.png", material.tiled_preview("basecolor"))
+    # The paper's evaluation lights: four directional lights from the image corners.
+    corners = Lights.from_angles(torch.tensor([45.0, 135.0, 225.0, 315.0]), elevation=45.0)
+    relit = relight(material, corners)  # [4,3,H,W]
+    relit_row = torch.cat(list(relit), dim=-1)
+    save_image(out / "relit_corners.png", relit_row)
+    print(f"Example material written to {material_dir}/ ({args.size}x{args.size}, tileable)")
+    for name, score in material.seam_scores().items():
+        print(f"  seam score {name:<10} {score:.2f}  (about 1 = seamless)")
+    print(f"glTF preview: {out / 'material.glb'}")
+    print(f"Tiled preview: {out / 'basecolor_tiled_3x3.png'}")
+    print(f"Relit under the paper's four corner lights: {out / 'relit_corners.png'}")
+    return 0

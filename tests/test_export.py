@@ -1,0 +1,244 @@
+"""Tests for chord_pipeline.io.export: engine profiles and zipped exports."""
+
+from __future__ import annotations
+
+import os
+import zipfile
+
+import cv2
+import numpy as np
+import pytest
+import torch
+
+from chord_pipeline.io import export as export_module
+from chord_pipeline.io.export import EXPORT_PROFILES, export_material, zip_material
+from chord_pipeline.io.gltf import load_glb
+from chord_pipeline.io.images import load_image
+from chord_pipeline.material import Material
+
+H, W = 16, 20
+TOLERANCE_8BIT = 0.5 / 255 + 1e-6
+
+
+def make_material(seed: int = 0, ambient_occlusion: bool = True, **kwargs) -> Material:
+    g = torch.Generator().manual_seed(seed)
+    maps = {
+        "basecolor": torch.rand(3, H, W, generator=g),
+        "normal": torch.rand(3, H, W, generator=g),
+        "height": torch.rand(1, H, W, generator=g),
+        "roughness": torch.rand(1, H, W, generator=g),
+        "metalness": torch.rand(1, H, W, generator=g),
+    }
+    if ambient_occlusion:
+        maps["ambient_occlusion"] = torch.rand(1, H, W, generator=g)
+    return Material(**maps, **kwargs)
+
+
+def _raw(path) -> np.ndarray:
+    """The file's pixels as stored (RGB(A) order, native dtype)."""
+    array = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    if array.ndim == 3:
+        array = array[..., [2, 1, 0, 3][: array.shape[2]]]
+    return array
+
+
+def _close(path, expected: torch.Tensor, channels: int = 3) -> None:
+    loaded = load_image(path, channels=channels)[0]
+    assert (loaded - expected).abs().max().item() <= TOLERANCE_8BIT, path.name
+
+
+EXPECTED_FILES = {
+    "gltf": [
+        "mat_baseColor.png",
+        "mat_normal.png",
+        "mat_occlusionRoughnessMetallic.png",
+        "mat_height.png",
+        "mat.glb",
+    ],
+    "unreal": ["mat_BaseColor.png", "mat_Normal.png", "mat_ORM.png", "mat_Height.png"],
+    "unity": [
+        "mat_BaseMap.png",
+        "mat_Normal.png",
+        "mat_MetallicSmoothness.png",
+        "mat_Occlusion.png",
+        "mat_Height.png",
+    ],
+    "blender": [
+        "mat_BaseColor.png",
+        "mat_Normal.png",
+        "mat_Roughness.png",
+        "mat_Metallic.png",
+        "mat_AO.png",
+        "mat_Height.png",
+        "mat.glb",
+    ],
+}
+
+
+def test_every_profile_is_tested():
+    assert set(EXPORT_PROFILES) == set(EXPECTED_FILES)
+
+
+@pytest.mark.parametrize("profile", sorted(EXPECTED_FILES))
+def test_profile_writes_expected_files(tmp_path, profile):
+    written = export_material(make_material(), tmp_path / "out", profile=profile, name="mat")
+    assert [p.name for p in written] == EXPECTED_FILES[profile]
+    assert sorted(os.listdir(tmp_path / "out")) == sorted(EXPECTED_FILES[profile])  # nothing else, no temp files
+    for path in written:
+        if path.suffix == ".png":
+            assert load_image(path).shape[-2:] == (H, W)
+    # Colour and scalar maps are 8-bit by default, height 16-bit.
+    height = next(p for p in written if "eight" in p.name)
+    assert _raw(height).dtype == np.uint16 and _raw(height).ndim == 2
+    assert _raw(written[0]).dtype == np.uint8
+
+
+def test_unreal_packing(tmp_path):
+    material = make_material()
+    export_material(material, tmp_path, profile="unreal", name="mat")
+    _close(tmp_path / "mat_BaseColor.png", material.basecolor)
+    _close(tmp_path / "mat_Normal.png", material.normal)  # DirectX, as stored
+    orm = load_image(tmp_path / "mat_ORM.png")[0]
+    assert (orm[0] - material.ambient_occlusion[0]).abs().max() <= TOLERANCE_8BIT
+    assert (orm[1] - material.roughness[0]).abs().max() <= TOLERANCE_8BIT
+    assert (orm[2] - material.metalness[0]).abs().max() <= TOLERANCE_8BIT
+
+
+def test_unreal_converts_an_opengl_material_to_directx(tmp_path):
+    material = make_material()
+    export_material(material.with_normal_convention("opengl"), tmp_path, profile="unreal", name="mat")
+    _close(tmp_path / "mat_Normal.png", material.normal)
+
+
+def test_unity_packing(tmp_path):
+    material = make_material()
+    export_material(material, tmp_path, profile="unity", name="mat")
+    packed = _raw(tmp_path / "mat_MetallicSmoothness.png").astype(np.float64) / 255
+    assert packed.shape == (H, W, 4)
+    smoothness = 1.0 - material.roughness[0].numpy()
+    assert np.abs(packed[..., 3] - smoothness).max() <= TOLERANCE_8BIT  # A = smoothness = 1 - roughness
+    assert np.abs(packed[..., 0] - material.metalness[0].numpy()).max() <= TOLERANCE_8BIT  # R = metallic
+    normal = load_image(tmp_path / "mat_Normal.png")[0]
+    assert (normal[1] - (1.0 - material.normal[1])).abs().max() <= TOLERANCE_8BIT  # OpenGL: green flipped
+    assert (normal[0] - material.normal[0]).abs().max() <= TOLERANCE_8BIT
+    _close(tmp_path / "mat_Occlusion.png", material.ambient_occlusion, channels=1)
+
+
+def test_unity_without_ambient_occlusion_skips_the_map(tmp_path):
+    written = export_material(make_material(ambient_occlusion=False), tmp_path, profile="unity", name="mat")
+    assert "mat_Occlusion.png" not in [p.name for p in written]
+    assert not (tmp_path / "mat_Occlusion.png").exists()
+
+
+def test_blender_separate_maps_and_glb(tmp_path):
+    material = make_material()
+    export_material(material, tmp_path, profile="blender", name="mat")
+    _close(tmp_path / "mat_Roughness.png", material.roughness, channels=1)
+    _close(tmp_path / "mat_Metallic.png", material.metalness, channels=1)
+    _close(tmp_path / "mat_AO.png", material.ambient_occlusion, channels=1)
+    normal = load_image(tmp_path / "mat_Normal.png")[0]
+    assert (normal[1] - (1.0 - material.normal[1])).abs().max() <= TOLERANCE_8BIT
+    from_glb = load_glb(tmp_path / "mat.glb")
+    assert (from_glb.normal - material.normal).abs().max() <= TOLERANCE_8BIT
+
+
+def test_gltf_packing(tmp_path):
+    material = make_material(ambient_occlusion=False)
+    export_material(material, tmp_path, profile="gltf", name="mat")
+    packed = load_image(tmp_path / "mat_occlusionRoughnessMetallic.png")[0]
+    assert torch.equal(packed[0], torch.ones(H, W))
+    assert (packed[1] - material.roughness[0]).abs().max() <= TOLERANCE_8BIT
+    assert (packed[2] - material.metalness[0]).abs().max() <= TOLERANCE_8BIT
+
+
+def test_16_bit_export(tmp_path):
+    export_material(make_material(), tmp_path, profile="unity", bit_depth=16, height_bit_depth=8, name="mat")
+    assert _raw(tmp_path / "mat_BaseMap.png").dtype == np.uint16
+    assert _raw(tmp_path / "mat_MetallicSmoothness.png").dtype == np.uint16
+    assert _raw(tmp_path / "mat_Height.png").dtype == np.uint8
+
+
+def test_name_defaults_to_metadata_and_is_sanitised(tmp_path):
+    written = export_material(make_material(metadata={"name": "Red/Bricks:01"}), tmp_path, profile="unreal")
+    assert written[0].name == "Red_Bricks_01_BaseColor.png"
+    written = export_material(make_material(), tmp_path / "plain", profile="unreal")
+    assert written[0].name == "material_BaseColor.png"
+
+
+def test_existing_files_need_overwrite(tmp_path):
+    export_material(make_material(seed=0), tmp_path, profile="unreal", name="mat")
+    before = {name: (tmp_path / name).read_bytes() for name in os.listdir(tmp_path)}
+    with pytest.raises(FileExistsError, match="overwrite"):
+        export_material(make_material(seed=1), tmp_path, profile="unreal", name="mat")
+    assert {name: (tmp_path / name).read_bytes() for name in os.listdir(tmp_path)} == before  # nothing written
+    export_material(make_material(seed=1), tmp_path, profile="unreal", name="mat", overwrite=True)
+    assert (tmp_path / "mat_BaseColor.png").read_bytes() != before["mat_BaseColor.png"]
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "argument"),
+    [
+        ({"material": None}, "`material`"),
+        ({"profile": "godot"}, "`profile`"),
+        ({"bit_depth": 32}, "`bit_depth`"),
+        ({"height_bit_depth": 10}, "`height_bit_depth`"),
+        ({"name": "../escape"}, "`name`"),
+        ({"name": ""}, "`name`"),
+        ({"directory": 1.5}, "`directory`"),
+        ({"overwrite": 1}, "`overwrite`"),
+    ],
+)
+def test_export_errors_name_the_argument(tmp_path, kwargs, argument):
+    arguments = {"material": make_material(), "directory": tmp_path / "out", **kwargs}
+    with pytest.raises(ValueError, match=argument):
+        export_material(**arguments)
+    assert not (tmp_path / "out").exists()
+
+
+def test_zip_contains_the_profile_files(tmp_path):
+    material = make_material()
+    path = zip_material(material, tmp_path / "bricks.zip", profile="unity", name="mat")
+    with zipfile.ZipFile(path) as archive:
+        assert archive.namelist() == EXPECTED_FILES["unity"]
+        archive.extractall(tmp_path / "unzipped")
+    exported = export_material(material, tmp_path / "direct", profile="unity", name="mat")
+    for file in exported:
+        assert (tmp_path / "unzipped" / file.name).read_bytes() == file.read_bytes()
+    assert sorted(os.listdir(tmp_path)) == ["bricks.zip", "direct", "unzipped"]
+
+
+def test_zip_is_atomic(tmp_path, monkeypatch):
+    path = zip_material(make_material(seed=0), tmp_path / "m.zip", profile="gltf")
+    before = path.read_bytes()
+    with pytest.raises(FileExistsError):
+        zip_material(make_material(seed=1), path)
+
+    real_save_image = export_module.save_image
+    calls = []
+
+    def flaky_save_image(*args, **kwargs):
+        calls.append(args)
+        if len(calls) == 3:
+            raise OSError("simulated failure on the third map")
+        return real_save_image(*args, **kwargs)
+
+    monkeypatch.setattr(export_module, "save_image", flaky_save_image)
+    with pytest.raises(OSError, match="third map"):
+        zip_material(make_material(seed=1), path, overwrite=True)
+    calls.clear()
+    with pytest.raises(OSError, match="third map"):
+        zip_material(make_material(seed=1), tmp_path / "new.zip")
+    assert path.read_bytes() == before
+    assert os.listdir(tmp_path) == ["m.zip"]  # neither a partial zip nor a temporary file
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "argument"),
+    [({"path": "m.tar"}, "`path`"), ({"profile": "maya"}, "`profile`"), ({"overwrite": "no"}, "`overwrite`")],
+)
+def test_zip_errors_name_the_argument(tmp_path, kwargs, argument):
+    arguments = {"material": make_material(), "path": "m.zip", **kwargs}
+    arguments["path"] = tmp_path / arguments["path"]
+    with pytest.raises(ValueError, match=argument):
+        zip_material(**arguments)
+    assert os.listdir(tmp_path) == []
