@@ -1,0 +1,174 @@
+"""Reading the published Chord v1 checkpoint (`chord_v1.safetensors`) into this package's modules.
+
+The official file is one state dict of the authors' `ChordModel`:
+
+| official key prefix | becomes |
+| --- | --- |
+| `model.sd.unet.ConvIns.<kind>.` | `LegoUNet2DConditionModel.conv_ins.<kind>.` |
+| `model.sd.unet.ConvOuts.<target>.` | `conv_outs.<target>.` |
+| `model.sd.unet.FirstDownBlocks.<target>.` | `first_down_blocks.<target>.` |
+| `model.sd.unet.LastUpBlocks.<target>.` | `last_up_blocks.<target>.` |
+| `model.sd.unet.down_blocks.0.`, `model.sd.unet.up_blocks.<last>.` | dropped: always replaced by a target's copy |
+| `model.sd.unet.` (the rest) | `unet.` (the shared body) |
+| `model.sd.vae.` | the `AutoencoderKL` |
+| `model.sd.text_encoder.[text_model.]` | the `CLIPTextModel` (4.x and 5.x namings both accepted) |
+| `model.prior_light.{color, direction}` | the reference's distant light (checked, not needed) |
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Mapping
+from pathlib import Path
+
+import torch
+
+from .configs import CHORD_CHECKPOINT_FILENAME, CHORD_HUB_REPO
+
+OFFICIAL_PREFIX = "model.sd."
+_LEGO_PARTS = {
+    "ConvIns.": "conv_ins.",
+    "ConvOuts.": "conv_outs.",
+    "FirstDownBlocks.": "first_down_blocks.",
+    "LastUpBlocks.": "last_up_blocks.",
+}
+PRIOR_LIGHT_KEYS = ("model.prior_light.color", "model.prior_light.direction")
+TEXT_MODEL_PREFIX = "text_model."
+
+
+class ChordCheckpointError(ValueError):
+    """The file is not a Chord checkpoint in the official layout (or does not match the configs)."""
+
+
+class ChordWeightsNotFoundError(FileNotFoundError):
+    """The Chord weights are not available; the message says how to get them."""
+
+
+def weights_help(reference: str) -> str:
+    return (
+        f"The Chord v1 weights ({CHORD_CHECKPOINT_FILENAME}) are not available from {reference!r}. They are "
+        f"published in the gated hub repository '{CHORD_HUB_REPO}': open its page, accept the licence terms, log in "
+        "with `hf auth login` (or set HF_TOKEN), then run again; or download the file yourself and pass its local "
+        "path (`--checkpoint path/to/chord_v1.safetensors` or `CHORD_CHECKPOINT=...`)."
+    )
+
+
+def resolve_checkpoint(checkpoint: str | os.PathLike | None = None) -> Path:
+    """Local path of a Chord checkpoint, downloading it from the hub if needed.
+
+    Args:
+        checkpoint: A local `.safetensors` file; or a hub reference `"owner/repo"` (file `chord_v1.safetensors`)
+            or `"owner/repo/path/in/repo.safetensors"`; `None` means the official repository. Downloads go
+            through `huggingface_hub`, so its cache, `HF_HUB_OFFLINE` and `HF_TOKEN` apply.
+
+    Raises:
+        ChordWeightsNotFoundError: with instructions, when the file cannot be found or downloaded.
+    """
+    reference = str(checkpoint) if checkpoint is not None else CHORD_HUB_REPO
+    local = Path(reference).expanduser()
+    if local.is_file():
+        return local
+    if local.suffix == ".safetensors" and (local.is_absolute() or reference.startswith(".") or local.parent.exists()):
+        raise ChordWeightsNotFoundError(f"No checkpoint file at {str(local)!r}. " + weights_help(reference))
+    parts = reference.split("/")
+    if len(parts) < 2 or not all(parts):
+        raise ChordWeightsNotFoundError(
+            f"`checkpoint` must be a local .safetensors file or a hub reference 'owner/repo[/file]', got "
+            f"{reference!r}. " + weights_help(reference)
+        )
+    repo_id, filename = "/".join(parts[:2]), "/".join(parts[2:]) or CHORD_CHECKPOINT_FILENAME
+    from huggingface_hub import hf_hub_download
+    from huggingface_hub.errors import GatedRepoError, HfHubHTTPError, LocalEntryNotFoundError, RepositoryNotFoundError
+
+    try:
+        return Path(hf_hub_download(repo_id=repo_id, filename=filename))
+    except GatedRepoError as error:
+        raise ChordWeightsNotFoundError(f"Access to '{repo_id}' is gated. " + weights_help(reference)) from error
+    except LocalEntryNotFoundError as error:
+        offline = os.environ.get("HF_HUB_OFFLINE", "").lower() in ("1", "true", "yes", "on")
+        why = "HF_HUB_OFFLINE is set and the file is not in the local cache. " if offline else (
+            "The hub could not be reached and the file is not in the local cache. "
+        )
+        raise ChordWeightsNotFoundError(why + weights_help(reference)) from error
+    except RepositoryNotFoundError as error:
+        raise ChordWeightsNotFoundError(
+            f"The hub repository '{repo_id}' was not found (or you lack access). " + weights_help(reference)
+        ) from error
+    except HfHubHTTPError as error:
+        raise ChordWeightsNotFoundError(f"Downloading failed ({error}). " + weights_help(reference)) from error
+
+
+def split_official_state_dict(
+    state_dict: Mapping[str, torch.Tensor], num_up_blocks: int
+) -> tuple[dict[str, torch.Tensor], dict[str, torch.Tensor], dict[str, torch.Tensor], dict[str, torch.Tensor]]:
+    """Splits an official state dict into (LEGO UNet, VAE, text encoder, prior light) state dicts.
+
+    Keys are renamed to this package's modules; the unused plain first down / last up block keys are dropped.
+    Text-encoder keys keep whatever naming the file uses (see `match_text_encoder_keys`).
+
+    Raises:
+        ChordCheckpointError: if any key is outside the official layout.
+    """
+    lego, vae, text, light, unexpected = {}, {}, {}, {}, []
+    unused = (f"{OFFICIAL_PREFIX}unet.down_blocks.0.", f"{OFFICIAL_PREFIX}unet.up_blocks.{num_up_blocks - 1}.")
+    for key, value in state_dict.items():
+        if key in PRIOR_LIGHT_KEYS:
+            light[key.rsplit(".", 1)[-1]] = value
+        elif key.startswith(unused):
+            continue
+        elif key.startswith(OFFICIAL_PREFIX + "unet."):
+            rest = key[len(OFFICIAL_PREFIX + "unet.") :]
+            for official, ours in _LEGO_PARTS.items():
+                if rest.startswith(official):
+                    lego[ours + rest[len(official) :]] = value
+                    break
+            else:
+                lego["unet." + rest] = value
+        elif key.startswith(OFFICIAL_PREFIX + "vae."):
+            vae[key[len(OFFICIAL_PREFIX + "vae.") :]] = value
+        elif key.startswith(OFFICIAL_PREFIX + "text_encoder."):
+            text[key[len(OFFICIAL_PREFIX + "text_encoder.") :]] = value
+        else:
+            unexpected.append(key)
+    if unexpected:
+        raise ChordCheckpointError(
+            f"The checkpoint has {len(unexpected)} keys outside the Chord v1 layout, e.g. {unexpected[:5]}; it is "
+            "not an official Chord checkpoint (expected keys under 'model.sd.unet.', 'model.sd.vae.', "
+            "'model.sd.text_encoder.' and 'model.prior_light.')."
+        )
+    return lego, vae, text, light
+
+
+def match_text_encoder_keys(text_state_dict: dict[str, torch.Tensor], expected_keys: set[str]) -> dict[str, torch.Tensor]:
+    """Renames text-encoder keys between the transformers 4.x (`text_model.` level) and 5.x (flat) namings,
+    whichever the installed `CLIPTextModel` expects; drops a saved `position_ids` buffer it does not expect."""
+    expects_prefix = any(key.startswith(TEXT_MODEL_PREFIX) for key in expected_keys)
+    renamed = {}
+    for key, value in text_state_dict.items():
+        bare = key[len(TEXT_MODEL_PREFIX) :] if key.startswith(TEXT_MODEL_PREFIX) else key
+        name = TEXT_MODEL_PREFIX + bare if expects_prefix else bare
+        if name.endswith("position_ids") and name not in expected_keys:
+            continue
+        renamed[name] = value
+    return renamed
+
+
+def check_keys(component: str, loaded: Mapping[str, torch.Tensor], module: torch.nn.Module) -> None:
+    """Raises `ChordCheckpointError` listing what is missing, unexpected or of the wrong shape."""
+    expected = module.state_dict()
+    missing = sorted(set(expected) - set(loaded))
+    unexpected = sorted(set(loaded) - set(expected))
+    wrong = sorted(k for k in set(expected) & set(loaded) if tuple(expected[k].shape) != tuple(loaded[k].shape))
+    if missing or unexpected or wrong:
+        details = []
+        if missing:
+            details.append(f"{len(missing)} missing (e.g. {missing[:4]})")
+        if unexpected:
+            details.append(f"{len(unexpected)} unexpected (e.g. {unexpected[:4]})")
+        if wrong:
+            shapes = [f"{k}: file {tuple(loaded[k].shape)} vs model {tuple(expected[k].shape)}" for k in wrong[:3]]
+            details.append(f"{len(wrong)} of another shape ({'; '.join(shapes)})")
+        raise ChordCheckpointError(
+            f"The checkpoint's {component} does not match the configured architecture: {', '.join(details)}. "
+            "Is this a Chord v1 checkpoint, and does `base_config` describe it?"
+        )
