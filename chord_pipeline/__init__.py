@@ -19,7 +19,31 @@ from .physics.lighting import estimate_light_direction
 from .physics.normals import convert_normal_convention, decode_normal, encode_normal, renormalize_normal
 from .physics.render import Lights, relight, render
 
+# The diffusion parts import diffusers (slow); they load on first access. diffusers' `from_pretrained` also finds
+# the classes here by name when it reads a saved pipeline's model_index.json.
+_LAZY = {
+    "ChordPipeline": ".pipelines.chord",
+    "ChordPipelineOutput": ".pipelines.chord",
+    "ChordImageProcessor": ".pipelines.chord",
+    "LegoUNet2DConditionModel": ".models.lego_unet",
+    "make_seamless": ".utils.seamless",
+}
+
+
+def __getattr__(name: str):
+    if name in _LAZY:
+        import importlib
+
+        return getattr(importlib.import_module(_LAZY[name], __name__), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
 __all__ = [
+    "ChordImageProcessor",
+    "ChordPipeline",
+    "ChordPipelineOutput",
+    "LegoUNet2DConditionModel",
+    "make_seamless",
     "MAP_NAMES",
     "METALNESS_CANDIDATES",
     "ROUGHNESS_CANDIDATES",

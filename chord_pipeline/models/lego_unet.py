@@ -88,7 +88,9 @@ class LegoUNet2DConditionModel(ModelMixin, ConfigMixin):
         self.unet = body
         # Constant per target (the prompt "Basecolor", "Normal", "Roughness and Metallic" through the text
         # encoder), computed once when a checkpoint is converted, so inference needs no text encoder.
-        self.register_buffer("prompt_embeds", torch.zeros(len(targets), prompt_length, body.config.cross_attention_dim))
+        self.register_buffer(
+            "prompt_embeds", torch.zeros(len(targets), prompt_length, body.config.cross_attention_dim)
+        )
 
     @property
     def targets(self) -> tuple[str, ...]:
@@ -185,7 +187,10 @@ class LegoUNet2DConditionModel(ModelMixin, ConfigMixin):
                 )
             else:
                 sample = block(
-                    hidden_states=sample, temb=time_embedding, res_hidden_states_tuple=skip, upsample_size=upsample_size
+                    hidden_states=sample,
+                    temb=time_embedding,
+                    res_hidden_states_tuple=skip,
+                    upsample_size=upsample_size,
                 )
         sample = body.conv_act(body.conv_norm_out(sample))
         sample = self.conv_outs[target](sample)  # [B,out_channels,h,w]

@@ -86,8 +86,10 @@ def resolve_checkpoint(checkpoint: str | os.PathLike | None = None) -> Path:
         raise ChordWeightsNotFoundError(f"Access to '{repo_id}' is gated. " + weights_help(reference)) from error
     except LocalEntryNotFoundError as error:
         offline = os.environ.get("HF_HUB_OFFLINE", "").lower() in ("1", "true", "yes", "on")
-        why = "HF_HUB_OFFLINE is set and the file is not in the local cache. " if offline else (
-            "The hub could not be reached and the file is not in the local cache. "
+        why = (
+            "HF_HUB_OFFLINE is set and the file is not in the local cache. "
+            if offline
+            else ("The hub could not be reached and the file is not in the local cache. ")
         )
         raise ChordWeightsNotFoundError(why + weights_help(reference)) from error
     except RepositoryNotFoundError as error:
@@ -139,7 +141,9 @@ def split_official_state_dict(
     return lego, vae, text, light
 
 
-def match_text_encoder_keys(text_state_dict: dict[str, torch.Tensor], expected_keys: set[str]) -> dict[str, torch.Tensor]:
+def match_text_encoder_keys(
+    text_state_dict: dict[str, torch.Tensor], expected_keys: set[str]
+) -> dict[str, torch.Tensor]:
     """Renames text-encoder keys between the transformers 4.x (`text_model.` level) and 5.x (flat) namings,
     whichever the installed `CLIPTextModel` expects; drops a saved `position_ids` buffer it does not expect."""
     expects_prefix = any(key.startswith(TEXT_MODEL_PREFIX) for key in expected_keys)

@@ -15,7 +15,9 @@ import PIL.Image
 import torch
 import torch.nn.functional as F
 
-PipelineImageInput = PIL.Image.Image | np.ndarray | torch.Tensor | Sequence[PIL.Image.Image | np.ndarray | torch.Tensor]
+PipelineImageInput = (
+    PIL.Image.Image | np.ndarray | torch.Tensor | Sequence[PIL.Image.Image | np.ndarray | torch.Tensor]
+)
 
 
 class ChordImageProcessor:
@@ -52,7 +54,9 @@ class ChordImageProcessor:
             if array.ndim == 3:
                 array = array[None]
             if array.ndim != 4 or array.shape[-1] not in (1, 3, 4):
-                raise ValueError(f"`image` arrays must be [H,W], [H,W,C] or [B,H,W,C] with C in 1/3/4, got {image.shape}.")
+                raise ValueError(
+                    f"`image` arrays must be [H,W], [H,W,C] or [B,H,W,C] with C in 1/3/4, got {image.shape}."
+                )
             return ChordImageProcessor.to_tensor(torch.from_numpy(np.ascontiguousarray(array)).permute(0, 3, 1, 2))
         if isinstance(image, torch.Tensor):
             tensor = image
@@ -63,7 +67,9 @@ class ChordImageProcessor:
             if tensor.ndim == 3:
                 tensor = tensor[None]
             if tensor.ndim != 4 or tensor.shape[1] not in (1, 3, 4):
-                raise ValueError(f"`image` tensors must be [C,H,W] or [B,C,H,W] with C in 1/3/4, got {tuple(image.shape)}.")
+                raise ValueError(
+                    f"`image` tensors must be [C,H,W] or [B,C,H,W] with C in 1/3/4, got {tuple(image.shape)}."
+                )
             tensor = tensor[:, :3] if tensor.shape[1] == 4 else tensor
             tensor = tensor.expand(-1, 3, -1, -1) if tensor.shape[1] == 1 else tensor
             tensor = tensor.float()
@@ -105,7 +111,9 @@ class ChordImageProcessor:
         if pad_rows or pad_cols:
             if periodic and (pad_rows > height or pad_cols > width):
                 # Circular padding cannot exceed one period: repeat whole tiles first.
-                image = image.repeat(1, 1, math.ceil((height + pad_rows) / height), math.ceil((width + pad_cols) / width))
+                image = image.repeat(
+                    1, 1, math.ceil((height + pad_rows) / height), math.ceil((width + pad_cols) / width)
+                )
                 image = image[..., : height + pad_rows, : width + pad_cols]
             else:
                 image = F.pad(image, (0, pad_cols, 0, pad_rows), mode="circular" if periodic else "replicate")

@@ -1,0 +1,4 @@
+from .image_processor import ChordImageProcessor
+from .pipeline_chord import ChordPipeline, ChordPipelineOutput
+
+__all__ = ["ChordImageProcessor", "ChordPipeline", "ChordPipelineOutput"]

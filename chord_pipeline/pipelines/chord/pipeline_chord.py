@@ -1,0 +1,585 @@
+"""ChordPipeline: PBR material estimation from a texture image with a chain of single-step diffusion predictions."""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+import PIL.Image
+import torch
+from diffusers import AutoencoderKL, DDIMScheduler, DiffusionPipeline
+from diffusers.utils import BaseOutput, logging
+
+from ...models.configs import (
+    CHAIN_STEPS,
+    CHORD_SCHEDULER_CONFIG,
+    PROMPT_LENGTH,
+    SD2_PAD_TOKEN_ID,
+    SD2_PROMPT_TOKEN_IDS,
+    SD21_BASE_TEXT_ENCODER_CONFIG,
+    SD21_BASE_UNET_CONFIG,
+    SD21_BASE_VAE_CONFIG,
+    TARGET_PROMPTS,
+)
+from ...models.lego_unet import LegoUNet2DConditionModel
+from ...models.official_checkpoint import (
+    check_keys,
+    match_text_encoder_keys,
+    resolve_checkpoint,
+    split_official_state_dict,
+)
+from ...physics.grid_search import search_roughness_metalness
+from ...physics.height import normal_to_height
+from ...physics.irradiance import approximate_irradiance
+from ...physics.lighting import estimate_light_direction
+from ...physics.normals import renormalize_normal
+from ...utils.seamless import set_conv_padding
+from .image_processor import ChordImageProcessor, PipelineImageInput
+
+logger = logging.get_logger(__name__)
+
+EXAMPLE_DOC_STRING = """
+Examples:
+```py
+>>> import torch
+>>> from chord_pipeline import ChordPipeline, load_image
+
+>>> pipe = ChordPipeline.from_official_checkpoint("Ubisoft/ubisoft-laforge-chord", torch_dtype=torch.bfloat16)
+>>> pipe = pipe.to("cuda")
+>>> output = pipe(load_image("texture.png"), output_type="pt")
+>>> material = output.to_materials()[0]
+>>> material.save("texture_material")
+```
+"""
+
+PaddingMode = Literal["seamless", "zeros", "circular"]
+PADDING_MODES: tuple[str, ...] = ("seamless", "zeros", "circular")
+OUTPUT_TYPES: tuple[str, ...] = ("pil", "np", "pt")
+GRID_SEARCH_VIEWS: tuple[str, ...] = ("perspective", "orthographic")
+
+# Which convolutions pad periodically in each mode: (VAE convs, VAE encoder hand pad, UNet convs).
+_PADDING_PLAN: dict[str, tuple[str, bool, str]] = {
+    # Everything periodic: the chain is equivariant to circular shifts, so the maps tile.
+    "seamless": ("circular", True, "circular"),
+    # The reference demo/CLI: VAE convolutions circular, the hand pad constant, the UNet zero-padded.
+    "zeros": ("circular", False, "zeros"),
+    # The reference ComfyUI node: VAE and UNet convolutions circular, the hand pad constant.
+    "circular": ("circular", False, "circular"),
+}
+
+
+@dataclass
+class ChordPipelineOutput(BaseOutput):
+    """
+    Output of the Chord pipeline. With `output_type="pt"` each map is a `torch.Tensor` `[B, C, H, W]` with values in
+    [0, 1]; with `"np"` a `np.ndarray` `[B, H, W, C]`; with `"pil"` a list of `B` PIL images (8-bit).
+
+    Args:
+        basecolor: `C = 3`, sRGB.
+        normal: `C = 3`, encoded normal map (`2 * value - 1` is a unit vector), DirectX (Y-down) convention.
+        roughness: `C = 1`.
+        metalness: `C = 1`.
+        height: `C = 1`, integrated from the normal; periodic (tiles) with `padding="seamless"`; 0 lowest, 1 highest.
+        light_direction: `torch.Tensor` `[B, 3]`, the light used by the grid search, in the renderer's (row, col, z)
+            frame (see `chord_pipeline.physics.render`).
+    """
+
+    basecolor: np.ndarray | torch.Tensor | list[PIL.Image.Image]
+    normal: np.ndarray | torch.Tensor | list[PIL.Image.Image]
+    roughness: np.ndarray | torch.Tensor | list[PIL.Image.Image]
+    metalness: np.ndarray | torch.Tensor | list[PIL.Image.Image]
+    height: np.ndarray | torch.Tensor | list[PIL.Image.Image]
+    light_direction: torch.Tensor
+
+    def to_materials(self, tileable: bool = True, metadata: dict[str, Any] | None = None) -> list:
+        """One `chord_pipeline.Material` per image (needs `output_type` "pt" or "np")."""
+        from ...material import Material
+
+        maps = {}
+        for name in ("basecolor", "normal", "height", "roughness", "metalness"):
+            value = getattr(self, name)
+            if isinstance(value, np.ndarray):
+                value = torch.from_numpy(value).permute(0, 3, 1, 2)
+            elif not isinstance(value, torch.Tensor):
+                raise ValueError("`to_materials` needs the output of `output_type='pt'` or `'np'`, not PIL images.")
+            maps[name] = value.float().cpu()
+        return [
+            Material.from_batch(maps, index=index, metadata=dict(metadata or {}), tileable=tileable)
+            for index in range(maps["basecolor"].shape[0])
+        ]
+
+
+class ChordPipeline(DiffusionPipeline):
+    r"""
+    Pipeline for PBR material estimation with Chord (chain of rendering decomposition).
+
+    Three single-step predictions of one LEGO-conditioned UNet, in order: basecolor from the image; normal from the
+    image and the approximate irradiance `image / basecolor`; roughness and metalness from the image and a per-pixel
+    grid search under the estimated light. Height is integrated from the normal.
+
+    Args:
+        unet (`LegoUNet2DConditionModel`): The shared UNet with its LEGO blocks and stored prompt embeddings.
+        vae (`AutoencoderKL`): Encodes images to latents and decodes predictions.
+        scheduler (`DDIMScheduler`): The v-prediction schedule (zero terminal SNR); only its t = T step is used.
+        padding (`str`, defaults to `"seamless"`): How convolutions pad: `"seamless"` (periodic everywhere, maps
+            tile), `"zeros"` (exactly the reference demo) or `"circular"` (exactly the reference ComfyUI node).
+        default_processing_resolution (`int`, defaults to 1024): Processing resolution when the call gives none.
+        grid_search_view (`str`, defaults to `"perspective"`): Camera of the roughness/metalness search; Chord v1 was
+            trained with `"perspective"`. `"orthographic"` makes the search shift-invariant (a deviation).
+    """
+
+    model_cpu_offload_seq = "unet->vae"
+
+    def __init__(
+        self,
+        unet: LegoUNet2DConditionModel,
+        vae: AutoencoderKL,
+        scheduler: DDIMScheduler,
+        padding: str = "seamless",
+        default_processing_resolution: int = 1024,
+        grid_search_view: str = "perspective",
+    ):
+        super().__init__()
+        self.register_modules(unet=unet, vae=vae, scheduler=scheduler)
+        self.register_to_config(
+            padding=padding,
+            default_processing_resolution=default_processing_resolution,
+            grid_search_view=grid_search_view,
+        )
+        self.image_processor = ChordImageProcessor()
+        self.set_padding(padding)
+
+    # ------------------------------------------------------------------------------------------------------------
+    # Properties derived from the configs
+
+    @property
+    def vae_scale_factor(self) -> int:
+        return 2 ** (len(self.vae.config.block_out_channels) - 1)
+
+    @property
+    def size_multiple(self) -> int:
+        """Image sizes must be multiples of this: the VAE's and the UNet's strides together."""
+        return self.vae_scale_factor * 2**self.unet.num_upsamplers
+
+    def set_padding(self, padding: PaddingMode) -> None:
+        """Switches how the VAE and UNet convolutions pad (see the class docstring)."""
+        if padding not in PADDING_MODES:
+            raise ValueError(f"`padding` must be one of {PADDING_MODES}, got {padding!r}.")
+        vae_mode, hand_pad, unet_mode = _PADDING_PLAN[padding]
+        set_conv_padding(self.vae, vae_mode, hand_pad=hand_pad)
+        set_conv_padding(self.unet, unet_mode, hand_pad=False)
+        self.register_to_config(padding=padding)
+
+    # ------------------------------------------------------------------------------------------------------------
+    # Building blocks of the chain
+
+    def encode(self, image: torch.Tensor) -> torch.Tensor:
+        """`[B, 1 or 3, H, W]` in [0, 1] -> scaled latent `[B, 4, H/f, W/f]`: the posterior mean (reference section 2)."""
+        if image.shape[1] == 1:
+            image = image.expand(-1, 3, -1, -1)
+        image = (image * 2.0 - 1.0).to(device=self._execution_device, dtype=self.vae.dtype)
+        return self.vae.encode(image).latent_dist.mean * self.vae.config.scaling_factor
+
+    def decode(self, latent: torch.Tensor) -> torch.Tensor:
+        """Scaled latent -> image `[B, 3, H, W]` float32 in [0, 1]."""
+        image = self.vae.decode(latent.to(self.vae.dtype) / self.vae.config.scaling_factor).sample
+        return (image.float() / 2.0 + 0.5).clamp(0.0, 1.0)
+
+    def predict(self, target: str, conditions: dict[str, torch.Tensor]) -> torch.Tensor:
+        """One single-step chain prediction (reference section 3), decoded: `[B, 3, H, W]` float32 in [0, 1]."""
+        timestep = self.scheduler.config.num_train_timesteps - 1
+        conditions = {kind: latent.to(self.unet.dtype) for kind, latent in conditions.items()}
+        velocity = self.unet(target, conditions, timestep).sample  # [B,4,h,w]
+        # DDIM's clean-sample estimate for v-prediction applied to an all-zero sample at t = T:
+        # z0 = sqrt(a_T) * 0 - sqrt(1 - a_T) * v, and a_T = 0 with a zero-terminal-SNR schedule, so z0 = -v.
+        alpha_bar = self.scheduler.alphas_cumprod[timestep].to(velocity.device, torch.float32)
+        latent = -torch.sqrt(1.0 - alpha_bar) * velocity.float()
+        return self.decode(latent)
+
+    def run_chain(
+        self,
+        image: torch.Tensor,
+        light_direction: torch.Tensor | None = None,
+        grid_search_view: str = "perspective",
+        progress=None,
+    ) -> dict[str, torch.Tensor]:
+        """The three chain steps on a batch at processing size, `[B, 3, H, W]` in [0, 1]; returns the raw decoded maps
+        and intermediates (`basecolor`, `approxIrr`, `light_direction`, `normal`, `approxRM`, `rou_met`)."""
+        device = self._execution_device
+        image = image.to(device=device, dtype=torch.float32)
+        render_latent = self.encode(image)  # [B,4,h,w], reused by every step
+        (basecolor_target, _), (normal_target, _), (rm_target, _) = CHAIN_STEPS
+
+        # 1. Basecolor from the image.
+        basecolor = self.predict(basecolor_target, {"render": render_latent})  # [B,3,H,W]
+        _advance(progress)
+        # 2. Normal from the image and the approximate irradiance (paper eq. 3).
+        irradiance = approximate_irradiance(image, basecolor)  # [B,3,H,W]
+        if light_direction is None:
+            light_direction = estimate_light_direction(irradiance)  # [B,3]
+        light_direction = light_direction.to(device=device, dtype=torch.float32)
+        normal = self.predict(normal_target, {"render": render_latent, "approxIrr": self.encode(irradiance)})
+        _advance(progress)
+        # 3. Roughness and metalness from the image and the grid search (paper eqs. 4-6).
+        rm = search_roughness_metalness(image, basecolor, normal, light_direction, view=grid_search_view)  # [B,2,H,W]
+        approx_rm = torch.cat([rm, torch.zeros_like(rm[:, :1])], dim=1)  # [B,3,H,W]
+        rou_met = self.predict(rm_target, {"render": render_latent, "approxRM": self.encode(approx_rm)})
+        _advance(progress)
+        return {
+            "basecolor": basecolor,
+            "approxIrr": irradiance,
+            "light_direction": light_direction,
+            "normal": normal,
+            "approxRM": approx_rm,
+            "rou_met": rou_met,
+        }
+
+    # ------------------------------------------------------------------------------------------------------------
+    # The call
+
+    def check_inputs(
+        self,
+        image: PipelineImageInput,
+        processing_resolution: int,
+        light_direction: torch.Tensor | None,
+        batch_size: int,
+        output_type: str,
+        grid_search_view: str,
+        tile_overlap: float,
+    ) -> torch.Tensor:
+        """Validates every argument (raising `ValueError` that names it) and returns the images as a tensor."""
+        if not isinstance(processing_resolution, int) or processing_resolution < 0:
+            raise ValueError(
+                f"`processing_resolution` must be a non-negative integer (0 = native), got {processing_resolution!r}."
+            )
+        if processing_resolution and processing_resolution % self.size_multiple:
+            raise ValueError(
+                f"`processing_resolution` must be a multiple of {self.size_multiple} (the networks' total stride), "
+                f"got {processing_resolution}."
+            )
+        if not isinstance(batch_size, int) or batch_size < 1:
+            raise ValueError(f"`batch_size` must be a positive integer, got {batch_size!r}.")
+        if output_type not in OUTPUT_TYPES:
+            raise ValueError(f"`output_type` must be one of {OUTPUT_TYPES}, got {output_type!r}.")
+        if grid_search_view not in GRID_SEARCH_VIEWS:
+            raise ValueError(f"`grid_search_view` must be one of {GRID_SEARCH_VIEWS}, got {grid_search_view!r}.")
+        if not isinstance(tile_overlap, (int, float)) or not 0.0 <= tile_overlap < 0.9:
+            raise ValueError(f"`tile_overlap` must be a fraction in [0, 0.9), got {tile_overlap!r}.")
+        images = self.image_processor.to_tensor(image)  # [N,3,H,W]
+        if light_direction is not None:
+            if not isinstance(light_direction, torch.Tensor):
+                raise ValueError(
+                    f"`light_direction` must be a torch.Tensor [3] or [N, 3], got {type(light_direction)}."
+                )
+            if light_direction.ndim == 1:
+                light_direction = light_direction[None].expand(images.shape[0], -1)
+            if light_direction.shape != (images.shape[0], 3) or not torch.isfinite(light_direction).all():
+                raise ValueError(
+                    f"`light_direction` must be finite with shape [3] or [{images.shape[0]}, 3], "
+                    f"got {tuple(light_direction.shape)}."
+                )
+        return images
+
+    @torch.no_grad()
+    def __call__(
+        self,
+        image: PipelineImageInput,
+        processing_resolution: int | None = None,
+        light_direction: torch.Tensor | None = None,
+        batch_size: int = 1,
+        tiled: bool = False,
+        tile_overlap: float = 0.25,
+        grid_search_view: str | None = None,
+        generator: torch.Generator | list[torch.Generator] | None = None,
+        output_type: str = "np",
+        return_dict: bool = True,
+    ) -> ChordPipelineOutput | tuple:
+        r"""
+        Estimates the PBR material of each image.
+
+        Args:
+            image (`PIL.Image.Image`, `np.ndarray`, `torch.Tensor` or a list of them): Texture image(s), sRGB. Tensors
+                `[C,H,W]`/`[B,C,H,W]` in [0, 1]; arrays `[H,W,C]`/`[B,H,W,C]` (uint8, uint16 or float). Images of a
+                list must share one size.
+            processing_resolution (`int`, *optional*): Longer edge the chain runs at (a multiple of the networks'
+                stride); `0` means the native resolution (padded as the networks need, then cropped back). Defaults
+                to the config's `default_processing_resolution`. Outputs always come back at the input's size.
+            light_direction (`torch.Tensor`, *optional*): `[3]` or `[B, 3]`, the light in the renderer's frame; by
+                default estimated per image from the approximate irradiance.
+            batch_size (`int`, defaults to 1): Images per network pass.
+            tiled (`bool`, defaults to `False`): For inputs larger than the processing resolution, estimate at the
+                native resolution in overlapping tiles of the processing resolution (wrapping around the borders with
+                `padding="seamless"`), blended, with one light direction for the whole image. Keeps the detail of 2K-4K
+                textures.
+            tile_overlap (`float`, defaults to 0.25): Overlap between neighbouring tiles, as a fraction of a tile.
+            grid_search_view (`str`, *optional*): `"perspective"` or `"orthographic"`; defaults to the config's.
+            generator (`torch.Generator`, *optional*): Accepted for API symmetry; the single-step chain is
+                deterministic and draws no noise.
+            output_type (`str`, defaults to `"np"`): `"pil"`, `"np"` or `"pt"`.
+            return_dict (`bool`, defaults to `True`): Return a `ChordPipelineOutput` instead of a tuple.
+
+        Examples:
+
+        Returns:
+            `ChordPipelineOutput` or `tuple`: the maps at the input's size (see `ChordPipelineOutput`); a tuple
+            `(basecolor, normal, roughness, metalness, height, light_direction)` when `return_dict` is `False`.
+        """
+        # 0. Defaults from the config, and checks.
+        if processing_resolution is None:
+            processing_resolution = self.config.default_processing_resolution
+        if grid_search_view is None:
+            grid_search_view = self.config.grid_search_view
+        images = self.check_inputs(
+            image, processing_resolution, light_direction, batch_size, output_type, grid_search_view, tile_overlap
+        )  # [N,3,H,W]
+        periodic = self.config.padding == "seamless"
+        num_images, _, height, width = images.shape
+
+        # 1. Choose how to run: whole images at a processing size, or tiles at native size.
+        use_tiles = tiled and processing_resolution and max(height, width) > processing_resolution
+        if use_tiles:
+            maps = self._run_tiled(images, processing_resolution, light_direction, tile_overlap, grid_search_view)
+        else:
+            maps = self._run_whole(images, processing_resolution, light_direction, batch_size, grid_search_view)
+
+        # 2. Post-processing (reference section 8) and height (Simchony et al. 1990, periodic when seamless).
+        normal = renormalize_normal(maps["normal"])  # [N,3,H,W]
+        roughness, metalness = maps["rou_met"][:, 0:1], maps["rou_met"][:, 1:2]  # [N,1,H,W]
+        height_map = normal_to_height(normal, mode="periodic" if periodic else "mirror", sampling="centered")
+        result = {
+            "basecolor": maps["basecolor"],
+            "normal": normal,
+            "roughness": roughness,
+            "metalness": metalness,
+            "height": height_map,
+        }
+
+        # 3. Output format.
+        if output_type == "np":
+            result = {name: self.image_processor.to_numpy(value) for name, value in result.items()}
+        elif output_type == "pil":
+            result = {name: self.image_processor.to_pil(value) for name, value in result.items()}
+        else:
+            result = {name: value.cpu() for name, value in result.items()}
+        light = maps["light_direction"].cpu()
+
+        self.maybe_free_model_hooks()
+        if not return_dict:
+            return (*result.values(), light)
+        return ChordPipelineOutput(**result, light_direction=light)
+
+    def _run_whole(
+        self,
+        images: torch.Tensor,
+        processing_resolution: int,
+        light_direction: torch.Tensor | None,
+        batch_size: int,
+        grid_search_view: str,
+    ) -> dict[str, torch.Tensor]:
+        """Runs the chain on whole images at the processing size, returning the maps at the input size."""
+        periodic = self.config.padding == "seamless"
+        num_images, _, height, width = images.shape
+        if processing_resolution:
+            size = self.image_processor.processing_size(height, width, processing_resolution, self.size_multiple)
+            work, padding = self.image_processor.resize(images, size, periodic), (0, 0)
+        else:
+            work, padding = self.image_processor.pad_to_multiple(images, self.size_multiple, periodic)
+        outputs: dict[str, list[torch.Tensor]] = {}
+        num_batches = math.ceil(num_images / batch_size)
+        with self.progress_bar(total=num_batches * len(CHAIN_STEPS)) as progress:
+            for start in range(0, num_images, batch_size):
+                chunk = slice(start, start + batch_size)
+                light = light_direction[chunk] if light_direction is not None else None
+                raw = self.run_chain(work[chunk], light, grid_search_view, progress)
+                for name in ("basecolor", "normal", "rou_met", "light_direction"):
+                    outputs.setdefault(name, []).append(raw[name].float().cpu())
+        maps = {name: torch.cat(values) for name, values in outputs.items()}
+        for name in ("basecolor", "normal", "rou_met"):
+            restored = self.image_processor.unpad(maps[name], padding)
+            maps[name] = self.image_processor.resize(restored, (height, width), periodic)
+        return maps
+
+    def _run_tiled(
+        self,
+        images: torch.Tensor,
+        processing_resolution: int,
+        light_direction: torch.Tensor | None,
+        tile_overlap: float,
+        grid_search_view: str,
+    ) -> dict[str, torch.Tensor]:
+        """Overlapping tiles at native resolution, blended with smooth weights; one light for the whole image."""
+        periodic = self.config.padding == "seamless"
+        multiple = self.size_multiple
+        num_images, _, height, width = images.shape
+        if light_direction is None:
+            # One light per image, from a whole-image basecolor pass at the processing resolution.
+            size = self.image_processor.processing_size(height, width, processing_resolution, multiple)
+            small = self.image_processor.resize(images, size, periodic).to(self._execution_device)
+            basecolor = torch.cat([self.predict("basecolor", {"render": self.encode(item[None])}) for item in small])
+            light_direction = estimate_light_direction(approximate_irradiance(small, basecolor))
+        # Work at the native size rounded to the networks' multiple (a resize, so tileable images keep tiling).
+        work_size = tuple(max(multiple, round(edge / multiple) * multiple) for edge in (height, width))
+        work = self.image_processor.resize(images, work_size, periodic)
+        tile = processing_resolution
+        plans = [_tile_offsets(edge, min(tile, edge), tile_overlap, multiple, periodic) for edge in work_size]
+        window = _blend_window(min(tile, work_size[0]), min(tile, work_size[1]))  # [th,tw]
+        sums = {name: torch.zeros(num_images, 3, *work_size) for name in ("basecolor", "normal", "rou_met")}
+        weights = torch.zeros(1, 1, *work_size)
+        with self.progress_bar(total=num_images * len(plans[0]) * len(plans[1]) * len(CHAIN_STEPS)) as progress:
+            for row in plans[0]:
+                for col in plans[1]:
+                    rows = torch.arange(row, row + window.shape[0]) % work_size[0]
+                    cols = torch.arange(col, col + window.shape[1]) % work_size[1]
+                    crop = work[:, :, rows][:, :, :, cols]
+                    for index in range(num_images):
+                        raw = self.run_chain(
+                            crop[index : index + 1], light_direction[index : index + 1], grid_search_view, progress
+                        )
+                        for name in sums:
+                            contribution = raw[name].float().cpu() * window
+                            sums[name][index : index + 1, :, rows[:, None], cols[None, :]] += contribution
+                    weights[:, :, rows[:, None], cols[None, :]] += window
+        maps = {
+            name: self.image_processor.resize(total / weights, (height, width), periodic)
+            for name, total in sums.items()
+        }
+        maps["light_direction"] = light_direction.float().cpu()
+        return maps
+
+    # ------------------------------------------------------------------------------------------------------------
+    # Loading the published weights
+
+    @classmethod
+    def from_official_checkpoint(
+        cls,
+        checkpoint: str | os.PathLike | None = None,
+        base_config: str | os.PathLike | None = None,
+        torch_dtype: torch.dtype | None = None,
+        padding: PaddingMode = "seamless",
+        **kwargs,
+    ) -> ChordPipeline:
+        r"""
+        Builds the pipeline from the published `chord_v1.safetensors` (or a file in its layout).
+
+        The modules are built on the meta device and the file's tensors assigned to them, so nothing is randomly
+        initialised. The three prompt embeddings are computed once with the checkpoint's text encoder, stored in the
+        UNet, and the text encoder is dropped.
+
+        Args:
+            checkpoint (`str` or `os.PathLike`, *optional*): A local `.safetensors` file or a hub reference
+                `"owner/repo[/file]"`; the official repository `Ubisoft/ubisoft-laforge-chord` by default (gated:
+                accept its terms and log in). `HF_HUB_OFFLINE` and the local cache are honoured.
+            base_config (`str` or `os.PathLike`, *optional*): A folder with `unet/`, `vae/`, `text_encoder/` configs
+                (and optionally a `tokenizer/`); by default the Stable Diffusion 2.1-base configs carried by the
+                package.
+            torch_dtype (`torch.dtype`, *optional*): Dtype of the pipeline's weights (float32 by default).
+            padding (`str`, defaults to `"seamless"`): See the class docstring.
+            kwargs: Passed to the pipeline's constructor (`default_processing_resolution`, `grid_search_view`).
+        """
+        from accelerate import init_empty_weights
+        from safetensors.torch import load_file
+        from transformers import CLIPTextConfig, CLIPTextModel
+
+        unet_config, vae_config, text_config, tokenizer_dir = _read_base_config(base_config)
+        path = resolve_checkpoint(checkpoint)
+        try:
+            state_dict = load_file(str(path))
+        except Exception as error:  # safetensors raises its own error types for corrupt headers
+            raise ValueError(f"`checkpoint` {str(path)!r} is not a readable safetensors file: {error}") from error
+        lego_state, vae_state, text_state, _ = split_official_state_dict(
+            state_dict, num_up_blocks=len(unet_config["up_block_types"])
+        )
+        del state_dict
+
+        with init_empty_weights():
+            unet = LegoUNet2DConditionModel(unet_config)
+            vae = AutoencoderKL.from_config(vae_config)
+            text_encoder = CLIPTextModel(CLIPTextConfig(**text_config))
+        text_state = match_text_encoder_keys(text_state, set(text_encoder.state_dict()))
+        check_keys("text encoder", text_state, text_encoder)
+        check_keys("VAE", vae_state, vae)
+        check_keys("UNet", {**lego_state, "prompt_embeds": unet.prompt_embeds}, unet)
+
+        text_encoder.load_state_dict({k: v.float() for k, v in text_state.items()}, strict=True, assign=True)
+        embeddings = _prompt_embeddings(text_encoder.eval(), tokenizer_dir)
+        del text_encoder, text_state
+        lego_state["prompt_embeds"] = torch.stack([embeddings[name] for name in unet.targets])
+        dtype = torch_dtype or torch.float32
+        unet.load_state_dict({k: v.to(dtype) for k, v in lego_state.items()}, strict=True, assign=True)
+        vae.load_state_dict({k: v.to(dtype) for k, v in vae_state.items()}, strict=True, assign=True)
+        unet, vae = unet.eval(), vae.eval()
+        scheduler = DDIMScheduler.from_config(CHORD_SCHEDULER_CONFIG)
+        pipe = cls(unet=unet, vae=vae, scheduler=scheduler, padding=padding, **kwargs)
+        logger.info(f"Loaded the Chord checkpoint {path}")
+        return pipe
+
+
+def _advance(progress) -> None:
+    if progress is not None:
+        progress.update()
+
+
+def _tile_offsets(size: int, tile: int, overlap: float, multiple: int, periodic: bool) -> list[int]:
+    """Tile starts along one axis: evenly spread, overlapping by about `overlap`, on multiples of `multiple`."""
+    if tile >= size:
+        return [0]
+    step = max(multiple, int(tile * (1.0 - overlap)) // multiple * multiple)
+    if periodic:
+        count = math.ceil(size / step)
+        return sorted({(round(index * size / count) // multiple * multiple) % size for index in range(count)})
+    count = math.ceil((size - tile) / step) + 1
+    return sorted({round(index * (size - tile) / (count - 1)) // multiple * multiple for index in range(count)})
+
+
+def _blend_window(height: int, width: int) -> torch.Tensor:
+    """Smooth separable weights that fall towards a tile's edges (never to zero, so every pixel is covered)."""
+
+    def ramp(size: int) -> torch.Tensor:
+        position = (torch.arange(size, dtype=torch.float32) + 0.5) / size
+        return 0.02 + torch.sin(math.pi * position) ** 2
+
+    return ramp(height)[:, None] * ramp(width)[None, :]
+
+
+def _read_base_config(base_config: str | os.PathLike | None) -> tuple[dict, dict, dict, Path | None]:
+    """UNet, VAE and text-encoder configs (and a tokenizer folder, if any) from a folder or the built-in SD 2.1."""
+    if base_config is None:
+        return dict(SD21_BASE_UNET_CONFIG), dict(SD21_BASE_VAE_CONFIG), dict(SD21_BASE_TEXT_ENCODER_CONFIG), None
+    import json
+
+    folder = Path(base_config)
+    configs = []
+    for component, filename in (("unet", "config.json"), ("vae", "config.json"), ("text_encoder", "config.json")):
+        file = folder / component / filename
+        if not file.is_file():
+            raise ValueError(f"`base_config` must be a folder with {component}/{filename}; {str(file)!r} is missing.")
+        config = json.loads(file.read_text())
+        configs.append({k: v for k, v in config.items() if not k.startswith("_")})
+    tokenizer = folder / "tokenizer"
+    return configs[0], configs[1], configs[2], tokenizer if tokenizer.is_dir() else None
+
+
+def _prompt_embeddings(text_encoder, tokenizer_dir: Path | None) -> dict[str, torch.Tensor]:
+    """The text encoder's last hidden state (after its final layer norm, no attention mask) per target prompt."""
+    if tokenizer_dir is not None:
+        from transformers import CLIPTokenizer
+
+        tokenizer = CLIPTokenizer.from_pretrained(str(tokenizer_dir))
+        ids = {
+            name: tokenizer(prompt, padding="max_length", max_length=PROMPT_LENGTH, truncation=True).input_ids
+            for name, prompt in TARGET_PROMPTS.items()
+        }
+    else:
+        ids = {
+            name: list(tokens) + [SD2_PAD_TOKEN_ID] * (PROMPT_LENGTH - len(tokens))
+            for name, tokens in SD2_PROMPT_TOKEN_IDS.items()
+        }
+    with torch.no_grad():
+        return {
+            name: text_encoder(torch.tensor([token_ids])).last_hidden_state[0].float()
+            for name, token_ids in ids.items()
+        }
