@@ -178,7 +178,7 @@ class ChordPipeline(DiffusionPipeline):
     # Building blocks of the chain
 
     def encode(self, image: torch.Tensor) -> torch.Tensor:
-        """`[B, 1 or 3, H, W]` in [0, 1] -> scaled latent `[B, 4, H/f, W/f]`: the posterior mean (reference section 2)."""
+        """`[B, 1 or 3, H, W]` in [0, 1] -> scaled latent `[B, 4, H/f, W/f]`, the posterior mean (reference sec. 2)."""
         if image.shape[1] == 1:
             image = image.expand(-1, 3, -1, -1)
         image = (image * 2.0 - 1.0).to(device=self._execution_device, dtype=self.vae.dtype)
