@@ -32,9 +32,11 @@ test: $(VENV)/.installed-dev,app,notebooks
 test-slow: $(VENV)/.installed-dev,app,notebooks
 	$(BIN)/python -m pytest -m "slow" $(PYTEST_ARGS)
 
-# The second tested dependency set, in its own venv.
+# The second tested dependency set (transformers 4.x, the authors' pins), in its own venv, without the app and
+# notebook extras (gradio and jupyter follow the default set).
 test-compat:
-	$(MAKE) test VENV=.venv-tf4 CONSTRAINTS=constraints/transformers4.txt
+	$(MAKE) .venv-tf4/.installed-dev VENV=.venv-tf4 CONSTRAINTS=constraints/transformers4.txt
+	.venv-tf4/bin/python -m pytest -m "not slow and not weights" $(PYTEST_ARGS)
 
 lint: $(VENV)/.installed-dev,app,notebooks
 	$(BIN)/ruff check $(LINT_PATHS)

@@ -12,7 +12,7 @@ import numpy as np
 import PIL.Image
 import torch
 from diffusers import AutoencoderKL, DDIMScheduler, DiffusionPipeline
-from diffusers.utils import BaseOutput, logging
+from diffusers.utils import BaseOutput, logging, replace_example_docstring
 
 from ...models.configs import (
     CHAIN_STEPS,
@@ -285,6 +285,7 @@ class ChordPipeline(DiffusionPipeline):
         return images
 
     @torch.no_grad()
+    @replace_example_docstring(EXAMPLE_DOC_STRING)
     def __call__(
         self,
         image: PipelineImageInput,

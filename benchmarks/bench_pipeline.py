@@ -1,0 +1,136 @@
+"""Per-stage timing of ChordPipeline at real model size (Stable Diffusion 2.1-base body), with random weights.
+
+Timing does not depend on weight values, so the model is built on the meta device from the package's built-in
+configs and filled with small random values; no checkpoint is needed. Each stage is timed by wrapping the
+pipeline's building blocks, with a device synchronisation after each call.
+
+    python benchmarks/bench_pipeline.py --sizes 512                        # CPU, dtype chosen at run time
+    python benchmarks/bench_pipeline.py --device cuda --dtype bfloat16 --sizes 512 1024 2048 --channels-last
+    python benchmarks/bench_pipeline.py --device cuda --dtype bfloat16 --sizes 1024 --compile
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import json
+import time
+
+import torch
+
+
+def build_pipeline(device: str, dtype: torch.dtype):
+    from accelerate import init_empty_weights
+    from diffusers import AutoencoderKL, DDIMScheduler
+
+    from chord_pipeline import ChordPipeline, LegoUNet2DConditionModel
+    from chord_pipeline.models.configs import CHORD_SCHEDULER_CONFIG, SD21_BASE_UNET_CONFIG, SD21_BASE_VAE_CONFIG
+
+    start = time.perf_counter()
+    with init_empty_weights():
+        unet = LegoUNet2DConditionModel(SD21_BASE_UNET_CONFIG)
+        vae = AutoencoderKL.from_config(SD21_BASE_VAE_CONFIG)
+    generator = torch.Generator(device="cpu").manual_seed(0)
+    for module in (unet, vae):
+        module.to_empty(device=device)
+        with torch.no_grad():
+            for tensor in [*module.parameters(), *module.buffers()]:
+                tensor.copy_(torch.randn(tensor.shape, generator=generator) * 0.02)
+        module.to(dtype).eval()
+    pipe = ChordPipeline(unet=unet, vae=vae, scheduler=DDIMScheduler.from_config(CHORD_SCHEDULER_CONFIG))
+    pipe.set_progress_bar_config(disable=True)
+    return pipe, time.perf_counter() - start
+
+
+def instrument(pipe, device: str) -> dict[str, list[float]]:
+    """Wraps the chain's building blocks so each call's wall time is recorded per stage."""
+    import chord_pipeline.pipelines.chord.pipeline_chord as module
+
+    times: dict[str, list[float]] = collections.defaultdict(list)
+
+    def timed(name, function):
+        def wrapper(*args, **kwargs):
+            if device == "cuda":
+                torch.cuda.synchronize()
+            start = time.perf_counter()
+            result = function(*args, **kwargs)
+            if device == "cuda":
+                torch.cuda.synchronize()
+            times[name].append(time.perf_counter() - start)
+            return result
+
+        return wrapper
+
+    pipe.encode = timed("vae encode", pipe.encode)
+    pipe.decode = timed("vae decode", pipe.decode)
+    unet_forward = pipe.unet.forward
+    pipe.unet.forward = timed("unet", unet_forward)
+    for name, label in (
+        ("approximate_irradiance", "irradiance"),
+        ("estimate_light_direction", "light search"),
+        ("search_roughness_metalness", "grid search"),
+        ("normal_to_height", "height"),
+    ):
+        setattr(module, name, timed(label, getattr(module, name)))
+    return times
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--sizes", type=int, nargs="+", default=[512])
+    parser.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu")
+    parser.add_argument("--dtype", default="auto", choices=["auto", "float32", "bfloat16", "float16"])
+    parser.add_argument("--channels-last", action="store_true", help="channels-last memory format for the networks")
+    parser.add_argument("--compile", action="store_true", help="torch.compile the UNet and VAE")
+    parser.add_argument("--repeats", type=int, default=2, help="timed runs per size after one warm-up")
+    parser.add_argument("--json", help="also write the figures to this file")
+    args = parser.parse_args(argv)
+
+    if args.dtype == "auto":
+        from chord_pipeline.utils.devices import choose_dtype
+
+        dtype = choose_dtype(args.device)
+    else:
+        dtype = getattr(torch, args.dtype)
+    pipe, build_s = build_pipeline(args.device, dtype)
+    if args.channels_last:
+        pipe.unet.to(memory_format=torch.channels_last)
+        pipe.vae.to(memory_format=torch.channels_last)
+    if args.compile:
+        pipe.unet = torch.compile(pipe.unet)
+        pipe.vae.encoder = torch.compile(pipe.vae.encoder)
+        pipe.vae.decoder = torch.compile(pipe.vae.decoder)
+    params = sum(p.numel() for p in pipe.unet.parameters()) + sum(p.numel() for p in pipe.vae.parameters())
+    device_name = torch.cuda.get_device_name() if args.device == "cuda" else f"CPU ({torch.get_num_threads()} threads)"
+    print(f"ChordPipeline, real size ({params / 1e9:.2f} B parameters in UNet + VAE), random weights")
+    print(f"device: {device_name}, dtype: {dtype}, channels-last: {args.channels_last}, compile: {args.compile}")
+    print(f"model build: {build_s:.1f} s (meta device + random fill)")
+    times = instrument(pipe, args.device)
+    results = []
+    for size in args.sizes:
+        image = torch.rand(1, 3, size, size, generator=torch.Generator().manual_seed(size))
+        pipe(image, processing_resolution=size, output_type="pt")  # warm-up (and compilation)
+        runs = []
+        for _ in range(args.repeats):
+            for values in times.values():
+                values.clear()
+            start = time.perf_counter()
+            pipe(image, processing_resolution=size, output_type="pt")
+            if args.device == "cuda":
+                torch.cuda.synchronize()
+            runs.append((time.perf_counter() - start, {name: sum(values) for name, values in times.items()}))
+        total, stages = min(runs, key=lambda run: run[0])
+        row = {"size": size, "end_to_end_s": total, "stages_s": stages}
+        if args.device == "cuda":
+            row["peak_memory_gib"] = torch.cuda.max_memory_allocated() / 2**30
+        results.append(row)
+        print(f"\n{size}x{size}: end to end {total:.3f} s (best of {args.repeats})")
+        for name, seconds in stages.items():
+            print(f"  {name:<14} {seconds:8.3f} s  ({len(times[name])} calls)")
+    if args.json:
+        with open(args.json, "w") as handle:
+            json.dump({"device": device_name, "dtype": str(dtype), "results": results}, handle, indent=2)
+
+
+if __name__ == "__main__":
+    main()
