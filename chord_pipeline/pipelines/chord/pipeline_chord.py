@@ -337,6 +337,8 @@ class ChordPipeline(DiffusionPipeline):
         images = self.check_inputs(
             image, processing_resolution, light_direction, batch_size, output_type, grid_search_view, tile_overlap
         )  # [N,3,H,W]
+        if light_direction is not None and light_direction.ndim == 1:
+            light_direction = light_direction[None].expand(images.shape[0], -1)  # [3] -> [N,3], one per image
         periodic = self.config.padding == "seamless"
         num_images, _, height, width = images.shape
 
@@ -347,31 +349,10 @@ class ChordPipeline(DiffusionPipeline):
         else:
             maps = self._run_whole(images, processing_resolution, light_direction, batch_size, grid_search_view)
 
-        # 2. Post-processing (reference section 8) and height (Simchony et al. 1990, periodic when seamless).
-        normal = renormalize_normal(maps["normal"])  # [N,3,H,W]
-        roughness, metalness = maps["rou_met"][:, 0:1], maps["rou_met"][:, 1:2]  # [N,1,H,W]
-        height_map = normal_to_height(normal, mode="periodic" if periodic else "mirror", sampling="centered")
-        result = {
-            "basecolor": maps["basecolor"],
-            "normal": normal,
-            "roughness": roughness,
-            "metalness": metalness,
-            "height": height_map,
-        }
-
-        # 3. Output format.
-        if output_type == "np":
-            result = {name: self.image_processor.to_numpy(value) for name, value in result.items()}
-        elif output_type == "pil":
-            result = {name: self.image_processor.to_pil(value) for name, value in result.items()}
-        else:
-            result = {name: value.cpu() for name, value in result.items()}
-        light = maps["light_direction"].cpu()
-
+        # 2. Post-processing (reference section 8), height, output format.
+        output = finalize_chain_output(maps, periodic, output_type)
         self.maybe_free_model_hooks()
-        if not return_dict:
-            return (*result.values(), light)
-        return ChordPipelineOutput(**result, light_direction=light)
+        return output if return_dict else output.to_tuple()
 
     def _run_whole(
         self,
@@ -517,6 +498,27 @@ class ChordPipeline(DiffusionPipeline):
         pipe = cls(unet=unet, vae=vae, scheduler=scheduler, padding=padding, **kwargs)
         logger.info(f"Loaded the Chord checkpoint {path}")
         return pipe
+
+
+def finalize_chain_output(maps: dict[str, torch.Tensor], periodic: bool, output_type: str) -> ChordPipelineOutput:
+    """Raw chain maps at the input's size (`basecolor`, `normal`, `rou_met`, `light_direction`) -> the output: normal
+    renormalised, roughness and metalness split out (reference section 8), height integrated from the normal
+    (Simchony et al. 1990; periodic for tileable inputs, mirrored otherwise), converted to `output_type`."""
+    normal = renormalize_normal(maps["normal"])  # [N,3,H,W]
+    result = {
+        "basecolor": maps["basecolor"],
+        "normal": normal,
+        "roughness": maps["rou_met"][:, 0:1],  # [N,1,H,W]
+        "metalness": maps["rou_met"][:, 1:2],
+        "height": normal_to_height(normal, mode="periodic" if periodic else "mirror", sampling="centered"),
+    }
+    if output_type == "np":
+        result = {name: ChordImageProcessor.to_numpy(value) for name, value in result.items()}
+    elif output_type == "pil":
+        result = {name: ChordImageProcessor.to_pil(value) for name, value in result.items()}
+    else:
+        result = {name: value.cpu() for name, value in result.items()}
+    return ChordPipelineOutput(**result, light_direction=maps["light_direction"].cpu())
 
 
 def _advance(progress) -> None:
