@@ -1,0 +1,373 @@
+"""Tests of reading the published Chord v1 checkpoint (`chord_pipeline.models.official_checkpoint`).
+
+- The full-size layout (`official_v1_layout.json`, 1,882 tensors) is checked against the package's built-in SD 2.1
+  configs on the meta device: nothing of the 1.38 B parameters is allocated.
+- The tiny golden weights (official key layout) load with both text-encoder namings (transformers 4.x and 5.x).
+- Files that are not Chord checkpoints, and missing weights, give errors that say what is wrong and what to do.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import types
+from pathlib import Path
+
+import huggingface_hub
+import huggingface_hub.constants
+import pytest
+import torch
+from accelerate import init_empty_weights
+from diffusers import AutoencoderKL
+from huggingface_hub.errors import GatedRepoError, LocalEntryNotFoundError
+from safetensors.torch import load_file, save_file
+from transformers import CLIPTextConfig, CLIPTextModel
+
+from chord_pipeline.models.configs import (
+    CHORD_CHECKPOINT_FILENAME,
+    CHORD_HUB_REPO,
+    SD21_BASE_TEXT_ENCODER_CONFIG,
+    SD21_BASE_UNET_CONFIG,
+    SD21_BASE_VAE_CONFIG,
+)
+from chord_pipeline.models.lego_unet import LegoUNet2DConditionModel
+from chord_pipeline.models.official_checkpoint import (
+    ChordCheckpointError,
+    ChordWeightsNotFoundError,
+    check_keys,
+    match_text_encoder_keys,
+    resolve_checkpoint,
+    split_official_state_dict,
+)
+from chord_pipeline.pipelines.chord import ChordPipeline
+
+LAYOUT_FILE = "official_v1_layout.json"
+WEIGHTS_FILE = "official_tiny_weights.safetensors"
+NUM_TENSORS = 1882
+NUM_PARAMETERS = 1_380_473_721
+TEXT_PREFIX_4X = "model.sd.text_encoder.text_model."
+TEXT_PREFIX_5X = "model.sd.text_encoder."
+
+
+def _numel(module: torch.nn.Module) -> int:
+    return sum(p.numel() for p in module.parameters())
+
+
+# ---------------------------------------------------------------------------------------------------------------------
+# The full-size layout, on the meta device
+
+
+@pytest.fixture(scope="module")
+def layout(golden_dir: Path) -> dict:
+    return json.loads((golden_dir / LAYOUT_FILE).read_text())
+
+
+def test_full_size_layout_matches_the_builtin_configs(layout):
+    """The real `chord_v1.safetensors` loads into exactly this layout, so accepting it with the built-in configs
+    (`base_config=None`) means the real file converts. Meta tensors only: no real memory for 1.38 B parameters."""
+    entries = layout["keys"]
+    assert len(entries) == NUM_TENSORS == layout["num_tensors"]
+    state = {
+        key: torch.empty(entry["shape"], dtype=getattr(torch, entry["dtype"]), device="meta")
+        for key, entry in entries.items()
+    }
+    total = sum(math.prod(entry["shape"]) for entry in entries.values())
+    assert total == NUM_PARAMETERS == layout["num_parameters"]
+
+    num_up_blocks = len(SD21_BASE_UNET_CONFIG["up_block_types"])
+    assert num_up_blocks == 4
+    lego, vae_state, text_state, light = split_official_state_dict(state, num_up_blocks=num_up_blocks)
+    assert all(value.is_meta for part in (lego, vae_state, text_state) for value in part.values())
+
+    with init_empty_weights():
+        unet = LegoUNet2DConditionModel(SD21_BASE_UNET_CONFIG)
+        vae = AutoencoderKL.from_config(SD21_BASE_VAE_CONFIG)
+        text_encoder = CLIPTextModel(CLIPTextConfig(**SD21_BASE_TEXT_ENCODER_CONFIG))
+    for module in (unet, vae, text_encoder):
+        assert all(p.is_meta for p in module.parameters()), "a parameter was allocated for real"
+
+    text_state = match_text_encoder_keys(text_state, set(text_encoder.state_dict()))
+    # Each raises ChordCheckpointError listing any missing, unexpected or differently shaped key.
+    check_keys("text encoder", text_state, text_encoder)
+    check_keys("VAE", vae_state, vae)
+    check_keys("UNet", {**lego, "prompt_embeds": unet.prompt_embeds}, unet)  # the prompt embeddings are computed
+
+    # The plain first down / last up block keys are dropped: at inference a target's copy always replaces them.
+    dropped = NUM_TENSORS - len(lego) - len(vae_state) - len(text_state) - len(light)
+    plain = [
+        key
+        for key in entries
+        if key.startswith(("model.sd.unet.down_blocks.0.", f"model.sd.unet.up_blocks.{num_up_blocks - 1}."))
+    ]
+    per_target = len(unet.first_down_blocks["basecolor"].state_dict()) + len(
+        unet.last_up_blocks["basecolor"].state_dict()
+    )
+    assert dropped == len(plain) == per_target == 74 + 114
+    assert sorted(light) == ["color", "direction"]
+    assert all(tuple(value.shape) == (3,) for value in light.values())
+
+    # Every kept tensor is a parameter of the built modules: the parameter counts add up to the layout's.
+    dropped_numel = sum(math.prod(entries[key]["shape"]) for key in plain)
+    light_numel = sum(value.numel() for value in light.values())
+    assert _numel(unet) + _numel(vae) + _numel(text_encoder) + dropped_numel + light_numel == NUM_PARAMETERS
+
+
+def test_split_renames_the_lego_parts():
+    state = {
+        "model.sd.unet.ConvIns.render.weight": torch.zeros(1),
+        "model.sd.unet.ConvOuts.normal.bias": torch.zeros(1),
+        "model.sd.unet.FirstDownBlocks.rou_met.resnets.0.conv1.weight": torch.zeros(1),
+        "model.sd.unet.LastUpBlocks.basecolor.resnets.0.conv1.weight": torch.zeros(1),
+        "model.sd.unet.down_blocks.0.resnets.0.conv1.weight": torch.zeros(1),
+        "model.sd.unet.up_blocks.1.resnets.0.conv1.weight": torch.zeros(1),
+        "model.sd.unet.up_blocks.0.resnets.0.conv1.weight": torch.zeros(1),
+        "model.sd.unet.mid_block.resnets.0.conv1.weight": torch.zeros(1),
+        "model.sd.vae.encoder.conv_in.weight": torch.zeros(1),
+        "model.sd.text_encoder.text_model.final_layer_norm.weight": torch.zeros(1),
+        "model.prior_light.color": torch.zeros(3),
+    }
+    lego, vae, text, light = split_official_state_dict(state, num_up_blocks=2)
+    assert sorted(lego) == [
+        "conv_ins.render.weight",
+        "conv_outs.normal.bias",
+        "first_down_blocks.rou_met.resnets.0.conv1.weight",
+        "last_up_blocks.basecolor.resnets.0.conv1.weight",
+        "unet.mid_block.resnets.0.conv1.weight",
+        "unet.up_blocks.0.resnets.0.conv1.weight",
+    ]
+    assert list(vae) == ["encoder.conv_in.weight"]
+    assert list(text) == ["text_model.final_layer_norm.weight"]
+    assert list(light) == ["color"]
+
+
+@pytest.mark.parametrize("prefixed_file", [True, False], ids=["file-4.x", "file-5.x"])
+@pytest.mark.parametrize("prefixed_model", [True, False], ids=["model-4.x", "model-5.x"])
+def test_match_text_encoder_keys(prefixed_file, prefixed_model):
+    bare = ["embeddings.token_embedding.weight", "encoder.layers.0.mlp.fc1.weight", "final_layer_norm.bias"]
+    file_keys = [("text_model." if prefixed_file else "") + key for key in bare]
+    expected = {("text_model." if prefixed_model else "") + key for key in bare}
+    state = {key: torch.full((1,), float(index)) for index, key in enumerate(file_keys)}
+    state[("text_model." if prefixed_file else "") + "embeddings.position_ids"] = torch.zeros(1)  # a stale buffer
+    renamed = match_text_encoder_keys(state, expected)
+    assert set(renamed) == expected
+    for index, key in enumerate(bare):
+        assert renamed[("text_model." if prefixed_model else "") + key].item() == index
+
+
+# ---------------------------------------------------------------------------------------------------------------------
+# The tiny golden weights: both text-encoder namings
+
+
+@pytest.fixture(scope="module")
+def official_state(golden_dir: Path) -> dict[str, torch.Tensor]:
+    path = golden_dir / WEIGHTS_FILE
+    if not path.is_file():
+        pytest.skip(f"{path} is missing")
+    return load_file(str(path))
+
+
+@pytest.fixture(scope="module")
+def reference_pipe(golden_dir: Path) -> ChordPipeline:
+    pipe = ChordPipeline.from_official_checkpoint(
+        golden_dir / WEIGHTS_FILE, base_config=golden_dir / "official_tiny", padding="zeros"
+    )
+    pipe.set_progress_bar_config(disable=True)
+    return pipe
+
+
+def _save(state: dict[str, torch.Tensor], path: Path) -> Path:
+    save_file({key: value.contiguous() for key, value in state.items()}, str(path))
+    return path
+
+
+def _load(golden_dir: Path, checkpoint: Path) -> ChordPipeline:
+    return ChordPipeline.from_official_checkpoint(
+        checkpoint, base_config=golden_dir / "official_tiny", padding="zeros"
+    )
+
+
+def test_golden_file_uses_transformers_4_naming(official_state):
+    text_keys = [key for key in official_state if key.startswith(TEXT_PREFIX_5X)]
+    assert text_keys and all(key.startswith(TEXT_PREFIX_4X) for key in text_keys)
+
+
+def test_transformers_5_naming_loads_identically(golden_dir, official_state, reference_pipe, tmp_path):
+    """The same tensors with the flat text-encoder naming of transformers 5 (`text_model.` stripped) give the same
+    pipeline, whatever transformers is installed."""
+    flat = {
+        (TEXT_PREFIX_5X + key[len(TEXT_PREFIX_4X) :] if key.startswith(TEXT_PREFIX_4X) else key): value
+        for key, value in official_state.items()
+    }
+    assert len(flat) == len(official_state)
+    assert not any(key.startswith(TEXT_PREFIX_4X) for key in flat)
+    pipe = _load(golden_dir, _save(flat, tmp_path / "flat.safetensors"))
+    pipe.set_progress_bar_config(disable=True)
+    assert reference_pipe.unet.prompt_embeds.abs().sum() > 0
+    assert torch.equal(pipe.unet.prompt_embeds, reference_pipe.unet.prompt_embeds)
+    image = torch.rand(1, 3, 16, 16, generator=torch.Generator().manual_seed(0))
+    with torch.no_grad():
+        for target in ("basecolor", "normal"):
+            latent = reference_pipe.encode(image)
+            assert torch.equal(pipe.encode(image), latent)
+            assert torch.equal(
+                pipe.predict(target, {"render": latent}), reference_pipe.predict(target, {"render": latent})
+            )
+
+
+# ---------------------------------------------------------------------------------------------------------------------
+# Not a Chord checkpoint
+
+
+def test_foreign_keys(golden_dir, tmp_path):
+    path = _save(
+        {"encoder.layer.0.weight": torch.zeros(2, 2), "lm_head.bias": torch.zeros(2)}, tmp_path / "other.safetensors"
+    )
+    with pytest.raises(ChordCheckpointError, match="not an official Chord checkpoint") as info:
+        _load(golden_dir, path)
+    assert isinstance(info.value, ValueError)
+    assert "encoder.layer.0.weight" in str(info.value) and "lm_head.bias" in str(info.value)
+
+
+def test_missing_unet_tensor(golden_dir, official_state, tmp_path):
+    removed = "model.sd.unet.ConvOuts.normal.weight"
+    state = {key: value for key, value in official_state.items() if key != removed}
+    with pytest.raises(ChordCheckpointError, match="missing") as info:
+        _load(golden_dir, _save(state, tmp_path / "missing.safetensors"))
+    message = str(info.value)
+    assert "UNet" in message and "conv_outs.normal.weight" in message
+    assert "unexpected" not in message
+
+
+def test_wrong_shape(golden_dir, official_state, tmp_path):
+    key = "model.sd.unet.ConvIns.render.bias"
+    assert tuple(official_state[key].shape) == (320,)
+    state = {**official_state, key: torch.zeros(321, dtype=official_state[key].dtype)}
+    with pytest.raises(ChordCheckpointError) as info:
+        _load(golden_dir, _save(state, tmp_path / "shape.safetensors"))
+    message = str(info.value)
+    assert "conv_ins.render.bias" in message and "(321,)" in message and "(320,)" in message
+
+
+def test_not_a_safetensors_file(golden_dir, tmp_path):
+    path = tmp_path / "noise.safetensors"
+    path.write_bytes(
+        torch.randint(0, 256, (4096,), generator=torch.Generator().manual_seed(0)).byte().numpy().tobytes()
+    )
+    with pytest.raises(ValueError, match="`checkpoint`"):
+        _load(golden_dir, path)
+
+
+def test_check_keys_reports_every_kind_of_mismatch():
+    module = torch.nn.Linear(3, 2)
+    with pytest.raises(ChordCheckpointError) as info:
+        check_keys("head", {"weight": torch.zeros(2, 4), "extra": torch.zeros(1)}, module)
+    message = str(info.value)
+    assert "head" in message and "missing" in message and "['bias']" in message
+    assert "unexpected" in message and "extra" in message
+    assert "weight: file (2, 4) vs model (2, 3)" in message
+    check_keys("head", dict(module.state_dict()), module)  # a matching state dict passes
+
+
+# ---------------------------------------------------------------------------------------------------------------------
+# Missing weights give instructions, not a traceback
+
+
+@pytest.fixture
+def offline(monkeypatch, tmp_path):
+    monkeypatch.setenv("HF_HUB_OFFLINE", "1")
+    monkeypatch.setattr(huggingface_hub.constants, "HF_HUB_OFFLINE", True)
+    monkeypatch.setattr(huggingface_hub.constants, "HF_HUB_CACHE", str(tmp_path / "hub-cache"))
+
+
+def _assert_instructions(message: str) -> None:
+    assert CHORD_HUB_REPO in message
+    assert "accept" in message and "terms" in message
+    assert "hf auth login" in message
+
+
+@pytest.mark.parametrize("reference", ["does/not/exist.safetensors", None], ids=["hub-path", "default"])
+def test_offline_and_not_cached(offline, reference):
+    with pytest.raises(ChordWeightsNotFoundError) as info:
+        resolve_checkpoint(reference)
+    message = str(info.value)
+    _assert_instructions(message)
+    assert "HF_HUB_OFFLINE" in message
+    assert isinstance(info.value.__cause__, LocalEntryNotFoundError)
+
+
+def test_not_reachable(monkeypatch):
+    """A failed download that is not offline mode (no network, no cache) gives the same instructions."""
+    monkeypatch.delenv("HF_HUB_OFFLINE", raising=False)
+
+    def fail(**kwargs):
+        raise LocalEntryNotFoundError("cannot reach the hub")
+
+    monkeypatch.setattr(huggingface_hub, "hf_hub_download", fail)
+    with pytest.raises(ChordWeightsNotFoundError) as info:
+        resolve_checkpoint()
+    _assert_instructions(str(info.value))
+    assert "could not be reached" in str(info.value)
+
+
+def test_gated(monkeypatch):
+    def gated(**kwargs):
+        response = types.SimpleNamespace(status_code=403, headers={}, request=None)
+        raise GatedRepoError("gated", response=response)
+
+    monkeypatch.setattr(huggingface_hub, "hf_hub_download", gated)
+    with pytest.raises(ChordWeightsNotFoundError) as info:
+        resolve_checkpoint()
+    message = str(info.value)
+    assert "gated" in message
+    _assert_instructions(message)  # how to get access: accept the terms on the repo page, log in
+
+
+@pytest.mark.parametrize("relative", [False, True], ids=["absolute", "relative"])
+def test_missing_local_path(tmp_path, monkeypatch, relative):
+    def unexpected_download(**kwargs):
+        raise AssertionError(f"a local path must not go to the hub: {kwargs}")
+
+    monkeypatch.setattr(huggingface_hub, "hf_hub_download", unexpected_download)
+    if relative:
+        monkeypatch.chdir(tmp_path)
+        reference = "./weights/chord_v1.safetensors"
+    else:
+        reference = str(tmp_path / "nowhere" / "chord_v1.safetensors")
+    with pytest.raises(ChordWeightsNotFoundError) as info:
+        resolve_checkpoint(reference)
+    assert "chord_v1.safetensors" in str(info.value)
+    assert ("weights/chord_v1.safetensors" if relative else reference) in str(info.value)
+    _assert_instructions(str(info.value))
+
+
+def test_existing_local_file_is_returned(tmp_path):
+    path = _save({"x": torch.zeros(1)}, tmp_path / "mine.safetensors")
+    assert resolve_checkpoint(path) == path
+    assert resolve_checkpoint(str(path)) == path
+
+
+@pytest.mark.parametrize(
+    ("reference", "repo_id", "filename"),
+    [
+        (None, CHORD_HUB_REPO, CHORD_CHECKPOINT_FILENAME),
+        ("owner/repo", "owner/repo", CHORD_CHECKPOINT_FILENAME),
+        ("owner/repo/sub/file.safetensors", "owner/repo", "sub/file.safetensors"),
+    ],
+)
+def test_hub_reference(monkeypatch, tmp_path, reference, repo_id, filename):
+    calls = []
+
+    def download(**kwargs):
+        calls.append(kwargs)
+        return str(tmp_path / "cached.safetensors")
+
+    monkeypatch.setattr(huggingface_hub, "hf_hub_download", download)
+    assert resolve_checkpoint(reference) == tmp_path / "cached.safetensors"
+    assert calls == [{"repo_id": repo_id, "filename": filename}]
+
+
+@pytest.mark.parametrize("reference", ["justaname", "owner//file.safetensors"])
+def test_malformed_reference(monkeypatch, reference):
+    monkeypatch.setattr(huggingface_hub, "hf_hub_download", lambda **kwargs: pytest.fail("no download expected"))
+    with pytest.raises(ChordWeightsNotFoundError, match="`checkpoint`"):
+        resolve_checkpoint(reference)
