@@ -356,7 +356,6 @@ def test_save_and_load(pipe, small, tmp_path, monkeypatch):
     loaded.set_progress_bar_config(disable=True)
     assert isinstance(loaded, ChordPipeline)
     assert loaded.config.padding == "circular"
-    assert loaded.config.default_processing_resolution == pipe.config.default_processing_resolution
     assert loaded.config.grid_search_view == pipe.config.grid_search_view
     assert (get_conv_padding(loaded.unet), get_conv_padding(loaded.vae)) == expected_counts
     assert get_conv_padding(loaded.unet)["zeros"] == 0
@@ -522,3 +521,12 @@ def test_set_padding_rejects_unknown_modes(pipe):
     with pytest.raises(ValueError, match="`padding`"):
         pipe.set_padding("reflect")
     assert pipe.config.padding == before
+
+
+def test_none_and_zero_processing_resolution_mean_native(pipe, small):
+    native = pipe(small, processing_resolution=0, output_type="pt")
+    none = pipe(small, processing_resolution=None, output_type="pt")
+    default = pipe(small, output_type="pt")  # 1024: the 32x32 input is upscaled, then the maps scaled back
+    assert torch.equal(native.basecolor, none.basecolor)
+    assert default.basecolor.shape == native.basecolor.shape
+    assert _max(default.basecolor, native.basecolor) > 1e-3

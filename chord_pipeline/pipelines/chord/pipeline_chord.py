@@ -127,7 +127,6 @@ class ChordPipeline(DiffusionPipeline):
         scheduler (`DDIMScheduler`): The v-prediction schedule (zero terminal SNR); only its t = T step is used.
         padding (`str`, defaults to `"seamless"`): How convolutions pad: `"seamless"` (periodic everywhere, maps
             tile), `"zeros"` (exactly the reference demo) or `"circular"` (exactly the reference ComfyUI node).
-        default_processing_resolution (`int`, defaults to 1024): Processing resolution when the call gives none.
         grid_search_view (`str`, defaults to `"perspective"`): Camera of the roughness/metalness search; Chord v1 was
             trained with `"perspective"`. `"orthographic"` makes the search shift-invariant (a deviation).
     """
@@ -140,14 +139,12 @@ class ChordPipeline(DiffusionPipeline):
         vae: AutoencoderKL,
         scheduler: DDIMScheduler,
         padding: str = "seamless",
-        default_processing_resolution: int = 1024,
         grid_search_view: str = "perspective",
     ):
         super().__init__()
         self.register_modules(unet=unet, vae=vae, scheduler=scheduler)
         self.register_to_config(
             padding=padding,
-            default_processing_resolution=default_processing_resolution,
             grid_search_view=grid_search_view,
         )
         self.image_processor = ChordImageProcessor()
@@ -289,7 +286,7 @@ class ChordPipeline(DiffusionPipeline):
     def __call__(
         self,
         image: PipelineImageInput,
-        processing_resolution: int | None = None,
+        processing_resolution: int | None = 1024,
         light_direction: torch.Tensor | None = None,
         batch_size: int = 1,
         tiled: bool = False,
@@ -306,9 +303,9 @@ class ChordPipeline(DiffusionPipeline):
             image (`PIL.Image.Image`, `np.ndarray`, `torch.Tensor` or a list of them): Texture image(s), sRGB. Tensors
                 `[C,H,W]`/`[B,C,H,W]` in [0, 1]; arrays `[H,W,C]`/`[B,H,W,C]` (uint8, uint16 or float). Images of a
                 list must share one size.
-            processing_resolution (`int`, *optional*): Longer edge the chain runs at (a multiple of the networks'
-                stride); `0` means the native resolution (padded as the networks need, then cropped back). Defaults
-                to the config's `default_processing_resolution`. Outputs always come back at the input's size.
+            processing_resolution (`int`, *optional*, defaults to 1024): Longer edge the chain runs at (a multiple of
+                the networks' stride); `None` or `0` means the native resolution (padded as the networks need, then
+                cropped back). Outputs always come back at the input's size.
             light_direction (`torch.Tensor`, *optional*): `[3]` or `[B, 3]`, the light in the renderer's frame; by
                 default estimated per image from the approximate irradiance.
             batch_size (`int`, defaults to 1): Images per network pass.
@@ -331,7 +328,7 @@ class ChordPipeline(DiffusionPipeline):
         """
         # 0. Defaults from the config, and checks.
         if processing_resolution is None:
-            processing_resolution = self.config.default_processing_resolution
+            processing_resolution = 0
         if grid_search_view is None:
             grid_search_view = self.config.grid_search_view
         images = self.check_inputs(
@@ -460,7 +457,7 @@ class ChordPipeline(DiffusionPipeline):
                 package.
             torch_dtype (`torch.dtype`, *optional*): Dtype of the pipeline's weights (float32 by default).
             padding (`str`, defaults to `"seamless"`): See the class docstring.
-            kwargs: Passed to the pipeline's constructor (`default_processing_resolution`, `grid_search_view`).
+            kwargs: Passed to the pipeline's constructor (`grid_search_view`).
         """
         from accelerate import init_empty_weights
         from safetensors.torch import load_file
