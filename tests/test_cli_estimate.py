@@ -214,7 +214,8 @@ def test_hub_checkpoint_offline_exits_3(
     monkeypatch.setattr(huggingface_hub, "hf_hub_download", offline_download)
     image = write_image(tmp_path / "a.png")
     out = tmp_path / "out"
-    assert main(["estimate", str(image), "--out", str(out)]) == 3  # the default: the official repository
+    # Chord asked for by name: the official repository, not available -> exit 3 with the instructions.
+    assert main(["estimate", str(image), "--out", str(out), "--estimator", "chord"]) == 3
     captured = capsys.readouterr()
     assert calls and calls[0]["repo_id"] == "Ubisoft/ubisoft-laforge-chord"
     assert "HF_HUB_OFFLINE is set" in captured.err and "hf auth login" in captured.err
@@ -430,3 +431,30 @@ def test_entry_point_subprocess(golden_dir: Path, tmp_path: Path) -> None:
     assert "1 written, 0 skipped, 1 failed" in result.stdout and "broken.png" in result.stdout
     assert "Traceback" not in result.stderr
     assert Material.load(out / "a").size == (32, 48)
+
+
+def test_no_weights_configured_falls_back_to_the_classic_estimator_and_says_so(
+    tmp_path: Path, capsys: pytest.CaptureFixture, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import huggingface_hub
+    from huggingface_hub.errors import LocalEntryNotFoundError
+
+    def offline_download(*args, **kwargs):
+        raise LocalEntryNotFoundError("offline")
+
+    monkeypatch.setenv("HF_HUB_OFFLINE", "1")
+    monkeypatch.delenv("CHORD_CHECKPOINT", raising=False)
+    monkeypatch.setattr(huggingface_hub, "hf_hub_download", offline_download)
+    image = write_image(tmp_path / "a.png", size=(40, 24))
+    out = tmp_path / "out"
+    assert main(["estimate", str(image), "--out", str(out), "--quiet"]) == 0
+    err = capsys.readouterr().err
+    assert "using the classic estimator" in err and "hf auth login" in err  # said even with --quiet
+    material = Material.load(out / "a")
+    assert material.size == (24, 40)
+    model = sidecar(out / "a")["metadata"]["model"]
+    assert model["name"] == "classic" and "HF_HUB_OFFLINE" in model["why"]
+    # Asked for explicitly, it needs no hub at all.
+    monkeypatch.setattr(huggingface_hub, "hf_hub_download", None)
+    assert main(["estimate", str(image), "--out", str(tmp_path / "out2"), "--estimator", "classic", "--quiet"]) == 0
+    assert sidecar(tmp_path / "out2" / "a")["metadata"]["model"]["why"] == "--estimator classic"

@@ -87,6 +87,13 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         "--pretrained", type=Path, metavar="DIR", help="a folder written by ChordPipeline.save_pretrained"
     )
     model.add_argument(
+        "--estimator",
+        choices=("auto", "chord", "classic"),
+        default="auto",
+        help="chord: the Chord model (weights needed); classic: the analytic estimator (no weights, CPU, rough); "
+        "auto: Chord when weights are configured or downloadable, else classic, said in the output (default: auto)",
+    )
+    model.add_argument(
         "--base-config",
         type=Path,
         metavar="DIR",
@@ -290,6 +297,17 @@ def load_estimator(args: argparse.Namespace) -> Estimator:
 
     device = getattr(args, "device_resolved", None) or choose_device(args.device)
     dtype = getattr(args, "dtype_resolved", None) or resolve_dtype(args.dtype, device)
+    estimator_choice = getattr(args, "estimator", "auto")
+    configured = args.pretrained is not None or args.checkpoint or os.environ.get(CHECKPOINT_ENV)
+    if estimator_choice == "classic":
+        return classic_estimator(args, "--estimator classic")
+    if estimator_choice == "auto" and not configured:
+        # Nothing named: the official weights if the hub (or its cache) has them for this user, else the classic
+        # estimator, and the output says which and why.
+        try:
+            resolve_checkpoint(None)
+        except ChordWeightsNotFoundError as err:
+            return classic_estimator(args, f"no Chord weights are configured or available ({err})")
     try:
         if args.pretrained is not None:
             folder: Path = args.pretrained.expanduser()
@@ -334,6 +352,25 @@ def load_estimator(args: argparse.Namespace) -> Estimator:
         size_multiple=pipe.size_multiple,
         tileable=pipe.config.padding == "seamless",
     )
+
+
+def classic_estimator(args: argparse.Namespace, reason: str) -> Estimator:
+    """The analytic estimator (no weights), with the reason it is used recorded for the output."""
+    from ..pipelines.classic import ClassicChordEstimator
+    from ..pipelines.classic.estimator import MODEL_NAME
+
+    tileable = (args.padding or "seamless") == "seamless"
+    pipe = ClassicChordEstimator(tileable=tileable)
+    settings = {
+        "processing_resolution": args.resolution,
+        "padding": "periodic" if tileable else "mirror",
+        "tiled": False,
+        "dtype": "float32",
+        "device": "cpu",
+        "grid_search_view": args.grid_search_view or "perspective",
+    }
+    model = {"name": "classic", "description": MODEL_NAME, "why": reason}
+    return Estimator(pipe=pipe, model=model, settings=settings, size_multiple=1, tileable=tileable)
 
 
 # ------------------------------------------------------------------------------------------------ writing
@@ -437,6 +474,13 @@ def run(args: argparse.Namespace) -> int:
     except (ChordWeightsNotFoundError, ChordCheckpointError, EstimatorLoadError) as err:
         error(str(err))
         return EXIT_NO_MODEL
+    if estimator.model["name"] == "classic":
+        # Said even with --quiet: the materials are a rough analytic estimate, not Chord's.
+        print(
+            "chord estimate: using the classic estimator (no weights; an analytic estimate, not Chord's quality): "
+            f"{estimator.model['why']}",
+            file=sys.stderr,
+        )
     resolution = args.resolution
     if resolution and resolution % estimator.size_multiple:
         error(f"--resolution must be 0 or a multiple of {estimator.size_multiple} for this model, got {resolution}.")

@@ -1,0 +1,233 @@
+"""The paper's evaluation (section 5.3): per-map PSNR and LPIPS, normal angular error, and relit comparisons.
+
+LPIPS needs pretrained network weights (the `lpips` package and torchvision's AlexNet). They are used only if they
+are already on this machine; otherwise every LPIPS entry is reported as skipped, with the reason, never as a number.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+import torch
+
+from ..physics.color import linear_to_srgb
+from ..physics.normals import convert_normal_convention, decode_normal
+from ..physics.render import render
+from ..utils.validation import check_image_tensor, check_same_size
+from .lights import relit_lights
+
+EVALUATED_MAPS: tuple[str, ...] = ("basecolor", "normal", "roughness", "metalness", "height")
+# PSNR of identical maps is infinite; report it capped (MSE floored at 1e-10), as a finite number JSON can hold.
+PSNR_CAP_DB = 100.0
+
+
+def psnr(prediction: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """Peak signal-to-noise ratio in dB for values in [0, 1], per image `[B]`: `10 log10(1 / MSE)`, capped at 100."""
+    check_image_tensor("prediction", prediction)
+    check_image_tensor("target", target)
+    if prediction.shape != target.shape:
+        raise ValueError(f"`prediction` {tuple(prediction.shape)} and `target` {tuple(target.shape)} must match.")
+    mse = (prediction.double() - target.double()).pow(2).flatten(1).mean(dim=1)
+    return (10.0 * torch.log10(1.0 / mse.clamp(min=10 ** (-PSNR_CAP_DB / 10)))).float()
+
+
+def normal_angular_error(prediction: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """Mean angle in degrees between decoded normal maps `[B, 3, H, W]`, per image `[B]`."""
+    check_image_tensor("prediction", prediction, channels=3)
+    check_image_tensor("target", target, channels=3)
+    if prediction.shape != target.shape:
+        raise ValueError(f"`prediction` {tuple(prediction.shape)} and `target` {tuple(target.shape)} must match.")
+    a, b = decode_normal(prediction.double()), decode_normal(target.double())
+    # atan2(|a x b|, a . b) rather than acos(a . b): acos loses all precision near 0 degrees (identical float32
+    # normals would otherwise read as ~0.01 degrees apart).
+    sine, cosine = torch.linalg.cross(a, b, dim=1).norm(dim=1), (a * b).sum(dim=1)
+    # A zero vector (an encoded (0.5, 0.5, 0.5)) is no direction: count it as 90 degrees off, as acos(0) would.
+    angle = torch.where((sine == 0) & (cosine == 0), torch.full_like(sine, torch.pi / 2), torch.atan2(sine, cosine))
+    return torch.rad2deg(angle).flatten(1).mean(dim=1).float()
+
+
+class LPIPS:
+    """LPIPS (Zhang et al. 2018) if its weights are on this machine; `available` and `reason` say whether."""
+
+    BACKBONE_FILES: dict[str, str] = {
+        "alex": "alexnet-owt-7be5be79.pth",
+        "vgg": "vgg16-397923af.pth",
+        "squeeze": "squeezenet1_1-b8a52dc0.pth",
+    }
+
+    def __init__(self, net: str = "alex"):
+        if net not in self.BACKBONE_FILES:
+            raise ValueError(f"`net` must be one of {tuple(self.BACKBONE_FILES)}, got {net!r}.")
+        self.model = None
+        self.reason = ""
+        try:
+            import lpips  # noqa: F401
+        except Exception as error:  # the package, or torchvision beneath it, is missing or broken
+            self.reason = f"the `lpips` package could not be imported ({type(error).__name__}: {error})"
+            return
+        backbone = Path(torch.hub.get_dir()) / "checkpoints"
+        if not (backbone / self.BACKBONE_FILES[net]).is_file():
+            self.reason = f"the {net} backbone weights are not in {backbone} (no download is attempted)"
+            return
+        os.environ.setdefault("TORCH_HOME", str(Path(torch.hub.get_dir()).parent))
+        import lpips
+
+        try:
+            self.model = lpips.LPIPS(net=net, verbose=False).eval()
+        except Exception as error:  # a corrupt checkpoint, an lpips/torchvision version mismatch
+            self.reason = f"the LPIPS model could not be built ({type(error).__name__}: {error})"
+
+    @property
+    def available(self) -> bool:
+        return self.model is not None
+
+    @torch.no_grad()
+    def __call__(self, prediction: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+        """Per image `[B]`, images in [0, 1] with 1 or 3 channels."""
+        if self.model is None:
+            raise RuntimeError(f"LPIPS is not available: {self.reason}.")
+        expand = (lambda x: x.expand(-1, 3, -1, -1)) if prediction.shape[1] == 1 else (lambda x: x)
+        return self.model(expand(prediction) * 2 - 1, expand(target) * 2 - 1).flatten()
+
+
+MAP_CHANNELS: dict[str, int] = {"basecolor": 3, "normal": 3, "roughness": 1, "metalness": 1, "height": 1}
+
+
+def _as_maps(material, name: str) -> dict[str, torch.Tensor]:
+    """A `Material` or a mapping of `[B, C, H, W]` maps -> checked, batched float maps with a DirectX normal."""
+    if isinstance(material, Mapping):
+        maps = dict(material)
+        convention = maps.pop("normal_convention", "directx")
+    elif isinstance(getattr(material, "maps", None), Mapping) and hasattr(material, "normal_convention"):
+        maps = {key: value[None] for key, value in material.maps.items() if isinstance(value, torch.Tensor)}
+        convention = material.normal_convention
+    else:
+        raise ValueError(
+            f"`{name}` must be a `Material` or a mapping of [B, C, H, W] maps, got {type(material).__name__}."
+        )
+    missing = [key for key in EVALUATED_MAPS if maps.get(key) is None]
+    if missing:
+        raise ValueError(f"`{name}` lacks the maps {missing}.")
+    if convention not in ("directx", "opengl"):
+        raise ValueError(f"`{name}` has an unknown normal_convention {convention!r} (expected 'directx' or 'opengl').")
+    for key in EVALUATED_MAPS:
+        check_image_tensor(f"{name}['{key}']", maps[key], channels=MAP_CHANNELS[key])
+    if convention != "directx":
+        maps["normal"] = convert_normal_convention(maps["normal"], convention, "directx")
+    return {key: maps[key].float() for key in EVALUATED_MAPS}
+
+
+def relight_srgb(maps: Mapping[str, torch.Tensor], lights=None) -> torch.Tensor:
+    """Renders maps under the relit lights (reference renderer), displayable sRGB `[B * L, 3, H, W]`."""
+    lights = relit_lights() if lights is None else lights
+    radiance = render(maps["basecolor"], maps["normal"], maps["roughness"], maps["metalness"], lights)
+    return linear_to_srgb(radiance).flatten(0, 1)
+
+
+def evaluate(
+    predicted,
+    ground_truth,
+    lpips: LPIPS | None | bool = None,
+    lights=None,
+) -> dict[str, float | str]:
+    """Compares a predicted material with its ground truth, as in the paper's Tables 2-3.
+
+    Args:
+        predicted: A `Material` or a mapping of `[B, C, H, W]` maps (`basecolor`, `normal`, `roughness`,
+            `metalness`, `height`; optional `normal_convention`).
+        ground_truth: The same for the ground truth.
+        lpips: An `LPIPS` instance, `None` (or `True`) to make one (used if its weights are local), `False` to
+            leave LPIPS out (no `lpips` entries at all). Pass one instance when evaluating many materials.
+        lights: The relit lights (default: `relit_lights()`).
+
+    Returns:
+        A flat dict: `<map>/psnr`, `<map>/lpips` (or `<map>/lpips_skipped` with the reason), `normal/angular_error`
+        (degrees), `relit/psnr`, `relit/lpips`; each averaged over the batch.
+    """
+    pred = _as_maps(predicted, "predicted")
+    truth = _as_maps(ground_truth, "ground_truth")
+    check_same_size(
+        **{f"predicted {k}": v for k, v in pred.items()}, **{f"ground_truth {k}": v for k, v in truth.items()}
+    )
+    if lpips is None or lpips is True:
+        lpips = LPIPS()
+    elif lpips is not False and not isinstance(lpips, LPIPS):
+        raise ValueError(f"`lpips` must be an `LPIPS`, None, True or False, got {type(lpips).__name__}.")
+    pairs = {key: (pred[key], truth[key]) for key in EVALUATED_MAPS}
+    pairs["relit"] = (relight_srgb(pred, lights), relight_srgb(truth, lights))
+    results: dict[str, float | str] = {}
+    for key, (p, t) in pairs.items():
+        results[f"{key}/psnr"] = psnr(p.clamp(0, 1), t.clamp(0, 1)).mean().item()
+        if lpips is False:
+            continue
+        if lpips.available:
+            results[f"{key}/lpips"] = lpips(p.clamp(0, 1), t.clamp(0, 1)).mean().item()
+        else:
+            results[f"{key}/lpips_skipped"] = lpips.reason
+    results["normal/angular_error"] = normal_angular_error(pred["normal"], truth["normal"]).mean().item()
+    return results
+
+
+def _is_number(value: object) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+def aggregate(rows: Sequence[Mapping[str, float | str]]) -> dict[str, float | str]:
+    """Means of numeric entries over samples, each over the rows that have it; text entries (skip reasons) are
+    carried over once. Keys are the union over all rows, in order of first appearance."""
+    if isinstance(rows, Mapping) or not isinstance(rows, Sequence) or not rows:
+        raise ValueError("`rows` must be a non-empty sequence of evaluations (dicts from `evaluate`).")
+    keys: dict[str, None] = {}
+    for index, row in enumerate(rows):
+        if not isinstance(row, Mapping):
+            raise ValueError(f"`rows[{index}]` must be a mapping, got {type(row).__name__}.")
+        keys.update(dict.fromkeys(row))
+    out: dict[str, float | str] = {}
+    for key in keys:
+        values = [row[key] for row in rows if key in row]
+        numbers = [value for value in values if _is_number(value)]
+        if numbers and len(numbers) != len(values):
+            raise ValueError(f"`rows` mixes numbers and text for {key!r}.")
+        out[key] = sum(numbers) / len(numbers) if numbers else values[0]
+    return out
+
+
+def format_table(results: Mapping[str, Mapping[str, float | str]], label: str = "method") -> str:
+    """A Markdown table shaped like the paper's Tables 2-3: one row per method, PSNR/LPIPS per map.
+
+    Args:
+        results: Row name (a method, or a material for a per-material table) -> results of `evaluate` or
+            `aggregate`.
+        label: The header of the first column.
+
+    Returns:
+        The table; LPIPS cells read "skipped" (the reason follows the table) or "-" when LPIPS was left out.
+    """
+    columns = [*EVALUATED_MAPS, "relit"]
+    header = f"| {label} | " + " | ".join(f"{c} PSNR ↑ | {c} LPIPS ↓" for c in columns) + " | normal error (deg) ↓ |"
+    rule = "| --- |" + " --- | --- |" * len(columns) + " --- |"
+    lines = [header, rule]
+    reasons: dict[str, None] = {}
+    for method, row in results.items():
+        required = [f"{column}/psnr" for column in columns] + ["normal/angular_error"]
+        missing = [key for key in required if not _is_number(row.get(key))]
+        if missing:
+            raise ValueError(f"`results[{method!r}]` lacks the numbers {missing}.")
+        cells = []
+        for column in columns:
+            cells.append(f"{row[f'{column}/psnr']:.2f}")
+            value = row.get(f"{column}/lpips")
+            if _is_number(value):
+                cells.append(f"{value:.3f}")
+            elif f"{column}/lpips_skipped" in row:
+                cells.append("skipped")
+                reasons[str(row[f"{column}/lpips_skipped"])] = None
+            else:
+                cells.append("-")
+        lines.append(f"| {method} | " + " | ".join(cells) + f" | {row['normal/angular_error']:.1f} |")
+    for reason in reasons:
+        lines.append("")
+        lines.append(f"LPIPS skipped: {reason}.")
+    return "\n".join(lines)

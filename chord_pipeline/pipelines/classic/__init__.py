@@ -1,0 +1,3 @@
+from .estimator import ClassicChordEstimator, ClassicSettings
+
+__all__ = ["ClassicChordEstimator", "ClassicSettings"]
