@@ -524,9 +524,12 @@ def test_set_padding_rejects_unknown_modes(pipe):
 
 
 def test_none_and_zero_processing_resolution_mean_native(pipe, small):
+    import inspect
+
+    assert inspect.signature(ChordPipeline.__call__).parameters["processing_resolution"].default == 1024
     native = pipe(small, processing_resolution=0, output_type="pt")
     none = pipe(small, processing_resolution=None, output_type="pt")
-    default = pipe(small, output_type="pt")  # 1024: the 32x32 input is upscaled, then the maps scaled back
+    upscaled = pipe(small, processing_resolution=64, output_type="pt")  # run at 64x64, the maps scaled back
     assert torch.equal(native.basecolor, none.basecolor)
-    assert default.basecolor.shape == native.basecolor.shape
-    assert _max(default.basecolor, native.basecolor) > 1e-3
+    assert upscaled.basecolor.shape == native.basecolor.shape
+    assert _max(upscaled.basecolor, native.basecolor) > 1e-3

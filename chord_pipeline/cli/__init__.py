@@ -5,15 +5,15 @@ from __future__ import annotations
 import argparse
 import sys
 
-from . import demo, estimate
+from . import demo, estimate, evaluate
 
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
-        prog="chord", description="Chord: PBR materials from texture images (generate, estimate, export)."
+        prog="chord", description="Chord: PBR materials from texture images (generate, estimate, export, evaluate)."
     )
     subparsers = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for module in (demo, estimate):
+    for module in (demo, estimate, evaluate):
         module.add_parser(subparsers)
     return parser
 

@@ -17,7 +17,7 @@ import math
 
 import torch
 
-from ..utils.validation import check_image_tensor, check_same_size
+from ..utils.validation import check_image_tensor, check_light_direction, check_same_size
 from .color import srgb_to_linear
 from .render import (
     CHORD_DISTANT_POWER,
@@ -73,7 +73,7 @@ def search_roughness_metalness(
     check_image_tensor("basecolor", basecolor, channels=3)
     check_image_tensor("normal", normal, channels=3)
     check_same_size(image=image, basecolor=basecolor, normal=normal)
-    light_direction = _check_light_direction(light_direction, image)
+    light_direction = check_light_direction(light_direction, image.shape[0]).to(image.device, image.dtype)
     if chunk_pixels is None:
         chunk_pixels = CPU_CHUNK_PIXELS if image.device.type == "cpu" else ACCELERATOR_CHUNK_PIXELS
     if not isinstance(chunk_pixels, int) or chunk_pixels < 1:
@@ -151,16 +151,3 @@ def _search_chunk(
     candidates_m = torch.tensor(METALNESS_CANDIDATES, device=target.device, dtype=target.dtype)
     num_m = len(METALNESS_CANDIDATES)
     return candidates_r[best_index // num_m], candidates_m[best_index % num_m]
-
-
-def _check_light_direction(light_direction: object, image: torch.Tensor) -> torch.Tensor:
-    if not isinstance(light_direction, torch.Tensor):
-        raise ValueError(f"`light_direction` must be a torch.Tensor of shape [B, 3], got {type(light_direction)}.")
-    if light_direction.ndim == 1:
-        light_direction = light_direction[None].expand(image.shape[0], -1)
-    if light_direction.shape != (image.shape[0], 3) or not torch.isfinite(light_direction).all():
-        raise ValueError(
-            f"`light_direction` must be finite with shape [{image.shape[0]}, 3] (one per image) or [3], "
-            f"got {tuple(light_direction.shape)}."
-        )
-    return light_direction.to(device=image.device, dtype=image.dtype)

@@ -60,3 +60,20 @@ def check_same_size(**tensors: torch.Tensor) -> None:
                 f"`{name}` must have the batch size and spatial size of `{first_name}` "
                 f"({first.shape[0]}, {tuple(first.shape[-2:])}), got shape {tuple(value.shape)}."
             )
+
+
+def check_light_direction(light_direction: object, batch_size: int) -> torch.Tensor:
+    """Checks a light vector `[3]` (shared) or `[batch_size, 3]` (per image) and returns it as `[batch_size, 3]`."""
+    if not isinstance(light_direction, torch.Tensor):
+        raise ValueError(
+            f"`light_direction` must be a torch.Tensor of shape [3] or [{batch_size}, 3], "
+            f"got {type(light_direction).__name__}."
+        )
+    if light_direction.ndim == 1:
+        light_direction = light_direction[None].expand(batch_size, -1)
+    if light_direction.shape != (batch_size, 3) or not torch.isfinite(light_direction).all():
+        raise ValueError(
+            f"`light_direction` must be finite with shape [3] or [{batch_size}, 3] (one per image), "
+            f"got {tuple(light_direction.shape)}."
+        )
+    return light_direction

@@ -38,6 +38,7 @@ from ...physics.irradiance import approximate_irradiance
 from ...physics.lighting import estimate_light_direction
 from ...physics.normals import renormalize_normal
 from ...utils.seamless import set_conv_padding
+from ...utils.validation import check_light_direction
 from .image_processor import ChordImageProcessor, PipelineImageInput
 
 logger = logging.get_logger(__name__)
@@ -248,11 +249,11 @@ class ChordPipeline(DiffusionPipeline):
         grid_search_view: str,
         tile_overlap: float,
     ) -> torch.Tensor:
-        """Validates every argument (raising `ValueError` that names it) and returns the images as a tensor."""
-        if not isinstance(processing_resolution, int) or processing_resolution < 0:
-            raise ValueError(
-                f"`processing_resolution` must be a non-negative integer (0 = native), got {processing_resolution!r}."
-            )
+        """Validates every argument (raising `ValueError` that names it); returns the images as a tensor `[N,3,H,W]`
+        and the light direction as `[N, 3]` (or `None`)."""
+        images, light_direction = check_estimation_arguments(
+            image, processing_resolution, light_direction, output_type, grid_search_view
+        )
         if processing_resolution and processing_resolution % self.size_multiple:
             raise ValueError(
                 f"`processing_resolution` must be a multiple of {self.size_multiple} (the networks' total stride), "
@@ -260,26 +261,9 @@ class ChordPipeline(DiffusionPipeline):
             )
         if not isinstance(batch_size, int) or batch_size < 1:
             raise ValueError(f"`batch_size` must be a positive integer, got {batch_size!r}.")
-        if output_type not in OUTPUT_TYPES:
-            raise ValueError(f"`output_type` must be one of {OUTPUT_TYPES}, got {output_type!r}.")
-        if grid_search_view not in GRID_SEARCH_VIEWS:
-            raise ValueError(f"`grid_search_view` must be one of {GRID_SEARCH_VIEWS}, got {grid_search_view!r}.")
         if not isinstance(tile_overlap, (int, float)) or not 0.0 <= tile_overlap < 0.9:
             raise ValueError(f"`tile_overlap` must be a fraction in [0, 0.9), got {tile_overlap!r}.")
-        images = self.image_processor.to_tensor(image)  # [N,3,H,W]
-        if light_direction is not None:
-            if not isinstance(light_direction, torch.Tensor):
-                raise ValueError(
-                    f"`light_direction` must be a torch.Tensor [3] or [N, 3], got {type(light_direction)}."
-                )
-            if light_direction.ndim == 1:
-                light_direction = light_direction[None].expand(images.shape[0], -1)
-            if light_direction.shape != (images.shape[0], 3) or not torch.isfinite(light_direction).all():
-                raise ValueError(
-                    f"`light_direction` must be finite with shape [3] or [{images.shape[0]}, 3], "
-                    f"got {tuple(light_direction.shape)}."
-                )
-        return images
+        return images, light_direction
 
     @torch.no_grad()
     @replace_example_docstring(EXAMPLE_DOC_STRING)
@@ -331,11 +315,9 @@ class ChordPipeline(DiffusionPipeline):
             processing_resolution = 0
         if grid_search_view is None:
             grid_search_view = self.config.grid_search_view
-        images = self.check_inputs(
+        images, light_direction = self.check_inputs(
             image, processing_resolution, light_direction, batch_size, output_type, grid_search_view, tile_overlap
-        )  # [N,3,H,W]
-        if light_direction is not None and light_direction.ndim == 1:
-            light_direction = light_direction[None].expand(images.shape[0], -1)  # [3] -> [N,3], one per image
+        )  # [N,3,H,W], [N,3] or None
         periodic = self.config.padding == "seamless"
         num_images, _, height, width = images.shape
 
@@ -495,6 +477,29 @@ class ChordPipeline(DiffusionPipeline):
         pipe = cls(unet=unet, vae=vae, scheduler=scheduler, padding=padding, **kwargs)
         logger.info(f"Loaded the Chord checkpoint {path}")
         return pipe
+
+
+def check_estimation_arguments(
+    image: PipelineImageInput,
+    processing_resolution: int,
+    light_direction: torch.Tensor | None,
+    output_type: str,
+    grid_search_view: str,
+) -> tuple[torch.Tensor, torch.Tensor | None]:
+    """The argument checks every estimator shares (`ChordPipeline`, the classic one): returns the images as
+    `[N, 3, H, W]` in [0, 1] and the light direction as `[N, 3]` (or `None`)."""
+    if not isinstance(processing_resolution, int) or processing_resolution < 0:
+        raise ValueError(
+            f"`processing_resolution` must be a non-negative integer (0 = native), got {processing_resolution!r}."
+        )
+    if output_type not in OUTPUT_TYPES:
+        raise ValueError(f"`output_type` must be one of {OUTPUT_TYPES}, got {output_type!r}.")
+    if grid_search_view not in GRID_SEARCH_VIEWS:
+        raise ValueError(f"`grid_search_view` must be one of {GRID_SEARCH_VIEWS}, got {grid_search_view!r}.")
+    images = ChordImageProcessor.to_tensor(image)  # [N,3,H,W]
+    if light_direction is not None:
+        light_direction = check_light_direction(light_direction, images.shape[0]).float()
+    return images, light_direction
 
 
 def finalize_chain_output(maps: dict[str, torch.Tensor], periodic: bool, output_type: str) -> ChordPipelineOutput:

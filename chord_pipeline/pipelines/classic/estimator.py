@@ -32,7 +32,7 @@ from ...physics.lighting import estimate_light_direction
 from ...physics.render import Lights, render
 from ...utils.filters import gaussian_blur
 from ..chord.image_processor import ChordImageProcessor, PipelineImageInput
-from ..chord.pipeline_chord import GRID_SEARCH_VIEWS, OUTPUT_TYPES, ChordPipelineOutput, finalize_chain_output
+from ..chord.pipeline_chord import ChordPipelineOutput, check_estimation_arguments, finalize_chain_output
 
 _LUMA = (0.2126, 0.7152, 0.0722)
 MODEL_NAME = "classic (no weights)"
@@ -112,19 +112,9 @@ class ClassicChordEstimator:
         `tile_overlap` and `generator` are accepted for compatibility: the classic steps run on whole images)."""
         if processing_resolution is None:
             processing_resolution = 0
-        if not isinstance(processing_resolution, int) or processing_resolution < 0:
-            raise ValueError(
-                f"`processing_resolution` must be a non-negative integer (0 = native), got {processing_resolution!r}."
-            )
-        if output_type not in OUTPUT_TYPES:
-            raise ValueError(f"`output_type` must be one of {OUTPUT_TYPES}, got {output_type!r}.")
-        if grid_search_view not in GRID_SEARCH_VIEWS:
-            raise ValueError(f"`grid_search_view` must be one of {GRID_SEARCH_VIEWS}, got {grid_search_view!r}.")
-        images = self.image_processor.to_tensor(image)  # [N,3,H,W]
-        if light_direction is not None:
-            if not isinstance(light_direction, torch.Tensor) or light_direction.shape[-1:] != (3,):
-                raise ValueError("`light_direction` must be a torch.Tensor of shape [3] or [N, 3].")
-            light_direction = light_direction.reshape(-1, 3).expand(images.shape[0], -1).float()
+        images, light_direction = check_estimation_arguments(
+            image, processing_resolution, light_direction, output_type, grid_search_view
+        )  # [N,3,H,W], [N,3] or None
         height, width = images.shape[-2:]
         work = images
         if processing_resolution and max(height, width) > processing_resolution:

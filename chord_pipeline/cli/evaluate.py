@@ -1,0 +1,457 @@
+"""`chord eval`: the paper's metrics (section 5.3) for estimated materials against their ground truth.
+
+  chord eval PRED_DIR GT_DIR [--out DIR]
+      PRED_DIR and GT_DIR hold one material folder per material (Material layout, or maps with conventional
+      names), matched by folder name; unmatched folders are listed, folders that fail to load are reported and
+      left out. Two material folders themselves are compared as one pair.
+
+  chord eval --procedural [--estimators classic trivial] [--size 256] [--seeds 1000 1001] [--families ...]
+             [--lighting corners|chord] [--oracle-light] [--out DIR]
+      The benchmark: every procedural family at the held-out seeds, rendered under the paper's four corner lights
+      (or Chord's top-left light) as each estimator's input, the estimates compared with the exact ground truth.
+      Estimators estimate the light themselves; --oracle-light gives them the true one (labelled as such).
+
+Metrics: PSNR and LPIPS of basecolor, normal, roughness, metalness and height, of renderings under nine lights
+("relit"), and the normal's mean angular error. LPIPS is computed only if the `lpips` package and its backbone
+weights are already on this machine; otherwise it is reported as skipped, with the reason, never as a number.
+
+Writes results.md (the table, one row per method, then per family and per material) and results.json (the same
+numbers, the settings, and what failed or was skipped and why) into --out, atomically, and prints the table.
+
+Exit codes: 0 all evaluated, 1 some materials failed, 2 usage error or nothing matched, 3 the Chord model could not
+be loaded (--estimators chord).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_NO_MODEL = 0, 1, 2, 3
+ESTIMATOR_CHOICES: tuple[str, ...] = ("classic", "trivial", "chord")
+DEFAULT_ESTIMATORS: tuple[str, ...] = ("classic", "trivial")
+DEFAULT_SIZE = 256
+DEFAULT_PROCEDURAL_OUT = Path("outputs/benchmark")
+RESULTS_MD, RESULTS_JSON = "results.md", "results.json"
+LIGHTING_PHRASES = {
+    "corners": "the paper's four corner directional lights (one input image per light)",
+    "chord": "Chord's directional light from the top-left (one input image)",
+}
+RESULTS_FORMAT, RESULTS_VERSION = "chord_pipeline.eval_results", 1
+# Options of the benchmark only; None marks "not given", so folder mode can reject them.
+_PROCEDURAL_OPTIONS = ("estimators", "size", "seeds", "families", "lighting", "checkpoint", "pretrained")
+
+
+class UsageError(Exception):
+    """Bad options or nothing to evaluate (exit code 2)."""
+
+
+def _family_names() -> tuple[str, ...]:
+    from ..procedural import FAMILIES
+
+    return tuple(FAMILIES)
+
+
+def _int_at_least(minimum: int):
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"must be an integer, got {text!r}") from None
+        if value < minimum:
+            raise argparse.ArgumentTypeError(f"must be at least {minimum}, got {value}")
+        return value
+
+    return parse
+
+
+def add_parser(subparsers: argparse._SubParsersAction) -> None:
+    from ..evaluation.benchmark import LIGHTINGS, TEST_SEEDS
+    from ..utils.devices import DTYPES
+
+    parser = subparsers.add_parser(
+        "eval",
+        help="score estimated materials against ground truth (PSNR, LPIPS, normal error), or run the benchmark",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument("pred_dir", nargs="?", type=Path, metavar="PRED_DIR", help="folder of estimated materials")
+    parser.add_argument("gt_dir", nargs="?", type=Path, metavar="GT_DIR", help="folder of ground-truth materials")
+    parser.add_argument(
+        "--out",
+        type=Path,
+        metavar="DIR",
+        help=f"where results.md and results.json go (default: PRED_DIR; with --procedural {DEFAULT_PROCEDURAL_OUT})",
+    )
+    parser.add_argument("--no-lpips", action="store_true", help="leave LPIPS out even if its weights are here")
+    parser.add_argument("--quiet", action="store_true", help="no progress or notes; only the table and failures")
+    bench = parser.add_argument_group("benchmark (--procedural)")
+    bench.add_argument(
+        "--procedural", action="store_true", help="run the benchmark on the procedural test set instead of folders"
+    )
+    bench.add_argument(
+        "--estimators",
+        nargs="+",
+        choices=ESTIMATOR_CHOICES,
+        metavar="NAME",
+        help=f"methods to compare, from {', '.join(ESTIMATOR_CHOICES)} (chord needs the weights) "
+        f"(default: {' '.join(DEFAULT_ESTIMATORS)})",
+    )
+    bench.add_argument(
+        "--size", type=_int_at_least(16), metavar="N", help=f"test material size in pixels (default: {DEFAULT_SIZE})"
+    )
+    bench.add_argument(
+        "--seeds",
+        nargs="+",
+        type=_int_at_least(0),
+        metavar="SEED",
+        help=f"material seeds; the defaults are held out from training seeds below 1000 "
+        f"(default: {' '.join(map(str, TEST_SEEDS))})",
+    )
+    bench.add_argument(
+        "--families",
+        nargs="+",
+        metavar="FAMILY",
+        help="procedural families to include (default: all: " + ", ".join(_family_names()) + ")",
+    )
+    bench.add_argument(
+        "--lighting",
+        choices=LIGHTINGS,
+        help="input lights: corners = the paper's four corner directional lights, one input each; chord = one "
+        "light from the top-left, as Chord's training images (default: corners)",
+    )
+    bench.add_argument(
+        "--oracle-light",
+        action="store_true",
+        help="give the estimators the true light direction (an oracle setting, labelled in the results)",
+    )
+    model = bench.add_mutually_exclusive_group()
+    model.add_argument(
+        "--checkpoint", metavar="FILE_OR_REPO", help="Chord checkpoint for --estimators chord (as chord estimate)"
+    )
+    model.add_argument(
+        "--pretrained", type=Path, metavar="DIR", help="ChordPipeline.save_pretrained folder for --estimators chord"
+    )
+    bench.add_argument("--device", default="auto", help="device of the chord estimator (default: %(default)s)")
+    bench.add_argument(
+        "--dtype",
+        choices=("auto", *DTYPES),
+        default="auto",
+        help="dtype of the chord estimator (default: %(default)s)",
+    )
+    parser.set_defaults(run=run)
+
+
+# ------------------------------------------------------------------------------------------------- checks
+
+
+def _validate(args: argparse.Namespace) -> None:
+    """Checks the combination of options and fills in the benchmark defaults. Raises `UsageError`."""
+    from ..evaluation.benchmark import TEST_SEEDS
+
+    if args.procedural:
+        if args.pred_dir is not None:
+            raise UsageError("--procedural takes no PRED_DIR/GT_DIR: it makes its own test materials.")
+        args.estimators = list(dict.fromkeys(args.estimators or DEFAULT_ESTIMATORS))
+        args.size = args.size if args.size is not None else DEFAULT_SIZE
+        args.seeds = list(args.seeds if args.seeds is not None else TEST_SEEDS)
+        if len(set(args.seeds)) != len(args.seeds):
+            raise UsageError(f"--seeds must be distinct, got {' '.join(map(str, args.seeds))}.")
+        families = _family_names()
+        if args.families is not None:
+            unknown = [name for name in args.families if name not in families]
+            if unknown:
+                raise UsageError(f"--families: unknown {', '.join(unknown)}; choose from {', '.join(families)}.")
+            args.families = list(dict.fromkeys(args.families))
+        args.lighting = args.lighting or "corners"
+        if (args.checkpoint is not None or args.pretrained is not None) and "chord" not in args.estimators:
+            raise UsageError("--checkpoint/--pretrained apply to --estimators chord.")
+        args.out = args.out if args.out is not None else DEFAULT_PROCEDURAL_OUT
+    else:
+        if args.pred_dir is None or args.gt_dir is None:
+            raise UsageError("give PRED_DIR and GT_DIR (two folders of material folders), or --procedural.")
+        given = [name for name in _PROCEDURAL_OPTIONS if getattr(args, name) is not None]
+        given += ["oracle_light"] if args.oracle_light else []
+        if given:
+            options = ", ".join("--" + name.replace("_", "-") for name in given)
+            raise UsageError(f"{options}: these options only work with --procedural.")
+        for label, folder in (("PRED_DIR", args.pred_dir), ("GT_DIR", args.gt_dir)):
+            if not folder.is_dir():
+                raise UsageError(f"{label} {str(folder)!r} is not an existing folder.")
+        args.out = args.out if args.out is not None else args.pred_dir
+    if args.out.exists() and not args.out.is_dir():
+        raise UsageError(f"--out {str(args.out)!r} exists and is not a folder.")
+
+
+# ---------------------------------------------------------------------------------------------- estimators
+
+
+def _classic_estimator():
+    from ..pipelines.classic import ClassicChordEstimator
+
+    estimator = ClassicChordEstimator()
+
+    def estimate(image, **kwargs):
+        return estimator(image, processing_resolution=0, output_type="pt", **kwargs)
+
+    return estimate
+
+
+def _chord_estimator(args: argparse.Namespace):
+    """The Chord model, loaded as `chord estimate --estimator chord` loads it. Raises its load errors."""
+    from .estimate import EstimatorLoadError, load_estimator
+
+    options = argparse.Namespace(
+        estimator="chord",  # never the classic fallback of `chord estimate`: a row named chord must be Chord
+        checkpoint=args.checkpoint,
+        pretrained=args.pretrained,
+        base_config=None,
+        padding=None,
+        device=args.device,
+        dtype=args.dtype,
+        resolution=0,
+        tiled=False,
+        grid_search_view=None,
+    )
+    loaded = load_estimator(options)
+    if loaded.model.get("name") != "chord":
+        raise EstimatorLoadError(f"expected the Chord model, got {loaded.model.get('name')!r}")
+    pipe = loaded.pipe
+
+    def estimate(image, **kwargs):
+        return pipe(image, processing_resolution=0, output_type="pt", **kwargs)
+
+    return estimate
+
+
+def load_estimators(args: argparse.Namespace) -> dict[str, Any]:
+    """Method name -> callable `image -> prediction`, for the names in `args.estimators`."""
+    from ..evaluation.benchmark import trivial_estimate
+
+    estimators: dict[str, Any] = {}
+    for name in args.estimators:
+        if name == "trivial":
+            estimators[name] = trivial_estimate
+        elif name == "classic":
+            estimators[name] = _classic_estimator()
+        else:
+            estimators[name] = _chord_estimator(args)
+    return estimators
+
+
+# ------------------------------------------------------------------------------------------------- writing
+
+
+def _count(number: int, noun: str) -> str:
+    plural = noun[:-1] + "ies" if noun.endswith("y") else noun + "s"
+    return f"{number} {noun if number == 1 else plural}"
+
+
+def _bullets(items: dict[str, str]) -> list[str]:
+    return [f"- `{name}`: {reason}" for name, reason in items.items()]
+
+
+def write_results(out: Path, markdown: str, report: dict[str, Any]) -> tuple[Path, Path]:
+    """Writes results.md and results.json into `out`, each atomically (a complete file or the old one)."""
+    from ..evaluation.benchmark import finite_or_none
+    from ..io.images import atomic_write_bytes
+
+    data = json.dumps(finite_or_none(report), indent=2, ensure_ascii=False, allow_nan=False).encode("utf-8")
+    out.mkdir(parents=True, exist_ok=True)
+    json_path = atomic_write_bytes(out / RESULTS_JSON, data + b"\n")
+    md_path = atomic_write_bytes(out / RESULTS_MD, (markdown.rstrip() + "\n").encode("utf-8"))
+    return md_path, json_path
+
+
+def _header(mode: str, settings: dict[str, Any]) -> dict[str, Any]:
+    from .. import __version__
+
+    return {
+        "format": RESULTS_FORMAT,
+        "format_version": RESULTS_VERSION,
+        "library_version": __version__,
+        "mode": mode,
+        "settings": settings,
+    }
+
+
+# ---------------------------------------------------------------------------------------------- folder mode
+
+
+def _material_folders(folder: Path) -> dict[str, Path]:
+    return {path.name: path for path in sorted(folder.iterdir()) if path.is_dir() and not path.name.startswith(".")}
+
+
+def _match(args: argparse.Namespace) -> tuple[dict[str, tuple[Path, Path]], list[str], list[str]]:
+    """`{name: (pred, gt)}`, names only in PRED_DIR, names only in GT_DIR."""
+    from ..material import SIDECAR_NAME
+
+    pred_dir, gt_dir = args.pred_dir, args.gt_dir
+    if (pred_dir / SIDECAR_NAME).is_file() and (gt_dir / SIDECAR_NAME).is_file():
+        return {pred_dir.resolve().name: (pred_dir, gt_dir)}, [], []
+    predicted, truth = _material_folders(pred_dir), _material_folders(gt_dir)
+    pairs = {name: (predicted[name], truth[name]) for name in predicted if name in truth}
+    return pairs, [n for n in predicted if n not in truth], [n for n in truth if n not in predicted]
+
+
+def _run_folders(args: argparse.Namespace, note, lpips) -> tuple[int, str, dict[str, Any]] | int:
+    from ..evaluation.metrics import aggregate, evaluate, format_table
+    from ..material import Material
+
+    pairs, predicted_only, truth_only = _match(args)
+    for name in predicted_only:
+        note(f"unmatched: {name!r} is in PRED_DIR only")
+    for name in truth_only:
+        note(f"unmatched: {name!r} is in GT_DIR only")
+    if not pairs:
+        print(
+            f"chord eval: error: no material folder of {str(args.pred_dir)!r} has a namesake in "
+            f"{str(args.gt_dir)!r} (PRED_DIR: {predicted_only or 'none'}; GT_DIR: {truth_only or 'none'})",
+            file=sys.stderr,
+        )
+        return EXIT_USAGE
+    method = args.pred_dir.resolve().name or str(args.pred_dir)
+    per_material: dict[str, dict[str, float | str]] = {}
+    failed: dict[str, str] = {}
+    for name, (pred_path, gt_path) in pairs.items():
+        note(f"evaluating {name}")
+        try:
+            predicted = _load(Material, pred_path, "PRED_DIR")
+            truth = _load(Material, gt_path, "GT_DIR")
+            per_material[name] = evaluate(predicted, truth, lpips=lpips)
+        except Exception as error:  # one bad pair is reported; the others are still scored
+            failed[name] = (
+                str(error) if isinstance(error, (ValueError, OSError)) else f"{type(error).__name__}: {error}"
+            )
+    methods = {method: aggregate(list(per_material.values()))} if per_material else {}
+    skipped = _lpips_skipped(lpips)
+    lines = [f"# Evaluation: `{args.pred_dir}` against `{args.gt_dir}`", ""]
+    lines += [f"{len(per_material)} of {len(pairs)} matched materials evaluated.", ""]
+    if methods:
+        lines += [format_table(methods), "", "## Per material", "", format_table(per_material, label="material")]
+    if failed:
+        lines += ["", "## Failed (left out of the means)", "", *_bullets(failed)]
+    if predicted_only or truth_only:
+        unmatched = {name: "in PRED_DIR only" for name in predicted_only}
+        unmatched.update({name: "in GT_DIR only" for name in truth_only})
+        lines += ["", "## Unmatched (not evaluated)", "", *_bullets(unmatched)]
+    settings = {"pred_dir": str(args.pred_dir.resolve()), "gt_dir": str(args.gt_dir.resolve()), "method": method}
+    report = {
+        **_header("folders", settings),
+        "methods": methods,
+        "materials": {method: per_material},
+        "failed": {method: failed} if failed else {},
+        "unmatched": {"predicted_only": predicted_only, "ground_truth_only": truth_only},
+        "skipped": skipped,
+    }
+    return (EXIT_FAILED if failed else EXIT_OK), "\n".join(lines), report
+
+
+def _load(material_class, path: Path, label: str):
+    try:
+        return material_class.load(path)
+    except Exception as error:
+        raise ValueError(f"{label} material {str(path)!r} could not be loaded: {error}") from error
+
+
+def _lpips_skipped(lpips) -> dict[str, str]:
+    if lpips is False:
+        return {"lpips": "left out (--no-lpips)"}
+    return {} if lpips.available else {"lpips": lpips.reason}
+
+
+# ------------------------------------------------------------------------------------------ procedural mode
+
+
+def _run_procedural(args: argparse.Namespace, note, lpips) -> tuple[int, str, dict[str, Any]] | int:
+    from ..evaluation.benchmark import TEST_SEEDS, method_label, procedural_test_set, run_benchmark
+    from ..evaluation.metrics import format_table
+    from ..models.official_checkpoint import ChordCheckpointError, ChordWeightsNotFoundError
+    from .estimate import EstimatorLoadError
+
+    if min(args.seeds) < TEST_SEEDS[0]:
+        note("note: seeds below 1000 may coincide with training seeds (counted up from 0): not a held-out test")
+    try:
+        estimators = load_estimators(args)
+    except (ChordWeightsNotFoundError, ChordCheckpointError, EstimatorLoadError) as error:
+        print(f"chord eval: error: {error}", file=sys.stderr)
+        return EXIT_NO_MODEL
+    except ValueError as error:  # a bad --device or --dtype
+        print(f"chord eval: error: {error}", file=sys.stderr)
+        return EXIT_USAGE
+    note(f"making the test set: {len(args.families or _family_names())} families x {len(args.seeds)} seeds")
+    materials = procedural_test_set(args.size, args.seeds, args.families)
+    results = run_benchmark(
+        estimators,
+        materials,
+        lighting=args.lighting,
+        give_light=args.oracle_light,
+        lpips=lpips,
+        progress=note,
+    )
+    results.settings.update(
+        {"estimators": args.estimators, "seeds": args.seeds, "families": args.families or list(_family_names())}
+    )
+    if lpips is False:
+        results.skipped["lpips"] = "left out (--no-lpips)"
+    oracle = " **Oracle setting: the estimators were given the true light direction.**" if args.oracle_light else ""
+    lines = [
+        "# Benchmark: procedural test set",
+        "",
+        f"{_count(len(materials), 'material')} ({_count(len(results.settings['families']), 'family')} x seeds "
+        f"{', '.join(map(str, args.seeds))}), {args.size}x{args.size} px, rendered by the reference renderer "
+        f"under {LIGHTING_PHRASES[args.lighting]} as the estimators' input.{oracle}",
+        "",
+        results.table() if results.methods else "No method produced any result.",
+    ]
+    for method in results.methods:
+        lines += ["", f"## Per family: {method}", "", format_table(results.families[method], label="family")]
+    for method in results.methods:
+        lines += ["", f"## Per material: {method}", "", format_table(results.materials[method], label="material")]
+    for method, failed in results.failed.items():
+        lines += ["", f"## Failed: {method} (left out of the means)", "", *_bullets(failed)]
+    results.settings["label"] = method_label(results.settings)
+    report = {**_header("procedural", results.settings), **results.to_dict()}
+    report["settings"] = results.settings
+    return (EXIT_FAILED if results.failed else EXIT_OK), "\n".join(lines), report
+
+
+# ------------------------------------------------------------------------------------------------------ run
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..evaluation.metrics import LPIPS
+
+    started = time.perf_counter()
+
+    def note(message: str) -> None:
+        if not args.quiet:
+            print(message, file=sys.stderr, flush=True)
+
+    try:
+        _validate(args)
+    except UsageError as error:
+        print(f"chord eval: error: {error}", file=sys.stderr)
+        return EXIT_USAGE
+    lpips = False if args.no_lpips else LPIPS()
+    if lpips is not False and not lpips.available:
+        note(f"note: LPIPS skipped: {lpips.reason}")
+    outcome = (_run_procedural if args.procedural else _run_folders)(args, note, lpips)
+    if isinstance(outcome, int):
+        return outcome
+    code, markdown, report = outcome
+    try:
+        md_path, json_path = write_results(args.out, markdown, report)
+    except OSError as error:
+        print(f"chord eval: error: could not write the results into {str(args.out)!r}: {error}", file=sys.stderr)
+        return EXIT_FAILED
+    # The main table and what failed; the per-family and per-material tables are in the file.
+    sections = markdown.split("\n## ")
+    shown = [sections[0].rstrip(), *(s.rstrip() for s in sections[1:] if s.startswith(("Failed", "Unmatched")))]
+    print("\n\n## ".join(shown))
+    print(f"\nwritten: {md_path} and {json_path} in {time.perf_counter() - started:.1f} s")
+    return code
