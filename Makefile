@@ -11,7 +11,7 @@ CONSTRAINTS ?= constraints/latest.txt
 PYTEST_ARGS ?=
 LINT_PATHS := $(wildcard chord_pipeline tests benchmarks demo app.py)
 
-.PHONY: run test test-slow test-compat lint bench clean
+.PHONY: run test test-slow test-weights test-compat lint bench clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -31,6 +31,10 @@ test: $(VENV)/.installed-dev,app,notebooks
 
 test-slow: $(VENV)/.installed-dev,app,notebooks
 	$(BIN)/python -m pytest -m "slow" $(PYTEST_ARGS)
+
+# Checks with the published weights (CHORD_CHECKPOINT=path/to/chord_v1.safetensors, or the hub cache).
+test-weights: $(VENV)/.installed-dev,app,notebooks
+	$(BIN)/python -m pytest -m "weights" -rs $(PYTEST_ARGS)
 
 # The second tested dependency set (transformers 4.x, the authors' pins), in its own venv, without the app and
 # notebook extras (gradio and jupyter follow the default set).
