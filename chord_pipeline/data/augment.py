@@ -278,16 +278,17 @@ def random_crop(
     return _rebuild(maps, out, tileable=isinstance(maps, Material) and maps.tileable and full)
 
 
-def resize(maps: MapsT, size: int | tuple[int, int]) -> MapsT:
+def resize(maps: MapsT, size: int | tuple[int, int], periodic: bool = True) -> MapsT:
     """Resizes every map bilinearly (antialiased when shrinking); normal vectors are re-normalised afterwards.
 
     Averaging encoded normals shortens the vectors they stand for, so the normal map is decoded, interpolated as
-    vectors, re-normalised and encoded again. Edges are clamped, not wrapped, so a resized tileable material may
-    show a faint seam.
+    vectors, re-normalised and encoded again. With `periodic` (materials that tile) the filter wraps around the
+    borders, so the resized material still tiles; otherwise edges are clamped.
 
     Args:
         maps: A `Material` or a dict of map tensors (see `rot90`).
         size: `(height, width)` in pixels, or one integer for a square result.
+        periodic: Wrap around the borders (see `ChordImageProcessor.resize`).
 
     Returns:
         The same kind of object as `maps`, resized, values kept in [0, 1].
@@ -297,13 +298,11 @@ def resize(maps: MapsT, size: int | tuple[int, int]) -> MapsT:
     height, width = next(iter(tensors.values())).shape[-2:]
     if (out_h, out_w) == (height, width):
         return _rebuild(maps, dict(tensors))
-    antialias = out_h < height or out_w < width
+    from ..pipelines.chord.image_processor import ChordImageProcessor
 
     def interpolate(tensor: torch.Tensor) -> torch.Tensor:
         batched = tensor if tensor.ndim == 4 else tensor[None]
-        result = torch.nn.functional.interpolate(
-            batched.float(), size=(out_h, out_w), mode="bilinear", align_corners=False, antialias=antialias
-        )
+        result = ChordImageProcessor.resize(batched.float(), (out_h, out_w), periodic)
         return result if tensor.ndim == 4 else result[0]
 
     out = {}

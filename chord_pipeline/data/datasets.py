@@ -479,7 +479,7 @@ class MaterialFolderDataset(torch.utils.data.Dataset):
             height, width = max(1, round(height * self.scale)), max(1, round(width * self.scale))
         if height < self.size[0] or width < self.size[1]:
             height, width = _cover_size(height, width, self.size)
-        maps = resize(maps, (height, width))
+        maps = resize(maps, (height, width), periodic=material.tileable)
         maps = random_crop(maps, self.size, generator, wrap=self.wrap, center=not self.augment)
         if self.augment:
             maps = random_dihedral(maps, generator)
