@@ -27,6 +27,9 @@ _LAZY = {
     "ChordImageProcessor": ".pipelines.chord",
     "LegoUNet2DConditionModel": ".models.lego_unet",
     "make_seamless": ".utils.seamless",
+    "ClassicChordEstimator": ".pipelines.classic",
+    "generate_material": ".procedural",
+    "evaluate": ".evaluation",
 }
 
 
@@ -39,6 +42,9 @@ def __getattr__(name: str):
 
 
 __all__ = [
+    "ClassicChordEstimator",
+    "generate_material",
+    "evaluate",
     "ChordImageProcessor",
     "ChordPipeline",
     "ChordPipelineOutput",
