@@ -1,7 +1,5 @@
 """ChordPipeline: PBR material estimation from a texture image with a chain of single-step diffusion predictions."""
 
-from __future__ import annotations
-
 import math
 import os
 from dataclasses import dataclass
@@ -422,7 +420,7 @@ class ChordPipeline(DiffusionPipeline):
         torch_dtype: torch.dtype | None = None,
         padding: PaddingMode = "seamless",
         **kwargs,
-    ) -> ChordPipeline:
+    ) -> "ChordPipeline":
         r"""
         Builds the pipeline from the published `chord_v1.safetensors` (or a file in its layout).
 
