@@ -26,7 +26,7 @@ from .physics.color import linear_to_srgb, srgb_to_linear
 from .physics.normals import NORMAL_CONVENTIONS, convert_normal_convention
 from .utils.validation import check_image_tensor, check_same_size
 
-__all__ = ["MAP_NAMES", "MATERIAL_FILE_FORMATS", "SIDECAR_NAME", "Material"]
+__all__ = ["MAP_NAMES", "MATERIAL_FILE_FORMATS", "SIDECAR_NAME", "Material", "find_map_files", "publish_folder"]
 
 MAP_NAMES: tuple[str, ...] = ("basecolor", "normal", "height", "roughness", "metalness", "ambient_occlusion")
 REQUIRED_MAPS: tuple[str, ...] = MAP_NAMES[:5]
@@ -105,6 +105,45 @@ def _normalized_stem(path: Path) -> str:
     for separator in ("-", " ", "."):
         stem = stem.replace(separator, "_")
     return stem
+
+
+def find_map_files(directory: str | os.PathLike, names: Sequence[str] = MAP_NAMES) -> dict[str, list[Path]]:
+    """Files named like each map in a folder without `material.json`, by the rules of `Material.load`.
+
+    A file matches a map if its stem (lower-cased, with `-`, spaces and dots read as `_`) is one of the map's
+    names (`basecolor`, `albedo`, `normal_gl`, `metallic`, ...) or ends with `_<name>` (`Bricks_1K_Roughness`). The
+    first name in the order of preference that has matches wins; its matches come best first: exact names before
+    prefixed ones, then lossless formats first (png, tif, exr, then jpg). Maps without a match are left out.
+    """
+    return {name: match.files for name, match in _match_map_files(Path(directory), names).items()}
+
+
+@dataclasses.dataclass
+class _MapMatch:
+    files: list[Path]  # best first
+    preference: list[tuple[bool, int]]  # (not an exact name, extension rank), per file
+    convention: str | None  # the normal convention the matched name states
+
+
+def _match_map_files(directory: Path, names: Sequence[str]) -> dict[str, _MapMatch]:
+    candidates = [
+        path
+        for path in sorted(directory.iterdir())
+        if path.is_file() and not path.name.startswith(".") and path.suffix.lower() in _FALLBACK_EXTENSIONS
+    ]
+    rank = {ext: i for i, ext in enumerate(_FALLBACK_EXTENSIONS)}
+    found: dict[str, _MapMatch] = {}
+    for name in names:
+        for alias, convention in _ALIASES[name]:
+            scored = sorted(
+                ((_normalized_stem(p) != alias, rank[p.suffix.lower()]), p)
+                for p in candidates
+                if _normalized_stem(p) == alias or _normalized_stem(p).endswith(f"_{alias}")
+            )
+            if scored:
+                found[name] = _MapMatch([p for _, p in scored], [key for key, _ in scored], convention)
+                break
+    return found
 
 
 @dataclasses.dataclass(eq=False)
@@ -400,7 +439,7 @@ class Material:
                     tensor = srgb_to_linear(tensor)
                 save_image(staging / file_name, tensor, bit_depth=bit_depth)
             atomic_write_bytes(staging / SIDECAR_NAME, sidecar_bytes)
-            _publish_folder(staging, directory)
+            publish_folder(staging, directory)
         except BaseException:
             shutil.rmtree(staging, ignore_errors=True)
             raise
@@ -501,34 +540,16 @@ class Material:
 
     @classmethod
     def _load_by_names(cls, directory: Path, normal_convention: str, defaults: dict[str, float]) -> Material:
-        candidates = [
-            path
-            for path in sorted(directory.iterdir())
-            if path.is_file() and not path.name.startswith(".") and path.suffix.lower() in _FALLBACK_EXTENSIONS
-        ]
-        rank = {ext: i for i, ext in enumerate(_FALLBACK_EXTENSIONS)}
         found: dict[str, tuple[Path, str | None]] = {}
-        for name, aliases in _ALIASES.items():
-            for alias, convention in aliases:
-                matches = [
-                    p for p in candidates if _normalized_stem(p) == alias or _normalized_stem(p).endswith(f"_{alias}")
-                ]
-                if not matches:
-                    continue
-
-                # An exact name beats a prefixed one, then the extension order decides (lossless formats first).
-                def preference(p: Path, alias: str = alias) -> tuple[bool, int]:
-                    return (_normalized_stem(p) != alias, rank[p.suffix.lower()])
-
-                best = min(preference(p) for p in matches)
-                matches = [p for p in matches if preference(p) == best]
-                if len(matches) > 1:
-                    raise ValueError(
-                        f"`directory` {str(directory)!r} has several candidate {name} maps: "
-                        f"{[p.name for p in matches]}; keep one, or add a {SIDECAR_NAME}."
-                    )
-                found[name] = (matches[0], convention)
-                break
+        for name, match in _match_map_files(directory, MAP_NAMES).items():
+            # An exact name beats a prefixed one, then the extension order decides (lossless formats first).
+            tied = [p for p, key in zip(match.files, match.preference, strict=True) if key == match.preference[0]]
+            if len(tied) > 1:
+                raise ValueError(
+                    f"`directory` {str(directory)!r} has several candidate {name} maps: "
+                    f"{[p.name for p in tied]}; keep one, or add a {SIDECAR_NAME}."
+                )
+            found[name] = (match.files[0], match.convention)
 
         maps: dict[str, torch.Tensor] = {}
         for name, (path, _) in found.items():
@@ -554,7 +575,7 @@ class Material:
         return cls(**maps, normal_convention=normal_convention, metadata=metadata)
 
 
-def _publish_folder(staging: Path, destination: Path) -> None:
+def publish_folder(staging: Path, destination: Path) -> None:
     """Renames the fully written `staging` folder to `destination`, swapping out an existing one."""
     if not destination.exists():
         # On POSIX this fails if someone created a non-empty `destination` meanwhile, rather than merging.

@@ -387,7 +387,7 @@ def write_material(material: Any, destination: Path, name: str, args: argparse.N
     beside `destination`, which then replaces it (the old folder is kept if anything fails)."""
     from ..io.export import export_material
     from ..io.gltf import export_glb
-    from ..material import _publish_folder
+    from ..material import publish_folder
 
     staging = destination.with_name(f".{destination.name}.partial-{secrets.token_hex(6)}")
     try:
@@ -398,7 +398,7 @@ def write_material(material: Any, destination: Path, name: str, args: argparse.N
                 export_glb(material, staging / f"{name}.glb")
             else:
                 export_material(material, staging / profile, profile=profile, name=export_stem)
-        _publish_folder(staging, destination)
+        publish_folder(staging, destination)
     finally:
         shutil.rmtree(staging, ignore_errors=True)
 

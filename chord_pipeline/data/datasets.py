@@ -34,15 +34,7 @@ import numpy as np
 import torch
 from PIL import Image
 
-from ..material import (
-    _ALIASES,
-    _FALLBACK_EXTENSIONS,
-    MAP_NAMES,
-    REQUIRED_MAPS,
-    SIDECAR_NAME,
-    Material,
-    _normalized_stem,
-)
+from ..material import MAP_NAMES, REQUIRED_MAPS, SIDECAR_NAME, Material, find_map_files
 from ..physics.normals import NORMAL_CONVENTIONS
 from ..procedural import FAMILIES, generate_material, sample_params
 from .augment import random_crop, random_dihedral, resize
@@ -214,27 +206,6 @@ class ProceduralMaterialDataset(torch.utils.data.Dataset):
 # ------------------------------------------------------------------------------------------- material folders
 
 
-def _stem_matches(stem: str, alias: str) -> bool:
-    return stem == alias or stem.endswith(f"_{alias}")
-
-
-def _matching_files(folder: Path, names: Iterable[str]) -> dict[str, list[Path]]:
-    """Candidate files of each map in a folder without material.json, by the names `Material.load` accepts."""
-    files = [
-        path
-        for path in sorted(folder.iterdir())
-        if path.is_file() and not path.name.startswith(".") and path.suffix.lower() in _FALLBACK_EXTENSIONS
-    ]
-    found = {}
-    for name in names:
-        aliases = [alias for alias, _ in _ALIASES[name]]
-        # The rule of `Material.load`: the stem is the alias, or ends with "_<alias>".
-        matches = [path for path in files if any(_stem_matches(_normalized_stem(path), alias) for alias in aliases)]
-        if matches:
-            found[name] = matches
-    return found
-
-
 def is_material_folder(folder: str | os.PathLike) -> bool:
     """Whether `folder` looks like a material: it has a material.json or a base-colour file `Material.load` finds.
 
@@ -247,7 +218,7 @@ def is_material_folder(folder: str | os.PathLike) -> bool:
     folder = Path(folder)
     if not folder.is_dir():
         return False
-    return (folder / SIDECAR_NAME).is_file() or bool(_matching_files(folder, ["basecolor"]))
+    return (folder / SIDECAR_NAME).is_file() or bool(find_map_files(folder, ["basecolor"]))
 
 
 def _header_problem(path: Path) -> str | None:
@@ -398,7 +369,7 @@ class MaterialFolderDataset(torch.utils.data.Dataset):
             except (OSError, UnicodeDecodeError, ValueError, KeyError, IndexError, TypeError) as err:
                 return f"unreadable {SIDECAR_NAME} ({type(err).__name__}: {err})"
         else:
-            found = _matching_files(folder, MAP_NAMES)
+            found = find_map_files(folder, MAP_NAMES)
             missing = [name for name in REQUIRED_MAPS if name not in found and name not in self.defaults]
             if missing:
                 return f"no file for the maps {missing}"

@@ -1,0 +1,584 @@
+"""Text (or image) to PBR material: a tileable texture from the stock diffusers SDXL pipelines, then Chord.
+
+`ChordMaterialGenerator` composes, without forking any of them, diffusers' `StableDiffusionXLPipeline` (text to
+image), `StableDiffusionXLImg2ImgPipeline` (variations of a reference image), `StableDiffusionXLInpaintPipeline`
+(repainting a masked region) and optionally `StableDiffusionXLControlNetPipeline`. The three derived pipelines are
+made lazily with `from_pipe`, so they share the base pipeline's weights (one copy in memory). Every generation runs
+inside `make_seamless`, which pads the UNet's, VAE's and ControlNet's convolutions circularly for the duration of the
+call only: the texture tiles, and the pipelines are left as they were.
+
+The texture then goes through an estimator with `ChordPipeline`'s call shape (`ChordPipeline` with the real weights,
+or the weightless `ClassicChordEstimator`), which returns the `Material`.
+"""
+
+from __future__ import annotations
+
+import random
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import PIL.Image
+import torch
+import torch.nn.functional as F
+from diffusers import (
+    DiffusionPipeline,
+    StableDiffusionXLControlNetPipeline,
+    StableDiffusionXLImg2ImgPipeline,
+    StableDiffusionXLInpaintPipeline,
+    StableDiffusionXLPipeline,
+)
+
+from ...material import Material
+from ...utils.seamless import make_seamless
+from ..chord.image_processor import ChordImageProcessor
+from .prompts import DEFAULT_NEGATIVE_PROMPT, TEXTURE_PROMPT_TEMPLATE, build_prompt
+
+__all__ = ["GENERATION_MODES", "ChordMaterialGenerator", "GenerationOutput"]
+
+GENERATION_MODES: tuple[str, ...] = ("text", "img2img", "inpaint", "controlnet")
+OUTPUT_TYPES: tuple[str, ...] = ("pil", "pt", "np")
+# Height and width must be multiples of this (the SDXL VAE's scale factor).
+SIZE_MULTIPLE = 8
+# Default strengths: how far from the reference image img2img may go, and (as diffusers) nearly full for inpainting.
+DEFAULT_IMG2IMG_STRENGTH = 0.75
+DEFAULT_INPAINT_STRENGTH = 0.9999
+_MAX_SEED = 2**32 - 1
+
+
+@dataclass
+class GenerationOutput:
+    """What `ChordMaterialGenerator.__call__` returns.
+
+    Args:
+        texture (`PIL.Image.Image`): The generated texture (tileable when generated with `seamless=True`).
+        material (`Material`): Its estimated PBR material; `material.metadata` records how it was made.
+        seed (`int`): The seed of the generation (drawn at random when none was given), enough to reproduce it.
+        prompt (`str`): The full prompt given to SDXL (after the template).
+        mode (`str`): One of `GENERATION_MODES`.
+        negative_prompt (`str`, *optional*): The negative prompt given to SDXL.
+    """
+
+    texture: PIL.Image.Image
+    material: Material
+    seed: int
+    prompt: str
+    mode: str
+    negative_prompt: str | None = None
+    metadata: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass
+class _Generation:
+    images: Any
+    seed: int
+    prompt: str
+    negative_prompt: str | None
+    mode: str
+    settings: dict[str, Any]
+
+
+def _check_size(name: str, value: object) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or value <= 0 or value % SIZE_MULTIPLE:
+        raise ValueError(f"`{name}` must be a positive multiple of {SIZE_MULTIPLE}, got {value!r}.")
+    return value
+
+
+def _image_tensor(name: str, image: object) -> torch.Tensor:
+    """PIL / numpy / tensor image -> float32 `[1, 3, H, W]` in [0, 1], errors naming the argument."""
+    try:
+        tensor = ChordImageProcessor.to_tensor(image)
+    except (ValueError, TypeError) as error:
+        raise ValueError(f"`{name}` is not a valid image: {error}") from error
+    if tensor.shape[0] != 1:
+        raise ValueError(f"`{name}` must be a single image, got a batch of {tensor.shape[0]}.")
+    return tensor
+
+
+def _shape(value: object) -> tuple[int, ...]:
+    return tuple(getattr(value, "shape", ()))
+
+
+def _mask_tensor(mask: object) -> torch.Tensor:
+    """PIL / numpy / tensor mask (white = repaint) -> float32 `[1, 1, H, W]` in [0, 1]."""
+    if isinstance(mask, PIL.Image.Image):
+        tensor = torch.from_numpy(np.asarray(mask.convert("L"), dtype=np.float32) / 255.0)
+    elif isinstance(mask, np.ndarray):
+        array = mask.astype(np.float32) / 255.0 if mask.dtype == np.uint8 else mask.astype(np.float32)
+        tensor = torch.from_numpy(np.ascontiguousarray(array))
+        if tensor.ndim == 3:  # [H, W, C]
+            tensor = tensor[..., 0]
+    elif isinstance(mask, torch.Tensor):
+        tensor = mask.float() / 255.0 if mask.dtype == torch.uint8 else mask.float()
+        while tensor.ndim > 2 and tensor.shape[0] == 1:
+            tensor = tensor[0]
+    else:
+        raise ValueError(f"`mask` must be a PIL image, numpy array or torch tensor, got {type(mask).__name__}.")
+    if tensor.ndim != 2:
+        raise ValueError(f"`mask` must be a single-channel [H, W] mask, got shape {_shape(mask)}.")
+    if tensor.numel() and (tensor.min() < 0 or tensor.max() > 1):
+        raise ValueError("`mask` values must lie in [0, 1] (or 0-255 for uint8).")
+    return tensor[None, None].cpu()
+
+
+def _resize(tensor: torch.Tensor, height: int, width: int) -> torch.Tensor:
+    if tuple(tensor.shape[-2:]) == (height, width):
+        return tensor
+    # Periodic resampling keeps a tileable reference tileable: pad circularly, resize, crop.
+    pad_h, pad_w = max(1, tensor.shape[-2] // 8), max(1, tensor.shape[-1] // 8)
+    padded = F.pad(tensor, (pad_w, pad_w, pad_h, pad_h), mode="circular")
+    scale_h, scale_w = height / tensor.shape[-2], width / tensor.shape[-1]
+    size = (round(padded.shape[-2] * scale_h), round(padded.shape[-1] * scale_w))
+    resized = F.interpolate(padded, size=size, mode="bicubic", align_corners=False, antialias=True)
+    top, left = round(pad_h * scale_h), round(pad_w * scale_w)
+    return resized[..., top : top + height, left : left + width].clamp(0, 1)
+
+
+def _to_pil(image: torch.Tensor) -> PIL.Image.Image:
+    array = (image.detach().float().cpu().clamp(0, 1).permute(1, 2, 0).numpy() * 255.0).round().astype(np.uint8)
+    return PIL.Image.fromarray(array)
+
+
+def _describe(estimator: object) -> str:
+    from ..classic.estimator import MODEL_NAME, ClassicChordEstimator
+
+    if isinstance(estimator, ClassicChordEstimator):
+        return MODEL_NAME
+    name = getattr(getattr(estimator, "config", None), "_name_or_path", None)
+    return f"{type(estimator).__name__} ({name})" if name else type(estimator).__name__
+
+
+class ChordMaterialGenerator:
+    r"""Generates a tileable texture with SDXL and estimates its PBR material, in one object.
+
+    Args:
+        base_pipeline (`StableDiffusionXLPipeline`): The text-to-image pipeline; img2img, inpainting and ControlNet
+            pipelines are derived from it with `from_pipe` (shared weights) when first needed.
+        estimator (*optional*): Anything with `ChordPipeline`'s call shape (`estimator(image, output_type="pt")`
+            returning a `ChordPipelineOutput`): a `ChordPipeline` with the real weights, or by default the weightless
+            `ClassicChordEstimator` (labelled as such in the material's metadata).
+        controlnet (`ControlNetModel`, *optional*): Enables `control_image` (e.g. a depth or edge map to follow).
+        model_id (`str`, *optional*): Recorded in the metadata; defaults to the base pipeline's `_name_or_path`.
+
+    IP-Adapter: load one on the base pipeline with diffusers' loader (`generator.base.load_ip_adapter(...)`), then
+    pass `ip_adapter_image` and `ip_adapter_scale`.
+
+    ```py
+    >>> generator = ChordMaterialGenerator.from_pretrained("stabilityai/stable-diffusion-xl-base-1.0", device="cuda")
+    >>> result = generator("weathered oak planks", seed=0)
+    >>> result.material.save("oak")
+    ```
+    """
+
+    def __init__(
+        self,
+        base_pipeline: StableDiffusionXLPipeline,
+        estimator: Any | None = None,
+        controlnet: Any | None = None,
+        model_id: str | None = None,
+    ):
+        if not isinstance(base_pipeline, DiffusionPipeline) or not hasattr(base_pipeline, "unet"):
+            raise ValueError(
+                "`base_pipeline` must be a diffusers SDXL pipeline (e.g. StableDiffusionXLPipeline), got "
+                f"{type(base_pipeline).__name__}."
+            )
+        if estimator is not None and not callable(estimator):
+            raise ValueError(f"`estimator` must be callable like ChordPipeline, got {type(estimator).__name__}.")
+        self.base = base_pipeline
+        self._estimator = estimator
+        self.controlnet = controlnet
+        self.model_id = model_id or getattr(base_pipeline.config, "_name_or_path", None) or "unknown"
+        self._derived: dict[str, DiffusionPipeline] = {}
+        self.last_seed: int | None = None
+
+    @classmethod
+    def from_pretrained(
+        cls,
+        model_id_or_folder: str,
+        estimator: Any | None = None,
+        controlnet: Any | None = None,
+        device: str | torch.device | None = None,
+        torch_dtype: torch.dtype | None = None,
+        **kwargs: Any,
+    ) -> ChordMaterialGenerator:
+        """Loads an SDXL text-to-image pipeline (hub id or local folder; `kwargs` go to diffusers' `from_pretrained`,
+        e.g. `variant="fp16"`). `controlnet` may be a `ControlNetModel` or its hub id / folder."""
+        pipeline = StableDiffusionXLPipeline.from_pretrained(model_id_or_folder, torch_dtype=torch_dtype, **kwargs)
+        if isinstance(controlnet, str):
+            from diffusers import ControlNetModel
+
+            controlnet = ControlNetModel.from_pretrained(controlnet, torch_dtype=torch_dtype)
+        if device is not None:
+            pipeline = pipeline.to(device)
+            if controlnet is not None:
+                controlnet = controlnet.to(device)
+        return cls(pipeline, estimator=estimator, controlnet=controlnet, model_id=str(model_id_or_folder))
+
+    # --- Pipelines --------------------------------------------------------------------------------------------------
+
+    @property
+    def estimator(self) -> Any:
+        if self._estimator is None:
+            from ..classic.estimator import ClassicChordEstimator
+
+            self._estimator = ClassicChordEstimator()
+        return self._estimator
+
+    @property
+    def img2img(self) -> StableDiffusionXLImg2ImgPipeline:
+        return self.pipeline_for("img2img")
+
+    @property
+    def inpaint(self) -> StableDiffusionXLInpaintPipeline:
+        return self.pipeline_for("inpaint")
+
+    @property
+    def controlnet_pipeline(self) -> StableDiffusionXLControlNetPipeline:
+        return self.pipeline_for("controlnet")
+
+    def pipeline_for(self, mode: str) -> DiffusionPipeline:
+        """The stock pipeline that runs `mode` (derived from the base pipeline on first use, weights shared)."""
+        if mode not in GENERATION_MODES:
+            raise ValueError(f"`mode` must be one of {GENERATION_MODES}, got {mode!r}.")
+        if mode == "text":
+            return self.base
+        if mode == "controlnet" and self.controlnet is None:
+            raise ValueError("`control_image` needs a ControlNet: construct the generator with `controlnet=...`.")
+        pipeline = self._derived.get(mode)
+        if pipeline is None or (mode == "controlnet" and pipeline.controlnet is not self.controlnet):
+            if mode == "img2img":
+                pipeline = StableDiffusionXLImg2ImgPipeline.from_pipe(self.base)
+            elif mode == "inpaint":
+                pipeline = StableDiffusionXLInpaintPipeline.from_pipe(self.base)
+            else:
+                pipeline = StableDiffusionXLControlNetPipeline.from_pipe(self.base, controlnet=self.controlnet)
+            self._derived[mode] = pipeline
+        # An IP-Adapter loaded on the base after the derivation registered its image encoder there only.
+        for name in ("image_encoder", "feature_extractor"):
+            base_value = getattr(self.base, name, None)
+            if hasattr(pipeline, name) and getattr(pipeline, name) is not base_value:
+                pipeline.register_modules(**{name: base_value})
+        return pipeline
+
+    def set_progress_bar_config(self, **kwargs: Any) -> None:
+        self.base.set_progress_bar_config(**kwargs)
+        for pipeline in self._derived.values():
+            pipeline.set_progress_bar_config(**kwargs)
+
+    # --- Generation -------------------------------------------------------------------------------------------------
+
+    def generate_texture(
+        self,
+        prompt: str,
+        negative_prompt: str | None = None,
+        template: str | None = TEXTURE_PROMPT_TEMPLATE,
+        seed: int | None = None,
+        num_inference_steps: int = 30,
+        guidance_scale: float = 5.0,
+        height: int = 1024,
+        width: int = 1024,
+        seamless: bool = True,
+        reference_image: Any | None = None,
+        strength: float | None = None,
+        control_image: Any | None = None,
+        controlnet_conditioning_scale: float = 1.0,
+        mask: Any | None = None,
+        init_image: Any | None = None,
+        ip_adapter_image: Any | None = None,
+        ip_adapter_scale: float | None = None,
+        latents: torch.Tensor | None = None,
+        output_type: str = "pil",
+        callback_on_step_end: Callable[..., Any] | None = None,
+        callback_on_step_end_tensor_inputs: list[str] | None = None,
+    ) -> PIL.Image.Image | torch.Tensor | np.ndarray:
+        r"""Generates one texture with the stock SDXL pipeline the inputs call for.
+
+        The mode follows from the inputs: `"text"` (prompt only), `"img2img"` (`reference_image`, changed by
+        `strength`), `"inpaint"` (`init_image` repainted where `mask` is white) or `"controlnet"` (`control_image`,
+        needs the generator's `controlnet`). They do not combine, except IP-Adapter with any of them.
+
+        Args:
+            prompt (`str`): The texture's subject (`"mossy cobblestones"`), put into `template`; the full prompt when
+                `template=None`.
+            negative_prompt (`str`, *optional*): Defaults to `DEFAULT_NEGATIVE_PROMPT`; `""` for none.
+            template (`str`, *optional*): A prompt with `{subject}`; defaults to `TEXTURE_PROMPT_TEMPLATE`.
+            seed (`int`, *optional*): Seeds a `torch.Generator`; drawn at random when `None` (see `__call__` or
+                `last_seed` to read it back).
+            num_inference_steps, guidance_scale: As in diffusers.
+            height, width (`int`, default 1024): Output size, multiples of 8. In img2img the reference image is
+                resized to it (periodically, so a tileable reference stays tileable).
+            seamless (`bool`, defaults to `True`): Circular padding during this call (the texture tiles).
+            reference_image: Image for img2img. strength (`float`, *optional*): In (0, 1]; defaults to 0.75 for
+                img2img and 0.9999 for inpainting; only valid with `reference_image` or `init_image`.
+            control_image: The ControlNet condition, of size (`height`, `width`).
+            controlnet_conditioning_scale (`float`): As in diffusers.
+            mask, init_image: Inpainting: the image and its mask (white = repaint), of the same size.
+            ip_adapter_image, ip_adapter_scale: Conditioning on an image through an IP-Adapter loaded beforehand
+                with `generator.base.load_ip_adapter(...)`.
+            latents (`torch.Tensor`, *optional*): Initial noise `[1, 4, height / 8, width / 8]` (with SDXL's VAE), as
+                in diffusers (in img2img the stock pipeline takes it as the already-noised start).
+            output_type (`str`): `"pil"` (a `PIL.Image.Image`), `"pt"` (`[1, 3, H, W]` in [0, 1]) or `"np"`
+                (`[1, H, W, 3]`).
+            callback_on_step_end, callback_on_step_end_tensor_inputs: Passed to the stock pipeline.
+        """
+        generation = self._generate(
+            prompt=prompt,
+            negative_prompt=negative_prompt,
+            template=template,
+            seed=seed,
+            num_inference_steps=num_inference_steps,
+            guidance_scale=guidance_scale,
+            height=height,
+            width=width,
+            seamless=seamless,
+            reference_image=reference_image,
+            strength=strength,
+            control_image=control_image,
+            controlnet_conditioning_scale=controlnet_conditioning_scale,
+            mask=mask,
+            init_image=init_image,
+            ip_adapter_image=ip_adapter_image,
+            ip_adapter_scale=ip_adapter_scale,
+            latents=latents,
+            output_type=output_type,
+            callback_on_step_end=callback_on_step_end,
+            callback_on_step_end_tensor_inputs=callback_on_step_end_tensor_inputs,
+        )
+        return generation.images[0] if output_type == "pil" else generation.images
+
+    def __call__(
+        self,
+        prompt: str,
+        *,
+        estimator_kwargs: dict[str, Any] | None = None,
+        **kwargs: Any,
+    ) -> GenerationOutput:
+        """Generates a texture (arguments as `generate_texture`, except `output_type`) and estimates its material.
+
+        Args:
+            estimator_kwargs (`dict`, *optional*): Extra arguments of the estimator's call (e.g.
+                `processing_resolution`).
+
+        Returns:
+            `GenerationOutput`: the texture, its `Material` (metadata: prompt, negative prompt, seed, mode, steps,
+            guidance, size, seamless, model id, estimator) and how it was made.
+        """
+        if "output_type" in kwargs:
+            raise ValueError("`output_type` is not an argument of `__call__` (it returns a texture and a Material).")
+        if estimator_kwargs is not None and not isinstance(estimator_kwargs, dict):
+            raise ValueError(f"`estimator_kwargs` must be a dict, got {type(estimator_kwargs).__name__}.")
+        generation = self._generate(prompt=prompt, output_type="pt", **kwargs)
+        image = generation.images.float().cpu().clamp(0, 1)  # [1, 3, H, W]
+        estimator = self.estimator
+        estimation = estimator(image, output_type="pt", **(estimator_kwargs or {}))
+        metadata = {
+            "prompt": generation.prompt,
+            "negative_prompt": generation.negative_prompt,
+            "seed": generation.seed,
+            "mode": generation.mode,
+            "model": self.model_id,
+            "estimator": _describe(estimator),
+            **generation.settings,
+        }
+        material = estimation.to_materials(tileable=generation.settings["seamless"], metadata=metadata)[0]
+        return GenerationOutput(
+            texture=_to_pil(image[0]),
+            material=material,
+            seed=generation.seed,
+            prompt=generation.prompt,
+            mode=generation.mode,
+            negative_prompt=generation.negative_prompt,
+            metadata=metadata,
+        )
+
+    # --- Internals --------------------------------------------------------------------------------------------------
+
+    def _generate(
+        self,
+        prompt: str,
+        negative_prompt: str | None = None,
+        template: str | None = TEXTURE_PROMPT_TEMPLATE,
+        seed: int | None = None,
+        num_inference_steps: int = 30,
+        guidance_scale: float = 5.0,
+        height: int = 1024,
+        width: int = 1024,
+        seamless: bool = True,
+        reference_image: Any | None = None,
+        strength: float | None = None,
+        control_image: Any | None = None,
+        controlnet_conditioning_scale: float = 1.0,
+        mask: Any | None = None,
+        init_image: Any | None = None,
+        ip_adapter_image: Any | None = None,
+        ip_adapter_scale: float | None = None,
+        latents: torch.Tensor | None = None,
+        output_type: str = "pil",
+        callback_on_step_end: Callable[..., Any] | None = None,
+        callback_on_step_end_tensor_inputs: list[str] | None = None,
+    ) -> _Generation:
+        # Prompts.
+        if template is None:
+            if not isinstance(prompt, str) or not prompt.strip():
+                raise ValueError(f"`prompt` must be a non-empty string, got {prompt!r}.")
+            full_prompt = prompt.strip()
+        else:
+            full_prompt = build_prompt(prompt, template)
+        if negative_prompt is None:
+            negative_prompt = DEFAULT_NEGATIVE_PROMPT
+        elif not isinstance(negative_prompt, str):
+            raise ValueError(f"`negative_prompt` must be a string or None, got {type(negative_prompt).__name__}.")
+        negative = negative_prompt or None
+
+        # Scalars.
+        height, width = _check_size("height", height), _check_size("width", width)
+        steps = num_inference_steps
+        if isinstance(steps, bool) or not isinstance(steps, int) or steps < 1:
+            raise ValueError(f"`num_inference_steps` must be a positive integer, got {num_inference_steps!r}.")
+        if isinstance(guidance_scale, bool) or not isinstance(guidance_scale, (int, float)) or guidance_scale < 0:
+            raise ValueError(f"`guidance_scale` must be a non-negative number, got {guidance_scale!r}.")
+        if not isinstance(seamless, bool):
+            raise ValueError(f"`seamless` must be a bool, got {seamless!r}.")
+        if output_type not in OUTPUT_TYPES:
+            raise ValueError(f"`output_type` must be one of {OUTPUT_TYPES}, got {output_type!r}.")
+        if seed is None:
+            seed = random.SystemRandom().randint(0, _MAX_SEED)
+        elif isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed <= _MAX_SEED:
+            raise ValueError(f"`seed` must be an integer in [0, {_MAX_SEED}] or None, got {seed!r}.")
+
+        # Mode.
+        mode = self._mode(reference_image, control_image, mask, init_image)
+        if strength is not None:
+            if mode not in ("img2img", "inpaint"):
+                raise ValueError("`strength` only applies with `reference_image` (img2img) or `init_image` (inpaint).")
+            if isinstance(strength, bool) or not isinstance(strength, (int, float)) or not 0 < strength <= 1:
+                raise ValueError(f"`strength` must lie in (0, 1], got {strength!r}.")
+        pipeline = self.pipeline_for(mode)
+
+        kwargs: dict[str, Any] = {}
+        if mode == "img2img":
+            kwargs["image"] = _resize(_image_tensor("reference_image", reference_image), height, width)
+            kwargs["strength"] = float(DEFAULT_IMG2IMG_STRENGTH if strength is None else strength)
+            # The stock img2img pipeline takes its size from the image; the original / target size conditioning
+            # defaults to it too.
+        elif mode == "inpaint":
+            image = _image_tensor("init_image", init_image)
+            mask_tensor = _mask_tensor(mask)
+            if tuple(mask_tensor.shape[-2:]) != tuple(image.shape[-2:]):
+                raise ValueError(
+                    f"`mask` must have the size of `init_image` {tuple(image.shape[-2:])}, got "
+                    f"{tuple(mask_tensor.shape[-2:])} (as (height, width))."
+                )
+            kwargs.update(
+                image=image,
+                mask_image=mask_tensor,
+                strength=float(DEFAULT_INPAINT_STRENGTH if strength is None else strength),
+                height=height,
+                width=width,
+            )
+        elif mode == "controlnet":
+            control = _image_tensor("control_image", control_image)
+            if tuple(control.shape[-2:]) != (height, width):
+                raise ValueError(
+                    f"`control_image` must be of size (height, width) = {(height, width)}, got "
+                    f"{tuple(control.shape[-2:])}."
+                )
+            if not isinstance(controlnet_conditioning_scale, (int, float)) or isinstance(
+                controlnet_conditioning_scale, bool
+            ):
+                raise ValueError(
+                    f"`controlnet_conditioning_scale` must be a number, got {controlnet_conditioning_scale!r}."
+                )
+            kwargs.update(
+                image=control,
+                controlnet_conditioning_scale=float(controlnet_conditioning_scale),
+                height=height,
+                width=width,
+            )
+        else:
+            kwargs.update(height=height, width=width)
+
+        if latents is not None:
+            expected = (1, pipeline.unet.config.in_channels, height // pipeline.vae_scale_factor)
+            expected += (width // pipeline.vae_scale_factor,)
+            if not isinstance(latents, torch.Tensor) or tuple(latents.shape) != expected:
+                shape = tuple(latents.shape) if isinstance(latents, torch.Tensor) else type(latents).__name__
+                raise ValueError(f"`latents` must be a tensor of shape {expected}, got {shape}.")
+            kwargs["latents"] = latents
+
+        if ip_adapter_scale is not None or ip_adapter_image is not None:
+            self._set_ip_adapter(pipeline, ip_adapter_image, ip_adapter_scale)
+            kwargs["ip_adapter_image"] = ip_adapter_image
+
+        if callback_on_step_end is not None:
+            kwargs["callback_on_step_end"] = callback_on_step_end
+            if callback_on_step_end_tensor_inputs is not None:
+                kwargs["callback_on_step_end_tensor_inputs"] = callback_on_step_end_tensor_inputs
+
+        generator = torch.Generator().manual_seed(seed)
+        with make_seamless(pipeline, enabled=seamless):
+            result = pipeline(
+                prompt=full_prompt,
+                negative_prompt=negative,
+                num_inference_steps=num_inference_steps,
+                guidance_scale=float(guidance_scale),
+                generator=generator,
+                output_type=output_type,
+                **kwargs,
+            )
+        self.last_seed = seed
+        settings = {
+            "steps": num_inference_steps,
+            "guidance": float(guidance_scale),
+            "height": height,
+            "width": width,
+            "seamless": seamless,
+        }
+        if "strength" in kwargs:
+            settings["strength"] = kwargs["strength"]
+        if ip_adapter_scale is not None:
+            settings["ip_adapter_scale"] = ip_adapter_scale
+        return _Generation(result.images, seed, full_prompt, negative, mode, settings)
+
+    def _mode(self, reference_image: Any, control_image: Any, mask: Any, init_image: Any) -> str:
+        given = [
+            name
+            for name, value in (
+                ("reference_image", reference_image),
+                ("control_image", control_image),
+                ("init_image", init_image),
+            )
+            if value is not None
+        ]
+        if len(given) > 1:
+            raise ValueError(f"`{given[1]}` cannot be combined with `{given[0]}`: give one mode's inputs.")
+        if (mask is None) != (init_image is None):
+            missing = "mask" if mask is None else "init_image"
+            raise ValueError(f"`{missing}` is required for inpainting (give both `init_image` and `mask`).")
+        if init_image is not None:
+            return "inpaint"
+        if reference_image is not None:
+            return "img2img"
+        if control_image is not None:
+            if self.controlnet is None:
+                raise ValueError("`control_image` needs a ControlNet: construct the generator with `controlnet=...`.")
+            return "controlnet"
+        return "text"
+
+    def _set_ip_adapter(self, pipeline: DiffusionPipeline, image: Any, scale: float | None) -> None:
+        unet = pipeline.unet
+        loaded = getattr(unet, "encoder_hid_proj", None) is not None and (
+            getattr(unet.config, "encoder_hid_dim_type", None) == "ip_image_proj"
+        )
+        if not loaded:
+            raise ValueError(
+                "`ip_adapter_scale` / `ip_adapter_image` need an IP-Adapter: load one first with "
+                "`generator.base.load_ip_adapter(...)`."
+            )
+        if image is None:
+            raise ValueError("`ip_adapter_image` is required with an IP-Adapter (the image to condition on).")
+        if scale is not None:
+            if isinstance(scale, bool) or not isinstance(scale, (int, float)) or scale < 0:
+                raise ValueError(f"`ip_adapter_scale` must be a non-negative number, got {scale!r}.")
+            pipeline.set_ip_adapter_scale(float(scale))
