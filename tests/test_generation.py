@@ -1,0 +1,384 @@
+"""Texture generation with the stock SDXL pipelines (`ChordMaterialGenerator`), on tiny random components, offline.
+
+The components are built in code (seeded): a two-level SDXL UNet (`text_time` added embeddings), two tiny CLIP text
+encoders, a two-level VAE (scale factor 2) and a CLIP tokenizer written to a temporary folder with a byte-level vocab
+and no merges. The key check is seamlessness: with circular padding on, the whole stock pipeline (text encoding,
+Euler sampling with classifier-free guidance, VAE decoding; for inpainting also the VAE encoding and the mask
+blending) is equivariant to circular shifts of its inputs, so the texture tiles.
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+
+import numpy as np
+import PIL.Image
+import pytest
+import torch
+from diffusers import (
+    AutoencoderKL,
+    ControlNetModel,
+    EulerDiscreteScheduler,
+    StableDiffusionXLPipeline,
+    UNet2DConditionModel,
+)
+from transformers import CLIPTextConfig, CLIPTextModel, CLIPTextModelWithProjection, CLIPTokenizer
+
+from chord_pipeline.material import Material
+from chord_pipeline.pipelines.generation import (
+    DEFAULT_NEGATIVE_PROMPT,
+    TEXTURE_PROMPT_TEMPLATE,
+    ChordMaterialGenerator,
+    GenerationOutput,
+    build_prompt,
+)
+from chord_pipeline.utils.seamless import get_conv_padding
+
+SIZE = 32
+VAE_SCALE = 2  # two VAE levels
+LATENT = SIZE // VAE_SCALE
+LATENT_SHIFT = 2  # a multiple of the UNet's total stride (2: two levels)
+IMAGE_SHIFT = LATENT_SHIFT * VAE_SCALE
+STEPS = 2
+
+
+def _bytes_to_unicode() -> dict[int, str]:
+    """The byte -> printable character table of byte-level BPE (CLIP's tokenizer reads its vocab through it)."""
+    printable = set(range(ord("!"), ord("~") + 1)) | set(range(0xA1, 0xAD)) | set(range(0xAE, 0x100))
+    table, extra = {}, 0
+    for byte in range(256):
+        if byte in printable:
+            table[byte] = chr(byte)
+        else:
+            table[byte] = chr(256 + extra)
+            extra += 1
+    return table
+
+
+@pytest.fixture(scope="module")
+def tokenizer_dir(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("tiny_clip_tokenizer")
+    characters = list(_bytes_to_unicode().values())
+    tokens = characters + [c + "</w>" for c in characters] + ["<|startoftext|>", "<|endoftext|>"]
+    (folder / "vocab.json").write_text(json.dumps({token: index for index, token in enumerate(tokens)}))
+    (folder / "merges.txt").write_text("#version: 0.2\n")
+    return folder
+
+
+def _tiny_sdxl(tokenizer_dir) -> StableDiffusionXLPipeline:
+    tokenizer = CLIPTokenizer(
+        str(tokenizer_dir / "vocab.json"), str(tokenizer_dir / "merges.txt"), model_max_length=77
+    )
+    torch.manual_seed(0)
+    unet = UNet2DConditionModel(
+        sample_size=LATENT,
+        in_channels=4,
+        out_channels=4,
+        block_out_channels=(32, 64),
+        layers_per_block=1,
+        down_block_types=("DownBlock2D", "CrossAttnDownBlock2D"),
+        up_block_types=("CrossAttnUpBlock2D", "UpBlock2D"),
+        attention_head_dim=(2, 4),
+        use_linear_projection=True,
+        transformer_layers_per_block=(1, 1),
+        addition_embed_type="text_time",
+        addition_time_embed_dim=8,
+        # 6 time ids x 8 + the pooled projection (32) of the second text encoder.
+        projection_class_embeddings_input_dim=80,
+        cross_attention_dim=64,
+        norm_num_groups=8,
+    ).eval()
+    torch.manual_seed(0)
+    vae = AutoencoderKL(
+        in_channels=3,
+        out_channels=3,
+        down_block_types=("DownEncoderBlock2D",) * 2,
+        up_block_types=("UpDecoderBlock2D",) * 2,
+        block_out_channels=(16, 32),
+        layers_per_block=1,
+        latent_channels=4,
+        norm_num_groups=8,
+        sample_size=SIZE,
+        force_upcast=False,
+    ).eval()
+    # A deterministic encoder: the stock pipelines *sample* the latent distribution with the generator's noise,
+    # which is not shifted with the image; a vanishing variance (logvar at its clamp, -30) makes the sample its mean.
+    with torch.no_grad():
+        vae.quant_conv.weight[4:] = 0
+        vae.quant_conv.bias[4:] = -30.0
+    config = CLIPTextConfig(
+        bos_token_id=tokenizer.bos_token_id,
+        eos_token_id=tokenizer.eos_token_id,
+        pad_token_id=tokenizer.pad_token_id,
+        hidden_size=32,
+        intermediate_size=37,
+        num_attention_heads=4,
+        num_hidden_layers=2,
+        vocab_size=len(tokenizer),
+        projection_dim=32,
+        max_position_embeddings=77,
+        hidden_act="gelu",
+    )
+    torch.manual_seed(0)
+    text_encoder = CLIPTextModel(config).eval()
+    torch.manual_seed(1)
+    text_encoder_2 = CLIPTextModelWithProjection(config).eval()
+    # Euler without churn is deterministic: no noise is injected during sampling (that noise would not be shifted).
+    scheduler = EulerDiscreteScheduler(
+        beta_start=0.00085, beta_end=0.012, beta_schedule="scaled_linear", timestep_spacing="leading", steps_offset=1
+    )
+    pipeline = StableDiffusionXLPipeline(
+        vae=vae,
+        text_encoder=text_encoder,
+        text_encoder_2=text_encoder_2,
+        tokenizer=tokenizer,
+        tokenizer_2=tokenizer,
+        unet=unet,
+        scheduler=scheduler,
+    )
+    pipeline.set_progress_bar_config(disable=True)
+    return pipeline
+
+
+@pytest.fixture
+def base(tokenizer_dir):
+    return _tiny_sdxl(tokenizer_dir)
+
+
+@pytest.fixture
+def generator(base):
+    return ChordMaterialGenerator(base)
+
+
+def _latents(seed: int = 0) -> torch.Tensor:
+    return torch.randn(1, 4, LATENT, LATENT, generator=torch.Generator().manual_seed(seed))
+
+
+def _image(seed: int = 1) -> torch.Tensor:
+    return torch.rand(1, 3, SIZE, SIZE, generator=torch.Generator().manual_seed(seed))
+
+
+def _mask() -> torch.Tensor:
+    mask = torch.zeros(SIZE, SIZE)
+    mask[4:20, 8:28] = 1.0  # a block, so shifting it does matter
+    return mask
+
+
+SMALL = {"height": SIZE, "width": SIZE, "num_inference_steps": STEPS, "seed": 0}
+
+
+def _roll(x: torch.Tensor, shift: int) -> torch.Tensor:
+    return torch.roll(x, (shift, shift), dims=(-2, -1))
+
+
+# --- Prompts --------------------------------------------------------------------------------------------------------
+
+
+def test_build_prompt_fills_the_template():
+    prompt = build_prompt("  weathered oak planks ")
+    assert prompt == TEXTURE_PROMPT_TEMPLATE.replace("{subject}", "weathered oak planks")
+    assert "top-left" in prompt and "top-down" in prompt
+    assert build_prompt("moss", "a {subject} texture, {weight:1.2}") == "a moss texture, {weight:1.2}"
+    assert "watermark" in DEFAULT_NEGATIVE_PROMPT and "perspective" in DEFAULT_NEGATIVE_PROMPT
+
+
+@pytest.mark.parametrize(
+    ("subject", "template", "name"),
+    [
+        ("", TEXTURE_PROMPT_TEMPLATE, "prompt"),
+        ("   ", TEXTURE_PROMPT_TEMPLATE, "prompt"),
+        ("moss", "no slot", "template"),
+    ],
+)
+def test_build_prompt_rejects_bad_inputs(subject, template, name):
+    with pytest.raises(ValueError, match=f"`{name}`"):
+        build_prompt(subject, template)
+
+
+# --- Seamlessness ---------------------------------------------------------------------------------------------------
+
+
+def _text_shift_error(generator: ChordMaterialGenerator, seamless: bool) -> float:
+    latents = _latents()
+    kwargs = {**SMALL, "output_type": "pt", "seamless": seamless}
+    image = generator.generate_texture("oak", latents=latents, **kwargs)
+    shifted = generator.generate_texture("oak", latents=_roll(latents, LATENT_SHIFT), **kwargs)
+    assert image.shape == (1, 3, SIZE, SIZE)
+    return (shifted - _roll(image, IMAGE_SHIFT)).abs().max().item()
+
+
+def test_shifting_the_noise_shifts_the_texture_only_when_seamless(generator):
+    assert _text_shift_error(generator, seamless=True) < 1e-4
+    assert _text_shift_error(generator, seamless=False) > 1e-3
+
+
+def _inpaint_shift_error(generator: ChordMaterialGenerator, seamless: bool) -> float:
+    latents, image, mask = _latents(), _image(), _mask()
+    kwargs = {**SMALL, "output_type": "pt", "seamless": seamless, "strength": 1.0}
+    out = generator.generate_texture("oak", init_image=image, mask=mask, latents=latents, **kwargs)
+    shifted = generator.generate_texture(
+        "oak",
+        init_image=_roll(image, IMAGE_SHIFT),
+        mask=_roll(mask, IMAGE_SHIFT),
+        latents=_roll(latents, LATENT_SHIFT),
+        **kwargs,
+    )
+    return (shifted - _roll(out, IMAGE_SHIFT)).abs().max().item()
+
+
+def test_inpainting_is_shift_equivariant_only_when_seamless(generator):
+    assert _inpaint_shift_error(generator, seamless=True) < 1e-4
+    assert _inpaint_shift_error(generator, seamless=False) > 1e-3
+
+
+def test_the_seamless_switch_is_reversible(base):
+    untouched = ChordMaterialGenerator(copy.deepcopy(base))
+    generator = ChordMaterialGenerator(base)
+    kwargs = {**SMALL, "output_type": "pt", "latents": _latents()}
+    circular = generator.generate_texture("oak", seamless=True, **kwargs)
+    for module in (base.unet, base.vae):
+        counts = get_conv_padding(module)
+        assert counts["circular"] == 0 and counts["circular_hand_pads"] == 0
+    after = generator.generate_texture("oak", seamless=False, **kwargs)
+    reference = untouched.generate_texture("oak", seamless=False, **kwargs)
+    assert torch.equal(after, reference)
+    assert not torch.equal(circular, reference)
+
+
+# --- Pipelines ------------------------------------------------------------------------------------------------------
+
+
+def test_derived_pipelines_share_the_base_weights(generator, base):
+    for pipeline in (generator.img2img, generator.inpaint):
+        assert pipeline is not base
+        assert pipeline.unet is base.unet
+        assert pipeline.vae is base.vae
+        assert pipeline.text_encoder_2 is base.text_encoder_2
+    assert generator.img2img is generator.img2img  # derived once
+    assert generator.pipeline_for("text") is base
+    assert type(generator.img2img).__name__ == "StableDiffusionXLImg2ImgPipeline"
+    assert type(generator.inpaint).__name__ == "StableDiffusionXLInpaintPipeline"
+
+
+def test_controlnet_pipeline_shares_weights_and_runs(base):
+    torch.manual_seed(2)
+    controlnet = ControlNetModel.from_unet(base.unet, conditioning_embedding_out_channels=(8, 16)).eval()
+    generator = ChordMaterialGenerator(base, controlnet=controlnet)
+    pipeline = generator.controlnet_pipeline
+    assert pipeline.unet is base.unet and pipeline.controlnet is controlnet
+    texture = generator.generate_texture("oak", control_image=_image(), controlnet_conditioning_scale=0.5, **SMALL)
+    assert isinstance(texture, PIL.Image.Image) and texture.size == (SIZE, SIZE)
+    assert get_conv_padding(controlnet)["circular"] == 0
+    with pytest.raises(ValueError, match="`control_image`"):
+        generator.generate_texture("oak", control_image=_image()[..., :16, :], **SMALL)
+
+
+@pytest.mark.parametrize("mode", ["text", "img2img", "inpaint"])
+def test_each_mode_gives_a_material(generator, mode):
+    inputs = {
+        "text": {},
+        "img2img": {"reference_image": PIL.Image.new("RGB", (48, 40), (120, 90, 60)), "strength": 0.5},
+        "inpaint": {"init_image": _image(), "mask": _mask().numpy()},
+    }[mode]
+    result = generator("oak planks", **SMALL, **inputs)
+    assert isinstance(result, GenerationOutput)
+    assert result.mode == mode and result.seed == 0
+    assert result.prompt == build_prompt("oak planks")
+    assert result.negative_prompt == DEFAULT_NEGATIVE_PROMPT
+    assert isinstance(result.texture, PIL.Image.Image) and result.texture.size == (SIZE, SIZE)
+    material = result.material
+    assert isinstance(material, Material) and material.size == (SIZE, SIZE) and material.tileable
+    metadata = material.metadata
+    assert metadata["mode"] == mode and metadata["seed"] == 0 and metadata["steps"] == STEPS
+    assert metadata["prompt"] == result.prompt and metadata["negative_prompt"] == DEFAULT_NEGATIVE_PROMPT
+    assert metadata["guidance"] == 5.0 and metadata["estimator"] == "classic (no weights)"
+    assert "model" in metadata
+    if mode == "img2img":
+        assert metadata["strength"] == 0.5
+
+
+def test_seeds_reproduce_and_are_drawn_when_missing(generator):
+    kwargs = {"height": SIZE, "width": SIZE, "num_inference_steps": STEPS, "output_type": "np"}
+    first = generator.generate_texture("oak", seed=7, **kwargs)
+    assert generator.last_seed == 7
+    np.testing.assert_array_equal(first, generator.generate_texture("oak", seed=7, **kwargs))
+    drawn_image = generator.generate_texture("oak", seed=None, **kwargs)
+    drawn = generator.last_seed
+    assert isinstance(drawn, int) and 0 <= drawn < 2**32
+    np.testing.assert_array_equal(drawn_image, generator.generate_texture("oak", seed=drawn, **kwargs))
+
+
+def test_callback_and_custom_estimator(base):
+    calls = []
+
+    class Estimator:
+        def __init__(self):
+            from chord_pipeline.pipelines.classic import ClassicChordEstimator
+
+            self.inner = ClassicChordEstimator()
+
+        def __call__(self, image, output_type="pt", **kwargs):
+            assert isinstance(image, torch.Tensor) and image.shape == (1, 3, SIZE, SIZE)
+            return self.inner(image, output_type=output_type, **kwargs)
+
+    def callback(pipeline, step, timestep, callback_kwargs):
+        calls.append(step)
+        return callback_kwargs
+
+    generator = ChordMaterialGenerator(base, estimator=Estimator(), model_id="tiny-sdxl")
+    result = generator("oak", callback_on_step_end=callback, template=None, negative_prompt="", **SMALL)
+    assert calls == list(range(STEPS))
+    assert result.prompt == "oak" and result.negative_prompt is None
+    assert result.material.metadata["estimator"] == "Estimator"
+    assert result.material.metadata["model"] == "tiny-sdxl"
+
+
+# --- Validation -----------------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("overrides", "name"),
+    [
+        ({"prompt": ""}, "prompt"),
+        ({"prompt": "  "}, "prompt"),
+        ({"prompt": " ", "template": None}, "prompt"),
+        ({"template": "oak"}, "template"),
+        ({"height": 30}, "height"),
+        ({"width": 0}, "width"),
+        ({"num_inference_steps": 0}, "num_inference_steps"),
+        ({"seed": -1}, "seed"),
+        ({"reference_image": _image(), "strength": 0.0}, "strength"),
+        ({"reference_image": _image(), "strength": 1.5}, "strength"),
+        ({"strength": 0.5}, "strength"),
+        ({"init_image": _image(), "mask": torch.ones(16, 16)}, "mask"),
+        ({"init_image": _image()}, "mask"),
+        ({"mask": torch.ones(SIZE, SIZE)}, "init_image"),
+        ({"init_image": _image(), "mask": torch.ones(SIZE, SIZE), "reference_image": _image()}, "init_image"),
+        ({"control_image": _image()}, "control_image"),
+        ({"latents": torch.zeros(1, 4, 8, 8)}, "latents"),
+        ({"output_type": "latent"}, "output_type"),
+        ({"ip_adapter_scale": 0.5, "ip_adapter_image": _image()}, "ip_adapter_scale"),
+    ],
+)
+def test_bad_inputs_name_the_argument(generator, overrides, name):
+    kwargs = {"prompt": "oak", **SMALL, **overrides}
+    with pytest.raises(ValueError, match=f"`{name}`"):
+        generator.generate_texture(**kwargs)
+
+
+def test_from_pretrained_loads_a_saved_folder(base, tmp_path):
+    base.save_pretrained(tmp_path / "tiny-sdxl")
+    generator = ChordMaterialGenerator.from_pretrained(str(tmp_path / "tiny-sdxl"), device="cpu")
+    assert generator.model_id == str(tmp_path / "tiny-sdxl")
+    generator.set_progress_bar_config(disable=True)
+    kwargs = {**SMALL, "output_type": "pt", "latents": _latents()}
+    loaded = generator.generate_texture("oak", **kwargs)
+    torch.testing.assert_close(loaded, ChordMaterialGenerator(base).generate_texture("oak", **kwargs))
+
+
+def test_constructor_validates(base):
+    with pytest.raises(ValueError, match="`base_pipeline`"):
+        ChordMaterialGenerator(object())
+    with pytest.raises(ValueError, match="`estimator`"):
+        ChordMaterialGenerator(base, estimator=3)
