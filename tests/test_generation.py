@@ -274,6 +274,26 @@ def test_controlnet_pipeline_shares_weights_and_runs(base):
         generator.generate_texture("oak", control_image=_image()[..., :16, :], **SMALL)
 
 
+def _controlnet_shift_error(generator: ChordMaterialGenerator, seamless: bool) -> float:
+    latents, control = _latents(), _image(3)
+    kwargs = {**SMALL, "output_type": "pt", "seamless": seamless, "controlnet_conditioning_scale": 1.0}
+    out = generator.generate_texture("oak", control_image=control, latents=latents, **kwargs)
+    shifted = generator.generate_texture(
+        "oak", control_image=_roll(control, IMAGE_SHIFT), latents=_roll(latents, LATENT_SHIFT), **kwargs
+    )
+    return (shifted - _roll(out, IMAGE_SHIFT)).abs().max().item()
+
+
+def test_controlnet_generation_is_shift_equivariant_only_when_seamless(base):
+    # Shift the control image and the noise together: with the switch on (ControlNet convolutions included), the
+    # texture shifts with them.
+    torch.manual_seed(2)
+    controlnet = ControlNetModel.from_unet(base.unet, conditioning_embedding_out_channels=(8, 16)).eval()
+    generator = ChordMaterialGenerator(base, controlnet=controlnet)
+    assert _controlnet_shift_error(generator, seamless=True) < 1e-4
+    assert _controlnet_shift_error(generator, seamless=False) > 1e-3
+
+
 @pytest.mark.parametrize("mode", ["text", "img2img", "inpaint"])
 def test_each_mode_gives_a_material(generator, mode):
     inputs = {
