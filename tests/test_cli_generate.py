@@ -1,0 +1,129 @@
+"""`chord generate`: a tiny random SDXL pipeline saved to a folder, run through the CLI in-process on the CPU."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from PIL import Image
+from test_generation import _bytes_to_unicode, _tiny_sdxl
+
+from chord_pipeline.cli import main
+from chord_pipeline.cli.generate import slugify
+
+MAPS = ("basecolor", "normal", "height", "roughness", "metalness")
+
+
+@pytest.fixture(scope="module")
+def tiny_model(tmp_path_factory) -> Path:
+    tokenizer_dir = tmp_path_factory.mktemp("tokenizer")
+    characters = list(_bytes_to_unicode().values())
+    tokens = characters + [c + "</w>" for c in characters] + ["<|startoftext|>", "<|endoftext|>"]
+    (tokenizer_dir / "vocab.json").write_text(json.dumps({token: index for index, token in enumerate(tokens)}))
+    (tokenizer_dir / "merges.txt").write_text("#version: 0.2\n")
+    folder = tmp_path_factory.mktemp("tiny_sdxl")
+    _tiny_sdxl(tokenizer_dir).save_pretrained(folder)
+    return folder
+
+
+def _args(model: Path, out: Path, *extra: str, prompt: str = "red bricks") -> list[str]:
+    return [
+        "generate",
+        prompt,
+        "--model",
+        str(model),
+        "--steps",
+        "2",
+        "--size",
+        "32",
+        "--seed",
+        "3",
+        "--estimator",
+        "classic",
+        "--resolution",
+        "0",
+        "--device",
+        "cpu",
+        "--dtype",
+        "float32",
+        "--quiet",
+        "--out",
+        str(out),
+        *extra,
+    ]
+
+
+def _write(path: Path, array: np.ndarray) -> Path:
+    Image.fromarray(array).save(path)
+    return path
+
+
+def test_slugify():
+    assert slugify("Red Bricks, wet!") == "red-bricks-wet"
+    assert slugify("???") == "texture"
+    assert len(slugify("word " * 40)) <= 48
+
+
+def test_generate_writes_a_reproducible_material_folder(tiny_model, tmp_path, capsys):
+    assert main(_args(tiny_model, tmp_path / "a")) == 0
+    folder = tmp_path / "a" / "red-bricks-3"
+    assert (folder / "texture.png").is_file()
+    for name in MAPS:
+        assert (folder / f"{name}.png").is_file()
+    with Image.open(folder / "texture.png") as texture:
+        assert texture.size == (32, 32)
+    metadata = json.loads((folder / "material.json").read_text())["metadata"]
+    assert metadata["seed"] == 3 and metadata["mode"] == "text" and metadata["subject"] == "red bricks"
+    assert "red bricks" in metadata["prompt"]
+    assert metadata["models"]["sdxl"] == str(tiny_model) and metadata["models"]["estimator"]["name"] == "classic"
+    assert "written" in capsys.readouterr().out
+
+    assert main(_args(tiny_model, tmp_path / "b")) == 0
+    again = tmp_path / "b" / "red-bricks-3" / "texture.png"
+    assert again.read_bytes() == (folder / "texture.png").read_bytes()
+    # The folder exists: refused without --overwrite.
+    assert main(_args(tiny_model, tmp_path / "a")) == 2
+
+
+def test_generate_inpaint_mode(tiny_model, tmp_path):
+    rng = np.random.default_rng(0)
+    init = _write(tmp_path / "init.png", rng.integers(0, 256, (32, 32, 3), dtype=np.uint8))
+    mask_array = np.zeros((32, 32), dtype=np.uint8)
+    mask_array[8:24, 8:24] = 255
+    mask = _write(tmp_path / "mask.png", mask_array)
+    code = main(_args(tiny_model, tmp_path / "out", "--init", str(init), "--mask", str(mask), "--strength", "0.5"))
+    assert code == 0
+    metadata = json.loads((tmp_path / "out" / "red-bricks-3" / "material.json").read_text())["metadata"]
+    assert metadata["mode"] == "inpaint" and metadata["strength"] == 0.5
+
+
+@pytest.mark.parametrize(
+    ("extra", "prompt", "option"),
+    [
+        ((), "  ", "PROMPT"),
+        (("--reference", "REF", "--strength", "1.5"), "red bricks", "--strength"),
+        (("--init", "REF", "--mask", "SMALL"), "red bricks", "--mask"),
+        (("--size", "30"), "red bricks", "--size"),
+        (("--control", "REF"), "red bricks", "--controlnet"),
+    ],
+)
+def test_generate_bad_inputs_exit_2(tiny_model, tmp_path, capsys, extra, prompt, option):
+    rng = np.random.default_rng(1)
+    ref = _write(tmp_path / "ref.png", rng.integers(0, 256, (32, 32, 3), dtype=np.uint8))
+    small = _write(tmp_path / "small.png", np.zeros((16, 16), dtype=np.uint8))
+    extra = tuple(str(ref) if e == "REF" else str(small) if e == "SMALL" else e for e in extra)
+    assert main(_args(tiny_model, tmp_path / "out", *extra, prompt=prompt)) == 2
+    assert option in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()
+
+
+def test_generate_missing_model_offline_exit_3(tmp_path, capsys, monkeypatch):
+    monkeypatch.setenv("HF_HUB_OFFLINE", "1")
+    monkeypatch.setattr("huggingface_hub.constants.HF_HUB_OFFLINE", True, raising=False)
+    assert main(_args(Path("nobody/nothing"), tmp_path / "out")) == 3
+    err = capsys.readouterr().err
+    assert "'nobody/nothing'" in err and "HF_HUB_OFFLINE" in err and "GB" in err
+    assert "Traceback" not in err
+    assert not (tmp_path / "out").exists()
