@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 from PIL import Image
 from test_generation import _bytes_to_unicode, _tiny_sdxl
 
@@ -127,3 +128,28 @@ def test_generate_missing_model_offline_exit_3(tmp_path, capsys, monkeypatch):
     assert "'nobody/nothing'" in err and "HF_HUB_OFFLINE" in err and "GB" in err
     assert "Traceback" not in err
     assert not (tmp_path / "out").exists()
+
+
+def test_generate_with_a_lora_changes_the_texture(tiny_model, tmp_path):
+    """A random LoRA made with peft and saved the diffusers way loads through `--lora` (and is fused)."""
+    from diffusers import StableDiffusionXLPipeline
+    from peft import LoraConfig
+    from peft.utils import get_peft_model_state_dict
+
+    pipe = StableDiffusionXLPipeline.from_pretrained(tiny_model)
+    pipe.unet.add_adapter(LoraConfig(r=4, lora_alpha=4, target_modules=["to_q", "to_v"]))
+    generator = torch.Generator().manual_seed(0)
+    with torch.no_grad():
+        for name, parameter in pipe.unet.named_parameters():
+            if "lora_" in name:  # peft starts B at zero (a no-op LoRA): make both factors random
+                parameter.copy_(torch.randn(parameter.shape, generator=generator) * 0.5)
+    lora_dir = tmp_path / "lora"
+    StableDiffusionXLPipeline.save_lora_weights(lora_dir, unet_lora_layers=get_peft_model_state_dict(pipe.unet))
+
+    assert main(_args(tiny_model, tmp_path / "plain")) == 0
+    assert main(_args(tiny_model, tmp_path / "lora_out", "--lora", str(lora_dir), "--lora-scale", "4")) == 0
+    plain = np.asarray(Image.open(tmp_path / "plain" / "red-bricks-3" / "texture.png"), dtype=np.int16)
+    with_lora = np.asarray(Image.open(tmp_path / "lora_out" / "red-bricks-3" / "texture.png"), dtype=np.int16)
+    assert np.abs(plain - with_lora).max() > 0
+    metadata = json.loads((tmp_path / "lora_out" / "red-bricks-3" / "material.json").read_text())["metadata"]
+    assert metadata["models"]["loras"] == [str(lora_dir)]
