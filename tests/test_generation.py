@@ -292,6 +292,9 @@ def test_controlnet_generation_is_shift_equivariant_only_when_seamless(base):
     generator = ChordMaterialGenerator(base, controlnet=controlnet)
     assert _controlnet_shift_error(generator, seamless=True) < 1e-4
     assert _controlnet_shift_error(generator, seamless=False) > 1e-3
+    result = generator("oak", control_image=_image(3), **SMALL)  # the mode runs end to end into a Material
+    assert result.mode == "controlnet" and result.material.size == (SIZE, SIZE)
+    assert result.material.metadata["mode"] == "controlnet"
 
 
 @pytest.mark.parametrize("mode", ["text", "img2img", "inpaint"])
