@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import torch
 from PIL import Image
-from test_generation import _bytes_to_unicode, _tiny_sdxl
+from sdxl_tiny import tiny_sdxl, write_tiny_tokenizer
 
 from chord_pipeline.cli import main
 from chord_pipeline.cli.generate import slugify
@@ -19,13 +19,9 @@ MAPS = ("basecolor", "normal", "height", "roughness", "metalness")
 
 @pytest.fixture(scope="module")
 def tiny_model(tmp_path_factory) -> Path:
-    tokenizer_dir = tmp_path_factory.mktemp("tokenizer")
-    characters = list(_bytes_to_unicode().values())
-    tokens = characters + [c + "</w>" for c in characters] + ["<|startoftext|>", "<|endoftext|>"]
-    (tokenizer_dir / "vocab.json").write_text(json.dumps({token: index for index, token in enumerate(tokens)}))
-    (tokenizer_dir / "merges.txt").write_text("#version: 0.2\n")
+    tokenizer_dir = write_tiny_tokenizer(tmp_path_factory.mktemp("tokenizer"))
     folder = tmp_path_factory.mktemp("tiny_sdxl")
-    _tiny_sdxl(tokenizer_dir).save_pretrained(folder)
+    tiny_sdxl(tokenizer_dir).save_pretrained(folder)
     return folder
 
 

@@ -10,20 +10,15 @@ blending) is equivariant to circular shifts of its inputs, so the texture tiles.
 from __future__ import annotations
 
 import copy
-import json
 
 import numpy as np
 import PIL.Image
 import pytest
 import torch
 from diffusers import (
-    AutoencoderKL,
     ControlNetModel,
-    EulerDiscreteScheduler,
-    StableDiffusionXLPipeline,
-    UNet2DConditionModel,
 )
-from transformers import CLIPTextConfig, CLIPTextModel, CLIPTextModelWithProjection, CLIPTokenizer
+from sdxl_tiny import LATENT, SIZE, VAE_SCALE, tiny_sdxl, write_tiny_tokenizer
 
 from chord_pipeline.material import Material
 from chord_pipeline.pipelines.generation import (
@@ -35,115 +30,19 @@ from chord_pipeline.pipelines.generation import (
 )
 from chord_pipeline.utils.seamless import get_conv_padding
 
-SIZE = 32
-VAE_SCALE = 2  # two VAE levels
-LATENT = SIZE // VAE_SCALE
 LATENT_SHIFT = 2  # a multiple of the UNet's total stride (2: two levels)
 IMAGE_SHIFT = LATENT_SHIFT * VAE_SCALE
 STEPS = 2
 
 
-def _bytes_to_unicode() -> dict[int, str]:
-    """The byte -> printable character table of byte-level BPE (CLIP's tokenizer reads its vocab through it)."""
-    printable = set(range(ord("!"), ord("~") + 1)) | set(range(0xA1, 0xAD)) | set(range(0xAE, 0x100))
-    table, extra = {}, 0
-    for byte in range(256):
-        if byte in printable:
-            table[byte] = chr(byte)
-        else:
-            table[byte] = chr(256 + extra)
-            extra += 1
-    return table
-
-
 @pytest.fixture(scope="module")
 def tokenizer_dir(tmp_path_factory):
-    folder = tmp_path_factory.mktemp("tiny_clip_tokenizer")
-    characters = list(_bytes_to_unicode().values())
-    tokens = characters + [c + "</w>" for c in characters] + ["<|startoftext|>", "<|endoftext|>"]
-    (folder / "vocab.json").write_text(json.dumps({token: index for index, token in enumerate(tokens)}))
-    (folder / "merges.txt").write_text("#version: 0.2\n")
-    return folder
-
-
-def _tiny_sdxl(tokenizer_dir) -> StableDiffusionXLPipeline:
-    tokenizer = CLIPTokenizer(
-        str(tokenizer_dir / "vocab.json"), str(tokenizer_dir / "merges.txt"), model_max_length=77
-    )
-    torch.manual_seed(0)
-    unet = UNet2DConditionModel(
-        sample_size=LATENT,
-        in_channels=4,
-        out_channels=4,
-        block_out_channels=(32, 64),
-        layers_per_block=1,
-        down_block_types=("DownBlock2D", "CrossAttnDownBlock2D"),
-        up_block_types=("CrossAttnUpBlock2D", "UpBlock2D"),
-        attention_head_dim=(2, 4),
-        use_linear_projection=True,
-        transformer_layers_per_block=(1, 1),
-        addition_embed_type="text_time",
-        addition_time_embed_dim=8,
-        # 6 time ids x 8 + the pooled projection (32) of the second text encoder.
-        projection_class_embeddings_input_dim=80,
-        cross_attention_dim=64,
-        norm_num_groups=8,
-    ).eval()
-    torch.manual_seed(0)
-    vae = AutoencoderKL(
-        in_channels=3,
-        out_channels=3,
-        down_block_types=("DownEncoderBlock2D",) * 2,
-        up_block_types=("UpDecoderBlock2D",) * 2,
-        block_out_channels=(16, 32),
-        layers_per_block=1,
-        latent_channels=4,
-        norm_num_groups=8,
-        sample_size=SIZE,
-        force_upcast=False,
-    ).eval()
-    # A deterministic encoder: the stock pipelines *sample* the latent distribution with the generator's noise,
-    # which is not shifted with the image; a vanishing variance (logvar at its clamp, -30) makes the sample its mean.
-    with torch.no_grad():
-        vae.quant_conv.weight[4:] = 0
-        vae.quant_conv.bias[4:] = -30.0
-    config = CLIPTextConfig(
-        bos_token_id=tokenizer.bos_token_id,
-        eos_token_id=tokenizer.eos_token_id,
-        pad_token_id=tokenizer.pad_token_id,
-        hidden_size=32,
-        intermediate_size=37,
-        num_attention_heads=4,
-        num_hidden_layers=2,
-        vocab_size=len(tokenizer),
-        projection_dim=32,
-        max_position_embeddings=77,
-        hidden_act="gelu",
-    )
-    torch.manual_seed(0)
-    text_encoder = CLIPTextModel(config).eval()
-    torch.manual_seed(1)
-    text_encoder_2 = CLIPTextModelWithProjection(config).eval()
-    # Euler without churn is deterministic: no noise is injected during sampling (that noise would not be shifted).
-    scheduler = EulerDiscreteScheduler(
-        beta_start=0.00085, beta_end=0.012, beta_schedule="scaled_linear", timestep_spacing="leading", steps_offset=1
-    )
-    pipeline = StableDiffusionXLPipeline(
-        vae=vae,
-        text_encoder=text_encoder,
-        text_encoder_2=text_encoder_2,
-        tokenizer=tokenizer,
-        tokenizer_2=tokenizer,
-        unet=unet,
-        scheduler=scheduler,
-    )
-    pipeline.set_progress_bar_config(disable=True)
-    return pipeline
+    return write_tiny_tokenizer(tmp_path_factory.mktemp("tiny_clip_tokenizer"))
 
 
 @pytest.fixture
 def base(tokenizer_dir):
-    return _tiny_sdxl(tokenizer_dir)
+    return tiny_sdxl(tokenizer_dir)
 
 
 @pytest.fixture
