@@ -28,8 +28,8 @@ import torch
 from ..io.export import EXPORT_PROFILES
 from ..io.images import IMAGE_EXTENSIONS
 from ..utils.devices import DTYPES, choose_device, resolve_dtype
+from .common import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_NO_MODEL, EXIT_OK, EXIT_USAGE, UsageError, int_at_least
 
-EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_NO_MODEL, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
 # Files picked from folders and glob patterns: what the library writes, plus common formats Pillow reads.
 INPUT_EXTENSIONS: tuple[str, ...] = (*IMAGE_EXTENSIONS, ".webp", ".bmp")
 EXPORT_CHOICES: tuple[str, ...] = (*EXPORT_PROFILES, "glb")
@@ -39,22 +39,8 @@ CHECKPOINT_ENV = "CHORD_CHECKPOINT"
 _GLOB_CHARS = re.compile(r"[*?\[]")
 
 
-class UsageError(Exception):
-    """Bad options or nothing to do (exit code 2)."""
-
-
 class EstimatorLoadError(Exception):
     """The model could not be loaded for a reason other than the Chord checkpoint errors (exit code 3)."""
-
-
-def _non_negative_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a non-negative integer, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be a non-negative integer, got {value}")
-    return value
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
@@ -102,7 +88,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     settings = parser.add_argument_group("settings")
     settings.add_argument(
         "--resolution",
-        type=_non_negative_int,
+        type=int_at_least(0),
         default=1024,
         metavar="N",
         help="processing resolution (longer edge); 0 = the image's native size (default: %(default)s)",

@@ -31,7 +31,8 @@ import time
 from pathlib import Path
 from typing import Any
 
-EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_NO_MODEL = 0, 1, 2, 3
+from .common import EXIT_FAILED, EXIT_NO_MODEL, EXIT_OK, EXIT_USAGE, UsageError, int_at_least
+
 ESTIMATOR_CHOICES: tuple[str, ...] = ("classic", "trivial", "chord")
 DEFAULT_ESTIMATORS: tuple[str, ...] = ("classic", "trivial")
 DEFAULT_SIZE = 256
@@ -46,27 +47,10 @@ RESULTS_FORMAT, RESULTS_VERSION = "chord_pipeline.eval_results", 1
 _PROCEDURAL_OPTIONS = ("estimators", "size", "seeds", "families", "lighting", "checkpoint", "pretrained")
 
 
-class UsageError(Exception):
-    """Bad options or nothing to evaluate (exit code 2)."""
-
-
 def _family_names() -> tuple[str, ...]:
     from ..procedural import FAMILIES
 
     return tuple(FAMILIES)
-
-
-def _int_at_least(minimum: int):
-    def parse(text: str) -> int:
-        try:
-            value = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"must be an integer, got {text!r}") from None
-        if value < minimum:
-            raise argparse.ArgumentTypeError(f"must be at least {minimum}, got {value}")
-        return value
-
-    return parse
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
@@ -102,12 +86,12 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         f"(default: {' '.join(DEFAULT_ESTIMATORS)})",
     )
     bench.add_argument(
-        "--size", type=_int_at_least(16), metavar="N", help=f"test material size in pixels (default: {DEFAULT_SIZE})"
+        "--size", type=int_at_least(16), metavar="N", help=f"test material size in pixels (default: {DEFAULT_SIZE})"
     )
     bench.add_argument(
         "--seeds",
         nargs="+",
-        type=_int_at_least(0),
+        type=int_at_least(0),
         metavar="SEED",
         help=f"material seeds; the defaults are held out from training seeds below 1000 "
         f"(default: {' '.join(map(str, TEST_SEEDS))})",

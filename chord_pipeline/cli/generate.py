@@ -29,18 +29,13 @@ from typing import Any
 
 from ..io.export import EXPORT_PROFILES
 from ..utils.devices import DTYPES, choose_device, resolve_dtype
+from .common import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_NO_MODEL, EXIT_OK, EXIT_USAGE, UsageError, int_at_least
 from .estimate import (
     CHECKPOINT_ENV,
-    EXIT_FAILED,
-    EXIT_INTERRUPTED,
-    EXIT_NO_MODEL,
-    EXIT_OK,
-    EXIT_USAGE,
     EstimatorLoadError,
     _export_name,
     _failure_reason,
     _is_material_folder,
-    _non_negative_int,
 )
 
 MODEL_ENV = "CHORD_SDXL_MODEL"
@@ -61,22 +56,8 @@ _MAX_SEED = 2**32 - 1
 _SLUG_LENGTH = 48
 
 
-class UsageError(Exception):
-    """Bad options (exit code 2)."""
-
-
 class ModelLoadError(Exception):
     """SDXL, the ControlNet, a LoRA or the IP-Adapter could not be loaded (exit code 3)."""
-
-
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be a positive integer, got {value}")
-    return value
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
@@ -122,12 +103,12 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         "--no-template", action="store_true", help="use PROMPT as the full SDXL prompt, without a template"
     )
     gen.add_argument("--seed", type=int, metavar="N", help=f"0 to {_MAX_SEED} (default: drawn at random, printed)")
-    gen.add_argument("--steps", type=_positive_int, default=30, metavar="N", help="denoising steps (default: 30)")
+    gen.add_argument("--steps", type=int_at_least(1), default=30, metavar="N", help="denoising steps (default: 30)")
     gen.add_argument(
         "--guidance", type=float, default=5.0, metavar="G", help="classifier-free guidance scale (default: 5.0)"
     )
     gen.add_argument(
-        "--size", type=_positive_int, default=1024, metavar="PX", help="texture size, multiple of 8 (default: 1024)"
+        "--size", type=int_at_least(1), default=1024, metavar="PX", help="texture size, multiple of 8 (default: 1024)"
     )
     gen.add_argument("--no-seamless", action="store_true", help="ordinary padding: the texture will not tile")
     modes = parser.add_argument_group("modes (at most one of --reference, --init, --control)")
@@ -176,7 +157,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     source.add_argument("--pretrained", type=Path, metavar="DIR", help="a ChordPipeline.save_pretrained folder")
     est.add_argument(
         "--resolution",
-        type=_non_negative_int,
+        type=int_at_least(0),
         default=1024,
         metavar="N",
         help="processing resolution of the estimation; 0 = the texture's size (default: %(default)s)",
