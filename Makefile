@@ -23,7 +23,7 @@ $(VENV)/.installed-%: pyproject.toml $(CONSTRAINTS) | $(BIN)/python
 	touch $@
 
 run: $(VENV)/.installed-app
-	$(BIN)/python -m chord_pipeline.cli demo
+	$(BIN)/python -m chord_pipeline demo
 
 test: $(VENV)/.installed-dev,app,notebooks
 	$(BIN)/ruff check $(LINT_PATHS)
