@@ -25,14 +25,22 @@ from typing import Any
 
 import torch
 
-from ..io.export import EXPORT_PROFILES
 from ..io.images import IMAGE_EXTENSIONS
-from ..utils.devices import DTYPES, choose_device, resolve_dtype
-from .common import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_NO_MODEL, EXIT_OK, EXIT_USAGE, UsageError, int_at_least
+from ..utils.devices import choose_device, resolve_dtype
+from .common import (
+    EXIT_FAILED,
+    EXIT_INTERRUPTED,
+    EXIT_NO_MODEL,
+    EXIT_OK,
+    EXIT_USAGE,
+    UsageError,
+    add_device_arguments,
+    add_output_arguments,
+    int_at_least,
+)
 
 # Files picked from folders and glob patterns: what the library writes, plus common formats Pillow reads.
 INPUT_EXTENSIONS: tuple[str, ...] = (*IMAGE_EXTENSIONS, ".webp", ".bmp")
-EXPORT_CHOICES: tuple[str, ...] = (*EXPORT_PROFILES, "glb")
 PADDING_CHOICES: tuple[str, ...] = ("seamless", "zeros", "circular")
 GRID_SEARCH_VIEW_CHOICES: tuple[str, ...] = ("perspective", "orthographic")
 CHECKPOINT_ENV = "CHORD_CHECKPOINT"
@@ -107,36 +115,16 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         choices=GRID_SEARCH_VIEW_CHOICES,
         help="camera of the roughness/metalness grid search (default: the model's, perspective)",
     )
-    settings.add_argument(
-        "--dtype",
-        choices=("auto", *DTYPES),
-        default="auto",
-        help="weights dtype; auto = bfloat16 on CUDA and on CPUs with native bfloat16, else float32 "
-        "(default: %(default)s)",
+    add_device_arguments(
+        settings, "weights dtype; auto = bfloat16 on CUDA and on CPUs with native bfloat16, else float32"
     )
-    settings.add_argument(
-        "--device", default="auto", help="auto, cpu, cuda, cuda:N, mps, ... (default: %(default)s = cuda, mps, cpu)"
+    add_output_arguments(
+        parser,
+        formats_help="map file formats of the material folder: png, exr or both (default: png)",
+        export_help="also write engine exports into DIR/<name>/<profile>/ (glb: DIR/<name>/<name>.glb); repeatable",
+        overwrite_help="replace existing material folders",
+        quiet_help="no progress bar or notes; only failures and summary",
     )
-    output = parser.add_argument_group("output")
-    output.add_argument(
-        "--formats",
-        nargs="+",
-        choices=("png", "exr"),
-        default=["png"],
-        metavar="FORMAT",
-        help="map file formats of the material folder: png, exr or both (default: png)",
-    )
-    output.add_argument(
-        "--export",
-        action="append",
-        choices=EXPORT_CHOICES,
-        default=[],
-        metavar="PROFILE",
-        help=f"{', '.join(EXPORT_CHOICES)}: also write engine exports into DIR/<name>/<profile>/ "
-        "(glb: DIR/<name>/<name>.glb); repeatable",
-    )
-    output.add_argument("--overwrite", action="store_true", help="replace existing material folders")
-    output.add_argument("--quiet", action="store_true", help="no progress bar or notes; only failures and summary")
     parser.set_defaults(run=run)
 
 

@@ -31,7 +31,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from .common import EXIT_FAILED, EXIT_NO_MODEL, EXIT_OK, EXIT_USAGE, UsageError, int_at_least
+from .common import EXIT_FAILED, EXIT_NO_MODEL, EXIT_OK, EXIT_USAGE, UsageError, add_device_arguments, int_at_least
 
 ESTIMATOR_CHOICES: tuple[str, ...] = ("classic", "trivial", "chord")
 DEFAULT_ESTIMATORS: tuple[str, ...] = ("classic", "trivial")
@@ -55,7 +55,6 @@ def _family_names() -> tuple[str, ...]:
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     from ..evaluation.benchmark import LIGHTINGS, TEST_SEEDS
-    from ..utils.devices import DTYPES
 
     parser = subparsers.add_parser(
         "eval",
@@ -120,12 +119,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     model.add_argument(
         "--pretrained", type=Path, metavar="DIR", help="ChordPipeline.save_pretrained folder for --estimators chord"
     )
-    bench.add_argument("--device", default="auto", help="device of the chord estimator (default: %(default)s)")
-    bench.add_argument(
-        "--dtype",
-        choices=("auto", *DTYPES),
-        default="auto",
-        help="dtype of the chord estimator (default: %(default)s)",
+    add_device_arguments(
+        bench, "dtype of the chord estimator", device_help="device of the chord estimator (default: %(default)s)"
     )
     parser.set_defaults(run=run)
 

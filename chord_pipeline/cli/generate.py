@@ -27,9 +27,18 @@ import time
 from pathlib import Path
 from typing import Any
 
-from ..io.export import EXPORT_PROFILES
-from ..utils.devices import DTYPES, choose_device, resolve_dtype
-from .common import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_NO_MODEL, EXIT_OK, EXIT_USAGE, UsageError, int_at_least
+from ..utils.devices import choose_device, resolve_dtype
+from .common import (
+    EXIT_FAILED,
+    EXIT_INTERRUPTED,
+    EXIT_NO_MODEL,
+    EXIT_OK,
+    EXIT_USAGE,
+    UsageError,
+    add_device_arguments,
+    add_output_arguments,
+    int_at_least,
+)
 from .estimate import (
     CHECKPOINT_ENV,
     EstimatorLoadError,
@@ -43,7 +52,6 @@ DEFAULT_MODEL = "stabilityai/stable-diffusion-xl-base-1.0"
 DEFAULT_IP_ADAPTER = "h94/IP-Adapter"
 IP_ADAPTER_SUBFOLDER = "sdxl_models"
 IP_ADAPTER_WEIGHTS = "ip-adapter_sdxl.safetensors"
-EXPORT_CHOICES: tuple[str, ...] = (*EXPORT_PROFILES, "glb")
 TEXTURE_NAME = "texture.png"
 # Approximate download sizes, said when weights are missing.
 DOWNLOAD_SIZES = {
@@ -162,36 +170,17 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         metavar="N",
         help="processing resolution of the estimation; 0 = the texture's size (default: %(default)s)",
     )
-    run_group = parser.add_argument_group("device")
-    run_group.add_argument(
-        "--device", default="auto", help="auto, cpu, cuda, cuda:N, mps, ... (default: %(default)s = cuda, mps, cpu)"
+    add_device_arguments(
+        parser.add_argument_group("device"),
+        "weights dtype of SDXL and Chord; auto = bfloat16 on CUDA and on CPUs with native bfloat16, else float32",
     )
-    run_group.add_argument(
-        "--dtype",
-        choices=("auto", *DTYPES),
-        default="auto",
-        help="weights dtype of SDXL and Chord; auto = bfloat16 on CUDA and on CPUs with native bfloat16, else "
-        "float32 (default: %(default)s)",
+    add_output_arguments(
+        parser,
+        formats_help="map file formats: png, exr or both (default: png)",
+        export_help="also write engine exports into the material folder; repeatable",
+        overwrite_help="replace an existing material folder",
+        quiet_help="no progress bars or notes",
     )
-    output = parser.add_argument_group("output")
-    output.add_argument(
-        "--formats",
-        nargs="+",
-        choices=("png", "exr"),
-        default=["png"],
-        metavar="FORMAT",
-        help="map file formats: png, exr or both (default: png)",
-    )
-    output.add_argument(
-        "--export",
-        action="append",
-        choices=EXPORT_CHOICES,
-        default=[],
-        metavar="PROFILE",
-        help=f"{', '.join(EXPORT_CHOICES)}: also write engine exports into the material folder; repeatable",
-    )
-    output.add_argument("--overwrite", action="store_true", help="replace an existing material folder")
-    output.add_argument("--quiet", action="store_true", help="no progress bars or notes")
     # What `chord estimate`'s loader reads and this command does not expose.
     parser.set_defaults(run=run, base_config=None, padding=None, grid_search_view=None, tiled=False)
 
