@@ -8,6 +8,7 @@ import numpy as np
 import pygltflib
 import pytest
 import torch
+from random_materials import random_material
 
 from chord_pipeline.io import gltf as gltf_module
 from chord_pipeline.io.gltf import export_glb, load_glb
@@ -19,17 +20,7 @@ TOLERANCE_8BIT = 0.5 / 255 + 1e-6
 
 
 def make_material(seed: int = 0, ambient_occlusion: bool = True, **kwargs) -> Material:
-    g = torch.Generator().manual_seed(seed)
-    maps = {
-        "basecolor": torch.rand(3, H, W, generator=g),
-        "normal": torch.rand(3, H, W, generator=g),
-        "height": torch.rand(1, H, W, generator=g),
-        "roughness": torch.rand(1, H, W, generator=g),
-        "metalness": torch.rand(1, H, W, generator=g),
-    }
-    if ambient_occlusion:
-        maps["ambient_occlusion"] = torch.rand(1, H, W, generator=g)
-    return Material(**maps, **kwargs)
+    return random_material((H, W), seed, ambient_occlusion, **kwargs)
 
 
 def _embedded(gltf: pygltflib.GLTF2, texture_index: int, channels: int = 3) -> torch.Tensor:

@@ -9,6 +9,7 @@ import cv2
 import numpy as np
 import pytest
 import torch
+from random_materials import random_material
 
 import chord_pipeline
 from chord_pipeline import material as material_module
@@ -18,23 +19,8 @@ from chord_pipeline.material import MAP_NAMES, Material
 H, W = 16, 24
 
 
-def make_material(seed: int = 0, ambient_occlusion: bool = True, quantized: bool = False, **kwargs) -> Material:
-    """A random material; `quantized` puts every map on the codes its saved file can represent exactly."""
-    g = torch.Generator().manual_seed(seed)
-    maps = {
-        "basecolor": torch.rand(3, H, W, generator=g),
-        "normal": torch.rand(3, H, W, generator=g),
-        "height": torch.rand(1, H, W, generator=g),
-        "roughness": torch.rand(1, H, W, generator=g),
-        "metalness": torch.rand(1, H, W, generator=g),
-    }
-    if ambient_occlusion:
-        maps["ambient_occlusion"] = torch.rand(1, H, W, generator=g)
-    if quantized:
-        for name, tensor in maps.items():
-            levels = 65535 if name in ("height", "normal") else 255
-            maps[name] = torch.round(tensor * levels) / levels
-    return Material(**maps, **kwargs)
+def make_material(seed: int = 0, ambient_occlusion: bool = True, **kwargs) -> Material:
+    return random_material((H, W), seed, ambient_occlusion, **kwargs)
 
 
 def _leftovers(directory) -> list[str]:
