@@ -105,6 +105,30 @@ def test_geometry_and_uv_convention(tmp_path):
         assert np.cross(positions[b] - positions[a], positions[c] - positions[a])[2] > 0
 
 
+def test_sphere_geometry(tmp_path):
+    gltf = pygltflib.GLTF2().load(str(export_glb(make_material(), tmp_path / "s.glb", plane_size=2.0, mesh="sphere")))
+    primitive = gltf.meshes[0].primitives[0]
+    positions = _accessor_array(gltf, primitive.attributes.POSITION)
+    normals = _accessor_array(gltf, primitive.attributes.NORMAL)
+    tangents = _accessor_array(gltf, primitive.attributes.TANGENT)
+    uvs = _accessor_array(gltf, primitive.attributes.TEXCOORD_0)
+    indices = _accessor_array(gltf, primitive.indices).ravel()
+    np.testing.assert_allclose(np.linalg.norm(positions, axis=1), 1.0, atol=1e-6)  # diameter 2
+    np.testing.assert_allclose(normals, positions, atol=1e-6)
+    np.testing.assert_allclose(np.sum(tangents[:, :3] * normals, axis=1), 0.0, atol=1e-6)
+    # The image's top row sits at the north pole, and u grows to the right seen from +Z (like the plane).
+    assert np.all(positions[uvs[:, 1] == 0][:, 1] > 0.999)
+    front = np.argmin(np.linalg.norm(positions - [0, 0, 1], axis=1))
+    np.testing.assert_allclose(tangents[front], [1, 0, 0, 1], atol=1e-6)
+    # Every (non-degenerate) triangle faces outwards: counter-clockwise seen from outside.
+    for a, b, c in indices.reshape(-1, 3):
+        face = np.cross(positions[b] - positions[a], positions[c] - positions[a])
+        if np.linalg.norm(face) > 1e-9:
+            assert np.dot(face, positions[a] + positions[b] + positions[c]) > 0
+    assert gltf.materials[0].doubleSided is False
+    np.testing.assert_allclose(load_glb(tmp_path / "s.glb").basecolor, make_material().basecolor, atol=TOLERANCE_8BIT)
+
+
 def test_embedded_normal_is_opengl(tmp_path):
     material = make_material()
     gltf = pygltflib.GLTF2().load(str(export_glb(material, tmp_path / "m.glb")))
@@ -173,6 +197,7 @@ def test_failed_export_leaves_no_file(tmp_path, monkeypatch):
         ({"plane_size": 0.0}, "`plane_size`"),
         ({"plane_size": float("inf")}, "`plane_size`"),
         ({"plane_size": True}, "`plane_size`"),
+        ({"mesh": "cube"}, "`mesh`"),
     ],
 )
 def test_export_errors_name_the_argument(tmp_path, kwargs, argument):

@@ -1,7 +1,7 @@
 """Exporting a material as a textured plane in a glTF 2.0 binary (`.glb`), and reading such a file back.
 
-The file holds one square (or, for non-square maps, rectangular) plane facing +Z, with positions, normals,
-tangents and UVs, and one metallic-roughness PBR material whose textures are embedded PNGs:
+The file holds one mesh, a square (or, for non-square maps, rectangular) plane facing +Z or a UV sphere, with
+positions, normals, tangents and UVs, and one metallic-roughness PBR material whose textures are embedded PNGs:
 
 - `baseColorTexture`: the base colour (sRGB, 8-bit).
 - `metallicRoughnessTexture`: the glTF packing, R = occlusion (white when the material has none), G = roughness,
@@ -74,6 +74,41 @@ def _plane(plane_size: float, aspect: float) -> dict[str, np.ndarray]:
     return {"POSITION": positions, "NORMAL": normals, "TANGENT": tangents, "TEXCOORD_0": uvs, "indices": indices}
 
 
+def _sphere(diameter: float, aspect: float, segments: int = 64, rings: int = 32) -> dict[str, np.ndarray]:
+    """Vertex arrays of a UV sphere of `diameter` centred at the origin, the image's top row at the north pole.
+
+    The texture repeats twice around the equator (and once pole to pole, times `aspect`), so the texels stay about
+    square; u grows eastwards (to the viewer's right at longitude 0, which faces +Z), as on the plane. The seam column
+    repeats its vertices with u = 0 and u = 2, which a tileable material hides.
+    """
+    radius = diameter / 2.0
+    longitude = np.linspace(0.0, 2.0 * np.pi, segments + 1)  # [S+1]
+    colatitude = np.linspace(0.0, np.pi, rings + 1)  # [R+1], 0 at the north pole (+Y)
+    lat, lon = np.meshgrid(colatitude, longitude, indexing="ij")  # [R+1, S+1]
+    normals = np.stack([np.sin(lat) * np.sin(lon), np.cos(lat), np.sin(lat) * np.cos(lon)], axis=-1)
+    # Tangent = direction of increasing longitude (u); at the poles the formula still gives a unit vector.
+    tangents = np.stack([np.cos(lon), np.zeros_like(lon), -np.sin(lon), np.ones_like(lon)], axis=-1)
+    uvs = np.stack([lon / np.pi, lat / np.pi * aspect], axis=-1)
+    row = segments + 1
+    quads = [
+        (r * row + s, (r + 1) * row + s, (r + 1) * row + s + 1, r * row + s + 1)
+        for r in range(rings)
+        for s in range(segments)
+    ]
+    # Counter-clockwise seen from outside.
+    indices = np.array([(a, b, c, a, c, d) for a, b, c, d in quads], dtype=np.uint16).reshape(-1)
+    return {
+        "POSITION": (normals * radius).reshape(-1, 3).astype(np.float32),
+        "NORMAL": normals.reshape(-1, 3).astype(np.float32),
+        "TANGENT": tangents.reshape(-1, 4).astype(np.float32),
+        "TEXCOORD_0": uvs.reshape(-1, 2).astype(np.float32),
+        "indices": indices,
+    }
+
+
+MESHES = ("plane", "sphere")
+
+
 class _BlobBuilder:
     """Accumulates bufferViews in one binary buffer, each starting on a 4-byte boundary as glTF requires."""
 
@@ -90,13 +125,16 @@ class _BlobBuilder:
         return len(self.views) - 1
 
 
-def export_glb(material: Material, path: str | os.PathLike, plane_size: float = 1.0) -> Path:
-    """Writes `material` on a textured plane as a glTF 2.0 binary file, atomically.
+def export_glb(material: Material, path: str | os.PathLike, plane_size: float = 1.0, mesh: str = "plane") -> Path:
+    """Writes `material` on a textured plane (or sphere) as a glTF 2.0 binary file, atomically.
 
     Args:
         material: The material to export (any normal convention; it is converted to OpenGL in the file).
         path: Destination `.glb` file. Missing parent folders are created.
-        plane_size: Width of the plane in scene units (metres in glTF); the height follows the maps' aspect ratio.
+        plane_size: Width of the plane (diameter of the sphere) in scene units (metres in glTF); the plane's height
+            follows the maps' aspect ratio.
+        mesh: `"plane"` (the material once, as it is) or `"sphere"` (a preview shape, the material repeated twice
+            around it).
 
     Returns:
         The written path as a `Path`.
@@ -110,6 +148,8 @@ def export_glb(material: Material, path: str | os.PathLike, plane_size: float = 
         raise ValueError(f"`plane_size` must be a positive finite number, got {plane_size!r}.")
     if plane_size <= 0:
         raise ValueError(f"`plane_size` must be a positive finite number, got {plane_size!r}.")
+    if mesh not in MESHES:
+        raise ValueError(f"`mesh` must be one of {MESHES}, got {mesh!r}.")
     from .. import __version__
 
     extras_metadata = {
@@ -127,7 +167,8 @@ def export_glb(material: Material, path: str | os.PathLike, plane_size: float = 
     blob = _BlobBuilder()
     accessors = []
     attributes = {}
-    for name, array in _plane(float(plane_size), height / width).items():
+    shape = _plane if mesh == "plane" else _sphere
+    for name, array in shape(float(plane_size), height / width).items():
         is_index = name == "indices"
         view = blob.add(array.tobytes(), _ELEMENT_ARRAY_BUFFER if is_index else _ARRAY_BUFFER)
         accessor = pygltflib.Accessor(
@@ -172,18 +213,18 @@ def export_glb(material: Material, path: str | os.PathLike, plane_size: float = 
             if material.ambient_occlusion is not None
             else None
         ),
-        # Visible from behind as well: this is a preview plane, not a closed mesh.
-        doubleSided=True,
+        # Visible from behind as well: the plane is a preview, not a closed mesh.
+        doubleSided=mesh == "plane",
         extras={EXTRAS_KEY: {**extras_metadata, "height_texture": texture_index["height"]}},
     )
     gltf = pygltflib.GLTF2(
         asset=pygltflib.Asset(version="2.0", generator=f"chord_pipeline {__version__}"),
         scene=0,
         scenes=[pygltflib.Scene(nodes=[0])],
-        nodes=[pygltflib.Node(mesh=0, name="material_plane")],
+        nodes=[pygltflib.Node(mesh=0, name=f"material_{mesh}")],
         meshes=[
             pygltflib.Mesh(
-                name="material_plane",
+                name=f"material_{mesh}",
                 primitives=[
                     pygltflib.Primitive(
                         attributes=pygltflib.Attributes(**attributes),

@@ -1,0 +1,152 @@
+"""From a text prompt to a procedural material: the offline stand-in for text-to-material.
+
+`match_prompt("old red brick wall")` picks the family whose keywords the prompt names (`bricks`), the palette
+entries it names (`brick_color="red"`) and wear words (`"old"`: `weathering=0.7`), and `material_from_prompt` builds
+it. Matching is plain keyword lookup, so the result is predictable and the caller can
+say which words were understood; a prompt that names no family gets the family named by `fallback`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import re
+from typing import Any
+
+from ..material import Material
+from . import families as _families
+
+__all__ = ["FAMILY_KEYWORDS", "PromptMatch", "match_prompt", "material_from_prompt"]
+
+# Words (singular stems; a trailing "s" or "es" also matches) that select each family, most specific first.
+FAMILY_KEYWORDS: dict[str, tuple[str, ...]] = {
+    "hammered_copper": ("hammered", "copper"),
+    "gold_ornament": ("gold", "golden", "ornament", "ornamental", "rosette", "brass", "gilded"),
+    "metal_plates": ("metal", "steel", "iron", "rivet", "plate", "panel", "aluminium", "aluminum", "sci-fi"),
+    "bricks": ("brick", "brickwork", "masonry"),
+    "tiles": ("tile", "ceramic", "mosaic", "hexagon", "hexagonal", "bathroom", "kitchen"),
+    "wood_planks": ("wood", "wooden", "plank", "floorboard", "parquet", "timber", "oak", "walnut", "pine"),
+    "cobblestones": ("cobble", "cobblestone", "paving", "pavement", "cobbled", "flagstone"),
+    "woven_fabric": ("fabric", "cloth", "textile", "woven", "weave", "linen", "canvas", "denim", "wool"),
+    "rock_ground": ("rock", "rocky", "ground", "gravel", "pebble", "soil", "dirt", "stone", "terrain"),
+    "leather": ("leather", "hide", "suede"),
+    "bark": ("bark", "tree", "trunk"),
+}
+
+# The palette parameters a prompt can set, per family: parameter -> choices (names as the palettes spell them).
+_PALETTE_PARAMETERS: dict[str, dict[str, tuple[str, ...]]] = {
+    "bricks": {"brick_color": tuple(_families.BRICK_COLORS)},
+    "tiles": {"glaze_color": tuple(_families.GLAZE_COLORS), "pattern": _families.TILE_PATTERNS},
+    "wood_planks": {"wood": tuple(_families.WOOD_COLORS), "finish": _families.WOOD_FINISHES},
+    "cobblestones": {"stone_color": tuple(_families.STONE_COLORS)},
+    "metal_plates": {"metal": ("steel", "aluminium", "iron"), "paint": tuple(_families.PAINT_COLORS)},
+    "woven_fabric": {"color": tuple(_families.FABRIC_COLORS), "weave": tuple(_families.WEAVES)},
+    "rock_ground": {"rock_color": tuple(_families.ROCK_COLORS)},
+    "leather": {"color": tuple(_families.LEATHER_COLORS)},
+    "bark": {"color": tuple(_families.BARK_COLORS)},
+    "gold_ornament": {"metal": ("gold", "brass", "silver", "copper")},
+    "hammered_copper": {"metal": ("copper", "brass", "silver")},
+}
+
+# Words that set a wear-like amount, per family: word -> (parameter, value).
+_AMOUNT_WORDS: dict[str, dict[str, tuple[str, Any]]] = {
+    "cobblestones": {"mossy": ("moss", 0.7), "moss": ("moss", 0.7)},
+    "metal_plates": {"rusty": ("rust", 0.7), "rusted": ("rust", 0.7), "clean": ("rust", 0.0)},
+    "bricks": {"weathered": ("weathering", 0.7), "old": ("weathering", 0.7), "new": ("weathering", 0.0)},
+    "bark": {"lichen": ("lichen", 0.5), "mossy": ("lichen", 0.5)},
+    "hammered_copper": {"tarnished": ("tarnish", 0.8), "shiny": ("tarnish", 0.0)},
+    "gold_ornament": {"worn": ("wear", 0.8), "pristine": ("wear", 0.1)},
+}
+
+_WORD = re.compile(r"[a-z][a-z-]*")
+
+
+def _words(text: str) -> list[str]:
+    return _WORD.findall(text.lower())
+
+
+def _stem_matches(word: str, keyword: str) -> bool:
+    return word == keyword or word == keyword + "s" or word == keyword + "es"
+
+
+@dataclasses.dataclass(frozen=True)
+class PromptMatch:
+    """What `match_prompt` understood.
+
+    Args:
+        family: The procedural family chosen.
+        params: Family parameters the prompt set (palette entries, wear amounts).
+        keywords: The prompt words that were used, in prompt order.
+        matched: Whether a family keyword was found (`False` means the fallback family was used).
+    """
+
+    family: str
+    params: dict[str, Any]
+    keywords: tuple[str, ...]
+    matched: bool
+
+    def describe(self) -> str:
+        """One line for a user: the family, and the words it came from."""
+        if not self.matched:
+            return f"no material keyword recognised; showing the '{self.family}' family"
+        words = ", ".join(repr(word) for word in self.keywords)
+        settings = "".join(f", {name}={value!r}" for name, value in self.params.items())
+        return f"family '{self.family}' from {words}{settings}"
+
+
+def match_prompt(prompt: str, fallback: str = "rock_ground") -> PromptMatch:
+    """Chooses a procedural family and palette parameters from the words of `prompt`.
+
+    Args:
+        prompt: Free text, e.g. `"old red brick wall"`.
+        fallback: The family used when no keyword matches (a name in `FAMILIES`).
+
+    Returns:
+        A `PromptMatch`. The family is the one whose keyword appears first in `FAMILY_KEYWORDS` order (so
+        "hammered copper" beats "metal"); palette words are matched against that family's palettes only.
+    """
+    if not isinstance(prompt, str):
+        raise ValueError(f"`prompt` must be a str, got {type(prompt).__name__}.")
+    if fallback not in _families.FAMILIES:
+        raise ValueError(f"`fallback` must be one of {tuple(_families.FAMILIES)}, got {fallback!r}.")
+    words = _words(prompt)
+    family, used = fallback, []
+    for candidate, keywords in FAMILY_KEYWORDS.items():
+        found = [word for word in words if any(_stem_matches(word, keyword) for keyword in keywords)]
+        if found:
+            family, used = candidate, found
+            break
+    matched = bool(used)
+    text = " ".join(words)
+    params: dict[str, Any] = {}
+    for parameter, choices in _PALETTE_PARAMETERS.get(family, {}).items():
+        # Longest names first, so "light grey" wins over "grey".
+        for choice in sorted(choices, key=len, reverse=True):
+            if re.search(rf"\b{re.escape(choice)}s?\b", text):
+                params[parameter] = choice
+                used.extend(choice.split())
+                break
+    for word, (parameter, value) in _AMOUNT_WORDS.get(family, {}).items():
+        if word in words and parameter not in params:
+            params[parameter] = value
+            used.append(word)
+    ordered = tuple(dict.fromkeys(word for word in words if word in set(used)))
+    return PromptMatch(family=family, params=params, keywords=ordered, matched=matched)
+
+
+def material_from_prompt(prompt: str, size: int = 512, seed: int = 0, fallback: str = "rock_ground") -> Material:
+    """A procedural material for `prompt` (see `match_prompt`), with the match recorded in its metadata.
+
+    Args:
+        prompt: Free text naming a material.
+        size: Map size in pixels.
+        seed: Variation seed.
+        fallback: Family used when the prompt names none.
+    """
+    from . import generate_material
+
+    match = match_prompt(prompt, fallback=fallback)
+    material = generate_material(match.family, size, seed=seed, **match.params)
+    material.metadata.update(
+        {"prompt": prompt, "prompt_match": match.describe(), "prompt_keywords": list(match.keywords)}
+    )
+    return material
