@@ -2,6 +2,7 @@
 
 import math
 import os
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
@@ -175,26 +176,15 @@ class ChordPipeline(DiffusionPipeline):
 
     def encode(self, image: torch.Tensor) -> torch.Tensor:
         """`[B, 1 or 3, H, W]` in [0, 1] -> scaled latent `[B, 4, H/f, W/f]`, the posterior mean (reference sec. 2)."""
-        if image.shape[1] == 1:
-            image = image.expand(-1, 3, -1, -1)
-        image = (image * 2.0 - 1.0).to(device=self._execution_device, dtype=self.vae.dtype)
-        return self.vae.encode(image).latent_dist.mean * self.vae.config.scaling_factor
+        return encode_image(self.vae, image.to(self._execution_device))
 
     def decode(self, latent: torch.Tensor) -> torch.Tensor:
         """Scaled latent -> image `[B, 3, H, W]` float32 in [0, 1]."""
-        image = self.vae.decode(latent.to(self.vae.dtype) / self.vae.config.scaling_factor).sample
-        return (image.float() / 2.0 + 0.5).clamp(0.0, 1.0)
+        return decode_latent(self.vae, latent)
 
     def predict(self, target: str, conditions: dict[str, torch.Tensor]) -> torch.Tensor:
         """One single-step chain prediction (reference section 3), decoded: `[B, 3, H, W]` float32 in [0, 1]."""
-        timestep = self.scheduler.config.num_train_timesteps - 1
-        conditions = {kind: latent.to(self.unet.dtype) for kind, latent in conditions.items()}
-        velocity = self.unet(target, conditions, timestep).sample  # [B,4,h,w]
-        # DDIM's clean-sample estimate for v-prediction applied to an all-zero sample at t = T:
-        # z0 = sqrt(a_T) * 0 - sqrt(1 - a_T) * v, and a_T = 0 with a zero-terminal-SNR schedule, so z0 = -v.
-        alpha_bar = self.scheduler.alphas_cumprod[timestep].to(velocity.device, torch.float32)
-        latent = -torch.sqrt(1.0 - alpha_bar) * velocity.float()
-        return self.decode(latent)
+        return self.decode(single_step_latent(self.unet, self.scheduler, target, conditions))
 
     def run_chain(
         self,
@@ -205,34 +195,10 @@ class ChordPipeline(DiffusionPipeline):
     ) -> dict[str, torch.Tensor]:
         """The three chain steps on a batch at processing size, `[B, 3, H, W]` in [0, 1]; returns the raw decoded maps
         and intermediates (`basecolor`, `approxIrr`, `light_direction`, `normal`, `approxRM`, `rou_met`)."""
-        device = self._execution_device
-        image = image.to(device=device, dtype=torch.float32)
-        render_latent = self.encode(image)  # [B,4,h,w], reused by every step
-        (basecolor_target, _), (normal_target, _), (rm_target, _) = CHAIN_STEPS
-
-        # 1. Basecolor from the image.
-        basecolor = self.predict(basecolor_target, {"render": render_latent})  # [B,3,H,W]
-        _advance(progress)
-        # 2. Normal from the image and the approximate irradiance (paper eq. 3).
-        irradiance = approximate_irradiance(image, basecolor)  # [B,3,H,W]
-        if light_direction is None:
-            light_direction = estimate_light_direction(irradiance)  # [B,3]
-        light_direction = light_direction.to(device=device, dtype=torch.float32)
-        normal = self.predict(normal_target, {"render": render_latent, "approxIrr": self.encode(irradiance)})
-        _advance(progress)
-        # 3. Roughness and metalness from the image and the grid search (paper eqs. 4-6).
-        rm = search_roughness_metalness(image, basecolor, normal, light_direction, view=grid_search_view)  # [B,2,H,W]
-        approx_rm = torch.cat([rm, torch.zeros_like(rm[:, :1])], dim=1)  # [B,3,H,W]
-        rou_met = self.predict(rm_target, {"render": render_latent, "approxRM": self.encode(approx_rm)})
-        _advance(progress)
-        return {
-            "basecolor": basecolor,
-            "approxIrr": irradiance,
-            "light_direction": light_direction,
-            "normal": normal,
-            "approxRM": approx_rm,
-            "rou_met": rou_met,
-        }
+        image = image.to(device=self._execution_device, dtype=torch.float32)
+        return run_chord_chain(
+            image, self.encode, self.predict, light_direction, grid_search_view, on_step=lambda: _advance(progress)
+        )
 
     # ------------------------------------------------------------------------------------------------------------
     # The call
@@ -464,7 +430,7 @@ class ChordPipeline(DiffusionPipeline):
         check_keys("UNet", {**lego_state, "prompt_embeds": unet.prompt_embeds}, unet)
 
         text_encoder.load_state_dict({k: v.float() for k, v in text_state.items()}, strict=True, assign=True)
-        embeddings = _prompt_embeddings(text_encoder.eval(), tokenizer_dir)
+        embeddings = compute_prompt_embeddings(text_encoder.eval(), tokenizer_dir)
         del text_encoder, text_state
         lego_state["prompt_embeds"] = torch.stack([embeddings[name] for name in unet.targets])
         dtype = torch_dtype or torch.float32
@@ -475,6 +441,90 @@ class ChordPipeline(DiffusionPipeline):
         pipe = cls(unet=unet, vae=vae, scheduler=scheduler, padding=padding, **kwargs)
         logger.info(f"Loaded the Chord checkpoint {path}")
         return pipe
+
+
+def encode_image(vae: AutoencoderKL, image: torch.Tensor) -> torch.Tensor:
+    """`[B, 1 or 3, H, W]` in [0, 1] (on the VAE's device) -> scaled latent `[B, 4, H/f, W/f]`: the posterior mean,
+    no sampling (reference section 2). A 1-channel image is repeated to 3 channels first."""
+    if image.shape[1] == 1:
+        image = image.expand(-1, 3, -1, -1)
+    image = (image * 2.0 - 1.0).to(dtype=vae.dtype)
+    return vae.encode(image).latent_dist.mean * vae.config.scaling_factor
+
+
+def decode_latent(vae: AutoencoderKL, latent: torch.Tensor) -> torch.Tensor:
+    """Scaled latent -> image `[B, 3, H, W]` float32 in [0, 1] (reference section 2)."""
+    image = vae.decode(latent.to(vae.dtype) / vae.config.scaling_factor).sample
+    return (image.float() / 2.0 + 0.5).clamp(0.0, 1.0)
+
+
+def single_step_latent(
+    unet: LegoUNet2DConditionModel, scheduler: DDIMScheduler, target: str, conditions: dict[str, torch.Tensor]
+) -> torch.Tensor:
+    """The clean latent of one single-step prediction at t = T (reference section 3, steps 1-5), float32 `[B,4,h,w]`.
+
+    DDIM's clean-sample estimate for v-prediction applied to an all-zero sample at t = T:
+    `z0 = sqrt(a_T) * 0 - sqrt(1 - a_T) * v`, and `a_T = 0` with a zero-terminal-SNR schedule, so `z0 = -v`.
+    """
+    timestep = scheduler.config.num_train_timesteps - 1
+    conditions = {kind: latent.to(unet.dtype) for kind, latent in conditions.items()}
+    velocity = unet(target, conditions, timestep).sample  # [B,4,h,w]
+    alpha_bar = scheduler.alphas_cumprod[timestep].to(velocity.device, torch.float32)
+    return -torch.sqrt(1.0 - alpha_bar) * velocity.float()
+
+
+def run_chord_chain(
+    image: torch.Tensor,
+    encode: Callable[[torch.Tensor], torch.Tensor],
+    predict: Callable[[str, dict[str, torch.Tensor]], torch.Tensor],
+    light_direction: torch.Tensor | None = None,
+    grid_search_view: str = "perspective",
+    on_step: Callable[[], None] | None = None,
+) -> dict[str, torch.Tensor]:
+    """The chain of rendering decomposition (paper section 4.2.2, reference section 3), one function for inference
+    and training: each step's decoded prediction feeds the next.
+
+    Args:
+        image: `[B, 3, H, W]` float32 in [0, 1], on the networks' device.
+        encode: Image `[B, C, H, W]` -> latent (`encode_image`); the image's latent is computed once and reused.
+        predict: `(target, {input kind: latent})` -> decoded prediction `[B, 3, H, W]` in [0, 1].
+        light_direction: `[B, 3]` light for the grid search; estimated from the approximate irradiance if None.
+        grid_search_view: Camera of the roughness/metalness search.
+        on_step: Called after each of the three predictions (progress bars).
+
+    Returns:
+        The raw decoded maps and intermediates: `basecolor`, `approxIrr`, `light_direction`, `normal` (before
+        renormalisation), `approxRM`, `rou_met`.
+    """
+    render_latent = encode(image)  # [B,4,h,w], reused by every step
+    (basecolor_target, _), (normal_target, _), (rm_target, _) = CHAIN_STEPS
+
+    # 1. Basecolor from the image.
+    basecolor = predict(basecolor_target, {"render": render_latent})  # [B,3,H,W]
+    if on_step is not None:
+        on_step()
+    # 2. Normal from the image and the approximate irradiance (paper eq. 3).
+    irradiance = approximate_irradiance(image, basecolor)  # [B,3,H,W]
+    if light_direction is None:
+        light_direction = estimate_light_direction(irradiance)  # [B,3]
+    light_direction = light_direction.to(device=image.device, dtype=torch.float32)
+    normal = predict(normal_target, {"render": render_latent, "approxIrr": encode(irradiance)})
+    if on_step is not None:
+        on_step()
+    # 3. Roughness and metalness from the image and the grid search (paper eqs. 4-6).
+    rm = search_roughness_metalness(image, basecolor, normal, light_direction, view=grid_search_view)  # [B,2,H,W]
+    approx_rm = torch.cat([rm, torch.zeros_like(rm[:, :1])], dim=1)  # [B,3,H,W]
+    rou_met = predict(rm_target, {"render": render_latent, "approxRM": encode(approx_rm)})
+    if on_step is not None:
+        on_step()
+    return {
+        "basecolor": basecolor,
+        "approxIrr": irradiance,
+        "light_direction": light_direction,
+        "normal": normal,
+        "approxRM": approx_rm,
+        "rou_met": rou_met,
+    }
 
 
 def check_estimation_arguments(
@@ -566,8 +616,10 @@ def _read_base_config(base_config: str | os.PathLike | None) -> tuple[dict, dict
     return configs[0], configs[1], configs[2], tokenizer if tokenizer.is_dir() else None
 
 
-def _prompt_embeddings(text_encoder, tokenizer_dir: Path | None) -> dict[str, torch.Tensor]:
-    """The text encoder's last hidden state (after its final layer norm, no attention mask) per target prompt."""
+def compute_prompt_embeddings(text_encoder, tokenizer_dir: str | os.PathLike | None = None) -> dict[str, torch.Tensor]:
+    """The per-target prompt embeddings stored in the UNet (reference section 1): the text encoder's last hidden state
+    (after its final layer norm, no attention mask) per target prompt, `[77, dim]` float32 each. Without a tokenizer
+    folder, the prompts' ids under SD 2's CLIP tokenizer are used."""
     if tokenizer_dir is not None:
         from transformers import CLIPTokenizer
 
@@ -583,6 +635,6 @@ def _prompt_embeddings(text_encoder, tokenizer_dir: Path | None) -> dict[str, to
         }
     with torch.no_grad():
         return {
-            name: text_encoder(torch.tensor([token_ids])).last_hidden_state[0].float()
+            name: text_encoder(torch.tensor([token_ids], device=text_encoder.device)).last_hidden_state[0].float()
             for name, token_ids in ids.items()
         }
