@@ -1,0 +1,154 @@
+"""What every tab shares: the settings, the workspace, the model manager, and the job runner.
+
+`JobRunner.run` is the one place where a tab's work meets the UI: it turns bad input, missing models, a
+cancellation or an out-of-memory error into a clear message, publishes the material into a fresh result folder
+(removed again if anything fails, so nothing half-written is shown), and releases memory afterwards.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import gc
+import logging
+import shutil
+import threading
+from collections.abc import Callable
+from typing import Any
+
+import gradio as gr
+import torch
+
+from chord_pipeline.material import Material
+
+from .files import InputError, Workspace
+from .material_view import MaterialView, publish_material
+from .models import ModelManager, ModelUnavailable
+from .settings import Settings
+
+logger = logging.getLogger(__name__)
+
+ACCELERATOR = "accelerator"  # the one concurrency group of every job that runs a model
+
+
+class Cancelled(Exception):
+    """The user pressed Cancel."""
+
+
+class CancelToken:
+    """Set by the Cancel button; checked between pipeline steps."""
+
+    def __init__(self) -> None:
+        self._event = threading.Event()
+
+    def cancel(self) -> None:
+        self._event.set()
+
+    @property
+    def cancelled(self) -> bool:
+        return self._event.is_set()
+
+    def check(self) -> None:
+        if self.cancelled:
+            raise Cancelled()
+
+    def diffusers_callback(self) -> Callable[..., dict]:
+        """A `callback_on_step_end` that stops a diffusers pipeline's loop once cancelled."""
+
+        def callback(pipeline: Any, step: int, timestep: Any, callback_kwargs: dict) -> dict:
+            if self.cancelled:
+                pipeline._interrupt = True
+            return callback_kwargs
+
+        return callback
+
+
+# A tab's work: (token, progress) -> (material, note, texture it was estimated from as [3, H, W] or [1, 3, H, W]).
+Work = Callable[[CancelToken, "gr.Progress"], tuple[Material, str, torch.Tensor]]
+
+
+class JobRunner:
+    """Runs tab jobs with one cancellation token per browser session."""
+
+    def __init__(self, workspace: Workspace):
+        self.workspace = workspace
+        self._tokens: dict[str, CancelToken] = {}
+        self._lock = threading.Lock()
+
+    @staticmethod
+    def _session(request: gr.Request | None) -> str:
+        return getattr(request, "session_hash", None) or "default"
+
+    def cancel(self, request: gr.Request | None = None) -> str:
+        with self._lock:
+            token = self._tokens.get(self._session(request))
+        if token is None:
+            return "Nothing is running."
+        token.cancel()
+        return "**Cancelled.** The job was stopped; nothing was saved. Change the settings and run again."
+
+    def run(
+        self,
+        kind: str,
+        work: Work,
+        view: MaterialView,
+        controls: tuple[Any, ...],
+        request: gr.Request | None,
+        progress: gr.Progress | None = None,
+    ) -> list[Any]:
+        """Runs `work(token, progress) -> (material, note, texture)` and returns the values of `view.outputs`."""
+        session = self._session(request)
+        token = CancelToken()
+        with self._lock:
+            self._tokens[session] = token
+        folder = None
+        try:
+            material, note, texture = work(token, progress)
+            token.check()
+            folder = self.workspace.new_result(kind)
+            publish_material(material, folder, note, texture)
+            return view.show(folder, *controls)
+        except Cancelled:
+            message = "**Cancelled.** The job was stopped; nothing was saved."
+            return [gr.skip(), message, *[gr.skip()] * (len(view.outputs) - 2)]
+        except InputError as err:
+            raise gr.Error(str(err), title="Please check the input", print_exception=False) from None
+        except ModelUnavailable as err:
+            raise gr.Error(str(err), title="Model not available", duration=None, print_exception=False) from None
+        except torch.OutOfMemoryError:
+            raise gr.Error(
+                "The accelerator ran out of memory. Lower the resolution (or the number of steps) and try again.",
+                title="Out of memory",
+            ) from None
+        except Exception as err:
+            if folder is not None:
+                shutil.rmtree(folder, ignore_errors=True)
+            logger.exception("%s job failed", kind)
+            raise gr.Error(f"The job failed: {type(err).__name__}: {err}", title="Error") from None
+        finally:
+            with self._lock:
+                if self._tokens.get(session) is token:
+                    del self._tokens[session]
+            gc.collect()
+            if torch.cuda.is_available():
+                torch.cuda.empty_cache()
+
+
+@dataclasses.dataclass
+class AppContext:
+    """The objects shared by every tab of one app."""
+
+    settings: Settings
+    workspace: Workspace
+    models: ModelManager
+    jobs: JobRunner
+
+    @classmethod
+    def create(cls, settings: Settings | None = None, models: ModelManager | None = None, **workspace_kwargs):
+        settings = settings or Settings.from_env()
+        workspace = Workspace(settings, **workspace_kwargs)
+        return cls(settings, workspace, models or ModelManager(settings), JobRunner(workspace))
+
+
+def progress_step(progress: gr.Progress | None, fraction: float, message: str) -> None:
+    if progress is not None:
+        progress(fraction, desc=message)

@@ -1,0 +1,103 @@
+"""Estimate tab: upload a texture, get its PBR material (Chord with its weights, else the classic estimator)."""
+
+import dataclasses
+from pathlib import Path
+
+import gradio as gr
+import torch
+
+from chord_pipeline.material import Material
+
+from .context import ACCELERATOR, AppContext, CancelToken, progress_step
+from .examples import example_textures
+from .material_view import create_material_view, result_note
+from .models import describe_estimator
+
+TITLE = "Estimate"
+DESCRIPTION = (
+    "Upload a top-down, evenly lit texture (ideally tileable, lit from the top-left as Chord's generator makes them) "
+    "and get its base colour, normal, height, roughness and metalness."
+)
+
+
+def estimate_material(
+    context: AppContext, image: str | None, resolution: int, token: CancelToken, progress: gr.Progress | None = None
+) -> tuple[Material, str, torch.Tensor]:
+    """The tab's work: load the upload within the limits, run the estimator, describe what ran."""
+    tensor = context.workspace.load_image(image, "Texture")
+    progress_step(progress, 0.05, "Loading the estimator")
+    estimator = context.models.estimator()
+    token.check()
+    if resolution and resolution % estimator.size_multiple:
+        resolution = max(estimator.size_multiple, round(resolution / estimator.size_multiple) * estimator.size_multiple)
+    estimator = dataclasses.replace(estimator, settings={**estimator.settings, "processing_resolution": resolution})
+    progress_step(progress, 0.1, "Estimating the material")
+    material = estimator.estimate(tensor, {"source": Path(image).name, "name": Path(image).stem[:48] or "material"})
+    height, width = material.size
+    note = result_note(
+        "Estimated material",
+        describe_estimator(estimator),
+        {"size": f"{width}x{height}", "processing resolution": resolution or "native"},
+    )
+    return material, note, tensor
+
+
+def build(context: AppContext) -> None:
+    """Lays out the tab in the current Blocks context."""
+    gr.Markdown(DESCRIPTION)
+    backend = gr.Markdown(f"Estimator: {context.models.estimator_label()}", elem_id="estimate-backend")
+    with gr.Row():
+        with gr.Column(scale=1):
+            image = gr.Image(label="Texture", type="filepath", format="png", sources=["upload", "clipboard"],
+                             elem_id="estimate-input")
+            resolution = gr.Slider(
+                0, 2048, value=min(context.settings.processing_resolution, 2048), step=64,
+                label="Processing resolution (0 = the image's own)",
+            )
+            with gr.Row():
+                run = gr.Button("Estimate material", variant="primary", elem_id="estimate-run")
+                cancel = gr.Button("Cancel", variant="stop")
+            gr.Examples(
+                [[str(path)] for path in example_textures(context.settings.examples_dir)],
+                inputs=[image],
+                label="Examples (procedural materials rendered under Chord's light)",
+            )
+        with gr.Column(scale=3):
+            view = create_material_view(context.workspace)
+
+    def estimate(
+        image, resolution, azimuth, elevation, light, shape, profile, bits, request: gr.Request,
+        progress=gr.Progress(track_tqdm=True),
+    ):
+        return context.jobs.run(
+            "estimate",
+            lambda token, progress: estimate_material(context, image, int(resolution), token, progress),
+            view,
+            (azimuth, elevation, light, shape, profile, bits),
+            request,
+            progress,
+        )
+
+    event = run.click(
+        estimate,
+        [image, resolution, *view.controls()],
+        view.outputs,
+        api_name="estimate",
+        concurrency_id=ACCELERATOR,
+        concurrency_limit=context.settings.concurrency,
+    )
+    event.then(lambda: f"Estimator: {context.models.estimator_label()}", None, backend, api_visibility="private", queue=False)
+    cancel.click(context.jobs.cancel, None, view.note, cancels=[event], api_visibility="private", queue=False)
+
+
+def create_demo(context: AppContext | None = None) -> gr.Blocks:
+    """The tab as an app of its own (`python -m demo.estimate`)."""
+    from .app_shell import standalone
+
+    return standalone(TITLE, build, context)
+
+
+if __name__ == "__main__":
+    from .app_shell import launch
+
+    launch(create_demo())

@@ -1,0 +1,168 @@
+"""The app's files: one folder per result, bounded in number and age, and uploads checked before they are read.
+
+Only three places are ever read: the result folders this module creates, the app's example folder, and Gradio's
+own upload folder. A path from anywhere else is refused, whatever a client sends.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import threading
+import time
+import uuid
+from pathlib import Path
+
+import numpy as np
+import torch
+from PIL import Image
+
+from chord_pipeline.io.images import load_image
+
+from .settings import Settings
+
+_READABLE_SUFFIXES = (".png", ".jpg", ".jpeg", ".webp", ".bmp", ".tif", ".tiff", ".exr")
+
+
+class InputError(ValueError):
+    """An upload or a value from the UI the app cannot use; the message is shown to the user as it is."""
+
+
+def gradio_upload_folder() -> Path:
+    """Where Gradio stores uploads (`GRADIO_TEMP_DIR`, by default `<tmp>/gradio`)."""
+    try:
+        from gradio.utils import get_upload_folder
+
+        return Path(get_upload_folder()).resolve()
+    except ImportError:  # pragma: no cover - the app always has gradio
+        return (Path(os.environ.get("GRADIO_TEMP_DIR") or Path(os.sep, "tmp", "gradio"))).resolve()
+
+
+def _is_inside(path: Path, folder: Path) -> bool:
+    try:
+        path.relative_to(folder)
+    except ValueError:
+        return False
+    return True
+
+
+class Workspace:
+    """Result folders under `settings.results_dir`, and the rules for which files may be read.
+
+    Args:
+        settings: Supplies the folders and the limits (`max_results`, `result_ttl`).
+        extra_roots: More folders uploads may come from (tests; Gradio's upload folder is always allowed).
+    """
+
+    def __init__(self, settings: Settings, extra_roots: tuple[Path, ...] = ()):
+        self.settings = settings
+        self.results = settings.results_dir
+        self.examples = settings.examples_dir
+        self.results.mkdir(parents=True, exist_ok=True)
+        self.examples.mkdir(parents=True, exist_ok=True)
+        self._extra_roots = tuple(Path(root).resolve() for root in extra_roots)
+        self._lock = threading.Lock()
+
+    @property
+    def readable_roots(self) -> tuple[Path, ...]:
+        return (self.results.resolve(), self.examples.resolve(), gradio_upload_folder(), *self._extra_roots)
+
+    def new_result(self, kind: str) -> Path:
+        """A fresh, empty folder for one job's files (older folders beyond the limits are removed first)."""
+        self.prune()
+        folder = self.results / f"{time.strftime('%Y%m%d-%H%M%S')}-{kind}-{uuid.uuid4().hex[:8]}"
+        folder.mkdir(parents=True)
+        return folder
+
+    def result_folders(self) -> list[Path]:
+        """The result folders, oldest first."""
+        folders = [path for path in self.results.iterdir() if path.is_dir()]
+        return sorted(folders, key=lambda path: path.stat().st_mtime)
+
+    def prune(self, keep: int | None = None) -> int:
+        """Deletes result folders older than the TTL and the oldest beyond `keep` (default `max_results - 1`, leaving
+        room for the folder about to be made). Returns how many were deleted."""
+        keep = self.settings.max_results - 1 if keep is None else keep
+        with self._lock:
+            folders = self.result_folders()
+            now = time.time()
+            expired = [path for path in folders if now - path.stat().st_mtime > self.settings.result_ttl]
+            remaining = [path for path in folders if path not in expired]
+            excess = remaining[: max(0, len(remaining) - keep)]
+            for path in expired + excess:
+                shutil.rmtree(path, ignore_errors=True)
+            return len(expired) + len(excess)
+
+    def check_readable(self, path: str | os.PathLike, argument: str) -> Path:
+        """`path` resolved, if it lies in a folder the app may read from; else `InputError`."""
+        resolved = Path(path).resolve()
+        if not any(_is_inside(resolved, root) for root in self.readable_roots):
+            raise InputError(f"{argument}: this file cannot be read through the app (it was not uploaded to it).")
+        if not resolved.is_file():
+            raise InputError(f"{argument}: the uploaded file is gone; please upload it again.")
+        return resolved
+
+    def check_result(self, folder: str | os.PathLike | None) -> Path:
+        """A result folder of this workspace that still exists; else `InputError`."""
+        if not folder:
+            raise InputError("There is no material yet: run one of the tabs first.")
+        resolved = Path(folder).resolve()
+        if resolved.parent != self.results.resolve() or not resolved.is_dir():
+            raise InputError("This material has expired (results are kept for a while only); please run again.")
+        return resolved
+
+    def load_image(self, path: str | os.PathLike | None, argument: str, channels: int = 3) -> torch.Tensor:
+        """Loads an uploaded image as `[1, C, H, W]` in [0, 1], within the size limits, or raises `InputError`."""
+        if path is None or path == "":
+            raise InputError(f"{argument}: please upload an image.")
+        resolved = self.check_readable(path, argument)
+        if resolved.stat().st_size > self.settings.max_file_size:
+            raise InputError(f"{argument}: the file is over the {self.settings.max_file_mb} MB limit.")
+        limit = self.settings.max_resolution
+        if resolved.suffix.lower() != ".exr":
+            try:
+                with Image.open(resolved) as image:
+                    width, height = image.size
+            except (OSError, Image.DecompressionBombError, ValueError):
+                raise InputError(
+                    f"{argument}: this file is not an image the app can read (PNG, JPEG, WebP, TIFF, BMP or EXR)."
+                ) from None
+            if max(width, height) > limit:
+                raise InputError(
+                    f"{argument}: the image is {width}x{height}; the largest side allowed here is {limit} px. "
+                    "Resize it, or use the `chord estimate` command line (no limit, tiled mode)."
+                )
+        try:
+            tensor = load_image(resolved, channels=channels, min_size=8)
+        except (OSError, ValueError) as err:
+            raise InputError(f"{argument}: this file could not be read as an image ({err}).") from None
+        if max(tensor.shape[-2:]) > limit:
+            raise InputError(f"{argument}: the largest side allowed here is {limit} px.")
+        return tensor
+
+
+def mask_from_editor(value: dict | None, size: tuple[int, int], argument: str = "Mask") -> torch.Tensor:
+    """The painted strokes of a Gradio `ImageEditor` value as a `[H, W]` 0/1 mask of the image's `size`.
+
+    Raises `InputError` when nothing is painted or the layers do not match the image.
+    """
+    if not value or not value.get("layers"):
+        raise InputError(f"{argument}: paint the region to change over the texture first.")
+    height, width = size
+    mask = np.zeros((height, width), dtype=bool)
+    for layer in value["layers"]:
+        array = np.asarray(Image.open(layer) if isinstance(layer, (str, os.PathLike)) else layer)
+        if array.shape[:2] != (height, width):
+            raise InputError(
+                f"{argument}: the painted layer is {array.shape[1]}x{array.shape[0]} but the texture is "
+                f"{width}x{height}; paint on the texture shown in the editor, without resizing it."
+            )
+        alpha = array[..., 3] if array.ndim == 3 and array.shape[2] == 4 else (array.reshape(height, width, -1).max(-1))
+        mask |= alpha > 0
+    if not mask.any():
+        raise InputError(f"{argument}: paint the region to change over the texture first.")
+    return torch.from_numpy(mask.astype(np.float32))
+
+
+def image_suffix_ok(path: str | os.PathLike) -> bool:
+    return Path(path).suffix.lower() in _READABLE_SUFFIXES

@@ -1,0 +1,232 @@
+"""The material view every tab ends in: the five maps, a 3x3 tiled preview, relighting, a 3D preview and downloads.
+
+A job saves its material into a fresh result folder with `publish_material`, and the view shows that folder; the
+controls (light, shape, export profile) re-read it, so the session holds only the folder's path, never tensors.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+from typing import Any
+
+import gradio as gr
+import torch
+
+from chord_pipeline.io.export import EXPORT_PROFILES, zip_material
+from chord_pipeline.io.gltf import export_glb
+from chord_pipeline.io.images import save_image
+from chord_pipeline.io.preview import tile_preview
+from chord_pipeline.material import MAP_NAMES, Material
+from chord_pipeline.physics.render import Lights, relight
+
+from .files import InputError, Workspace
+
+MATERIAL_DIR = "material"
+TEXTURE_FILE = "texture.png"
+MAP_LABELS = {
+    "basecolor": "Base colour",
+    "normal": "Normal (DirectX)",
+    "height": "Height (16-bit)",
+    "roughness": "Roughness",
+    "metalness": "Metalness",
+}
+LIGHT_KINDS = ("directional", "point")
+SHAPES = ("plane", "sphere")
+BIT_DEPTHS = ("8-bit", "16-bit")
+DEFAULT_AZIMUTH = 135.0  # Chord's light, from the top-left
+DEFAULT_ELEVATION = 45.0
+PREVIEW_SIDE = 768  # the tiled preview is shown at most this large
+POINT_LIGHT_DISTANCE = 8.0  # in the renderer's units (the material spans 10 x 10)
+
+
+# --- pure helpers (no UI) ---------------------------------------------------------------------------------------
+
+
+def preview_lights(azimuth: float, elevation: float, kind: str) -> Lights:
+    """The light of the relight control: directional from (azimuth, elevation), or a point light that far along it."""
+    if kind not in LIGHT_KINDS:
+        raise InputError(f"Light type must be one of {LIGHT_KINDS}, got {kind!r}.")
+    directional = Lights.from_angles(float(azimuth), float(elevation))
+    if kind == "directional":
+        return directional
+    return Lights.point(directional.vectors * POINT_LIGHT_DISTANCE)
+
+
+def render_preview(material: Material, azimuth: float, elevation: float, kind: str) -> tuple[torch.Tensor, torch.Tensor]:
+    """The relit material `[3, H, W]` and its 3x3 tiling `[3, 3H', 3W']` (downscaled to `PREVIEW_SIDE`)."""
+    image = relight(material, preview_lights(azimuth, elevation, kind))[0].clamp(0, 1)
+    tiled = tile_preview(image[None], 3)[0]
+    side = max(tiled.shape[-2:])
+    if side > PREVIEW_SIDE:
+        size = [round(n * PREVIEW_SIDE / side) for n in tiled.shape[-2:]]
+        tiled = torch.nn.functional.interpolate(tiled[None], size=size, mode="area")[0]
+    return image, tiled
+
+
+def publish_material(material: Material, folder: Path, note: str, texture: torch.Tensor) -> None:
+    """Writes everything the view shows into the result `folder`: the texture the material comes from, its maps, the
+    glb files and the note."""
+    save_image(folder / TEXTURE_FILE, texture.reshape(-1, *texture.shape[-2:]).clamp(0, 1))
+    material.save(folder / MATERIAL_DIR, overwrite=True)
+    for shape in SHAPES:
+        export_glb(material, folder / f"{shape}.glb", mesh=shape)
+    (folder / "note.md").write_text(note, encoding="utf-8")
+
+
+def load_result(workspace: Workspace, folder: str | None) -> tuple[Path, Material]:
+    path = workspace.check_result(folder)
+    return path, Material.load(path / MATERIAL_DIR)
+
+
+def relit_files(folder: Path, material: Material, azimuth: float, elevation: float, kind: str) -> tuple[str, str]:
+    image, tiled = render_preview(material, azimuth, elevation, kind)
+    tag = f"{kind}_{azimuth:.0f}_{elevation:.0f}"
+    relit = save_image(folder / "previews" / f"relit_{tag}.png", image)
+    tiles = save_image(folder / "previews" / f"tiled_{tag}.png", tiled)
+    return str(tiles), str(relit)
+
+
+def export_zip(folder: Path, material: Material, profile: str, bits: str) -> str:
+    if profile not in EXPORT_PROFILES:
+        raise InputError(f"Export profile must be one of {tuple(EXPORT_PROFILES)}, got {profile!r}.")
+    if bits not in BIT_DEPTHS:
+        raise InputError(f"Bit depth must be one of {BIT_DEPTHS}, got {bits!r}.")
+    name = material.metadata.get("name") or "chord_material"
+    path = folder / "exports" / f"{name}_{profile}_{bits.split('-')[0]}bit.zip"
+    if not path.is_file():
+        zip_material(material, path, profile=profile, bit_depth=int(bits.split("-")[0]), name=name)
+    return str(path)
+
+
+def map_files(folder: Path) -> list[str]:
+    material_dir = folder / MATERIAL_DIR
+    files = [material_dir / f"{name}.png" for name in MAP_NAMES if (material_dir / f"{name}.png").is_file()]
+    return [str(path) for path in files] + [str(folder / f"{shape}.glb") for shape in SHAPES]
+
+
+# --- the UI ---------------------------------------------------------------------------------------------------------
+
+
+@dataclasses.dataclass
+class MaterialView:
+    """The view's components. A job fills `outputs` with the values of `MaterialView.show`."""
+
+    workspace: Workspace
+    result: gr.State
+    note: gr.Markdown
+    texture: gr.Image
+    maps: gr.Gallery
+    tiled: gr.Image
+    relit: gr.Image
+    azimuth: gr.Slider
+    elevation: gr.Slider
+    light_kind: gr.Radio
+    shape: gr.Radio
+    model3d: gr.Model3D
+    profile: gr.Dropdown
+    bits: gr.Radio
+    archive: gr.File
+    files: gr.File
+
+    @property
+    def outputs(self) -> list[gr.components.Component]:
+        return [self.result, self.note, self.texture, self.maps, self.tiled, self.relit, self.model3d, self.archive, self.files]
+
+    def show(self, folder: Path, azimuth: float, elevation: float, kind: str, shape: str, profile: str, bits: str):
+        """The values of `outputs` for the result in `folder`."""
+        material = Material.load(folder / MATERIAL_DIR)
+        gallery = [(str(folder / MATERIAL_DIR / f"{name}.png"), label) for name, label in MAP_LABELS.items()]
+        tiled, relit = relit_files(folder, material, azimuth, elevation, kind)
+        note = (folder / "note.md").read_text(encoding="utf-8")
+        return [
+            str(folder),
+            note,
+            str(folder / TEXTURE_FILE),
+            gallery,
+            tiled,
+            relit,
+            str(folder / f"{shape}.glb"),
+            export_zip(folder, material, profile, bits),
+            map_files(folder),
+        ]
+
+    def controls(self) -> list[gr.components.Component]:
+        return [self.azimuth, self.elevation, self.light_kind, self.shape, self.profile, self.bits]
+
+    def wire(self) -> None:
+        """Connects the light, shape and export controls (cheap: they re-read the result folder)."""
+
+        def update_light(folder, azimuth, elevation, kind):
+            try:
+                path, material = load_result(self.workspace, folder)
+                return relit_files(path, material, azimuth, elevation, kind)
+            except InputError as err:
+                raise gr.Error(str(err)) from None
+
+        def update_shape(folder, shape):
+            try:
+                path = self.workspace.check_result(folder)
+            except InputError as err:
+                raise gr.Error(str(err)) from None
+            return str(path / f"{shape}.glb")
+
+        def update_archive(folder, profile, bits):
+            try:
+                path, material = load_result(self.workspace, folder)
+                return export_zip(path, material, profile, bits)
+            except InputError as err:
+                raise gr.Error(str(err)) from None
+
+        light_inputs = [self.result, self.azimuth, self.elevation, self.light_kind]
+        for control in (self.azimuth, self.elevation):
+            control.release(update_light, light_inputs, [self.tiled, self.relit], api_visibility="private", queue=False)
+        self.light_kind.change(update_light, light_inputs, [self.tiled, self.relit], api_visibility="private", queue=False)
+        self.shape.change(update_shape, [self.result, self.shape], self.model3d, api_visibility="private", queue=False)
+        for control in (self.profile, self.bits):
+            control.change(
+                update_archive, [self.result, self.profile, self.bits], self.archive, api_visibility="private", queue=False
+            )
+
+
+def create_material_view(workspace: Workspace) -> MaterialView:
+    """Lays out the material view in the current Blocks context."""
+    result = gr.State(None)
+    note = gr.Markdown()
+    with gr.Row():
+        with gr.Column(scale=3):
+            texture = gr.Image(label="Texture (the input of the estimation)", type="filepath", interactive=False,
+                               height=256)
+            maps = gr.Gallery(label="Maps", columns=5, height="auto", object_fit="contain", elem_id="material-maps")
+            with gr.Row():
+                tiled = gr.Image(label="3x3 tiled preview (relit)", type="filepath", interactive=False)
+                relit = gr.Image(label="Relit", type="filepath", interactive=False)
+            with gr.Row():
+                azimuth = gr.Slider(0, 360, value=DEFAULT_AZIMUTH, step=5, label="Light azimuth (deg, 135 = top-left)")
+                elevation = gr.Slider(5, 90, value=DEFAULT_ELEVATION, step=5, label="Light elevation (deg)")
+                light_kind = gr.Radio(list(LIGHT_KINDS), value="directional", label="Light type")
+        with gr.Column(scale=2):
+            model3d = gr.Model3D(label="3D preview (.glb)", height=360, clear_color=(0.12, 0.12, 0.12, 1.0))
+            shape = gr.Radio(list(SHAPES), value="sphere", label="Preview shape")
+            with gr.Row():
+                profile = gr.Dropdown(list(EXPORT_PROFILES), value="gltf", label="Export profile")
+                bits = gr.Radio(list(BIT_DEPTHS), value="8-bit", label="Map bit depth (height is 16-bit)")
+            archive = gr.File(label="Download (zip)", interactive=False, elem_id="material-zip")
+            files = gr.File(label="Single maps and .glb", file_count="multiple", interactive=False)
+    view = MaterialView(
+        workspace, result, note, texture, maps, tiled, relit, azimuth, elevation, light_kind, shape, model3d, profile, bits,
+        archive, files,
+    )
+    view.wire()
+    return view
+
+
+def result_note(title: str, backend: str, details: dict[str, Any] | None = None) -> str:
+    """The Markdown shown above a result: what ran, and the settings that matter."""
+    lines = [f"**{title}** - {backend}"]
+    if details:
+        lines.append("")
+        lines.append(" · ".join(f"{key}: `{json.dumps(value) if not isinstance(value, str) else value}`"
+                                for key, value in details.items()))
+    return "\n".join(lines)
