@@ -10,6 +10,7 @@ from chord_pipeline.material import Material
 
 from .context import ACCELERATOR, AppContext, CancelToken, progress_step
 from .examples import example_textures
+from .files import image_upload
 from .material_view import create_material_view, result_note
 from .models import describe_estimator
 
@@ -29,7 +30,9 @@ def estimate_material(
     estimator = context.models.estimator()
     token.check()
     if resolution and resolution % estimator.size_multiple:
-        resolution = max(estimator.size_multiple, round(resolution / estimator.size_multiple) * estimator.size_multiple)
+        resolution = max(
+            estimator.size_multiple, round(resolution / estimator.size_multiple) * estimator.size_multiple
+        )
     estimator = dataclasses.replace(estimator, settings={**estimator.settings, "processing_resolution": resolution})
     progress_step(progress, 0.1, "Estimating the material")
     material = estimator.estimate(tensor, {"source": Path(image).name, "name": Path(image).stem[:48] or "material"})
@@ -48,10 +51,18 @@ def build(context: AppContext) -> None:
     backend = gr.Markdown(f"Estimator: {context.models.estimator_label()}", elem_id="estimate-backend")
     with gr.Row():
         with gr.Column(scale=1):
-            image = gr.Image(label="Texture", type="filepath", format="png", sources=["upload", "clipboard"],
-                             elem_id="estimate-input")
+            image = image_upload(
+                label="Texture",
+                type="filepath",
+                format="png",
+                sources=["upload", "clipboard"],
+                elem_id="estimate-input",
+            )
             resolution = gr.Slider(
-                0, 2048, value=min(context.settings.processing_resolution, 2048), step=64,
+                0,
+                2048,
+                value=min(context.settings.processing_resolution, 2048),
+                step=64,
                 label="Processing resolution (0 = the image's own)",
             )
             with gr.Row():
@@ -66,7 +77,15 @@ def build(context: AppContext) -> None:
             view = create_material_view(context.workspace)
 
     def estimate(
-        image, resolution, azimuth, elevation, light, shape, profile, bits, request: gr.Request,
+        image,
+        resolution,
+        azimuth,
+        elevation,
+        light,
+        shape,
+        profile,
+        bits,
+        request: gr.Request,
         progress=gr.Progress(track_tqdm=True),
     ):
         return context.jobs.run(
@@ -86,7 +105,9 @@ def build(context: AppContext) -> None:
         concurrency_id=ACCELERATOR,
         concurrency_limit=context.settings.concurrency,
     )
-    event.then(lambda: f"Estimator: {context.models.estimator_label()}", None, backend, api_visibility="private", queue=False)
+    event.then(
+        lambda: f"Estimator: {context.models.estimator_label()}", None, backend, api_visibility="private", queue=False
+    )
     cancel.click(context.jobs.cancel, None, view.note, cancels=[event], api_visibility="private", queue=False)
 
 

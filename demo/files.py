@@ -13,6 +13,7 @@ import time
 import uuid
 from pathlib import Path
 
+import gradio as gr
 import numpy as np
 import torch
 from PIL import Image
@@ -21,11 +22,30 @@ from chord_pipeline.io.images import load_image
 
 from .settings import Settings
 
-_READABLE_SUFFIXES = (".png", ".jpg", ".jpeg", ".webp", ".bmp", ".tif", ".tiff", ".exr")
-
 
 class InputError(ValueError):
     """An upload or a value from the UI the app cannot use; the message is shown to the user as it is."""
+
+
+NOT_AN_IMAGE = "this file is not an image the app can read (PNG, JPEG, WebP, TIFF, BMP or EXR)."
+
+
+def image_upload(**kwargs) -> gr.Image:
+    """A `gr.Image` input whose failure to decode an upload (a text file renamed .png, a truncated file) reads as a
+    clear message naming the input, instead of Gradio's generic preprocessing error."""
+    component = gr.Image(**kwargs)
+    preprocess = component.preprocess
+
+    def checked_preprocess(payload):
+        try:
+            return preprocess(payload)
+        except (OSError, ValueError, Image.DecompressionBombError):
+            raise gr.Error(
+                f"{component.label}: {NOT_AN_IMAGE}", title="Please check the input", print_exception=False
+            ) from None
+
+    component.preprocess = checked_preprocess
+    return component
 
 
 def gradio_upload_folder() -> Path:
@@ -124,9 +144,7 @@ class Workspace:
                 with Image.open(resolved) as image:
                     width, height = image.size
             except (OSError, Image.DecompressionBombError, ValueError):
-                raise InputError(
-                    f"{argument}: this file is not an image the app can read (PNG, JPEG, WebP, TIFF, BMP or EXR)."
-                ) from None
+                raise InputError(f"{argument}: {NOT_AN_IMAGE}") from None
             if max(width, height) > limit:
                 raise InputError(
                     f"{argument}: the image is {width}x{height}; the largest side allowed here is {limit} px. "
@@ -157,12 +175,10 @@ def mask_from_editor(value: dict | None, size: tuple[int, int], argument: str = 
                 f"{argument}: the painted layer is {array.shape[1]}x{array.shape[0]} but the texture is "
                 f"{width}x{height}; paint on the texture shown in the editor, without resizing it."
             )
-        alpha = array[..., 3] if array.ndim == 3 and array.shape[2] == 4 else (array.reshape(height, width, -1).max(-1))
+        alpha = (
+            array[..., 3] if array.ndim == 3 and array.shape[2] == 4 else (array.reshape(height, width, -1).max(-1))
+        )
         mask |= alpha > 0
     if not mask.any():
         raise InputError(f"{argument}: paint the region to change over the texture first.")
     return torch.from_numpy(mask.astype(np.float32))
-
-
-def image_suffix_ok(path: str | os.PathLike) -> bool:
-    return Path(path).suffix.lower() in _READABLE_SUFFIXES

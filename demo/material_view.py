@@ -54,7 +54,9 @@ def preview_lights(azimuth: float, elevation: float, kind: str) -> Lights:
     return Lights.point(directional.vectors * POINT_LIGHT_DISTANCE)
 
 
-def render_preview(material: Material, azimuth: float, elevation: float, kind: str) -> tuple[torch.Tensor, torch.Tensor]:
+def render_preview(
+    material: Material, azimuth: float, elevation: float, kind: str
+) -> tuple[torch.Tensor, torch.Tensor]:
     """The relit material `[3, H, W]` and its 3x3 tiling `[3, 3H', 3W']` (downscaled to `PREVIEW_SIDE`)."""
     image = relight(material, preview_lights(azimuth, elevation, kind))[0].clamp(0, 1)
     tiled = tile_preview(image[None], 3)[0]
@@ -106,6 +108,27 @@ def map_files(folder: Path) -> list[str]:
     return [str(path) for path in files] + [str(folder / f"{shape}.glb") for shape in SHAPES]
 
 
+def result_values(
+    folder: Path, azimuth: float, elevation: float, kind: str, shape: str, profile: str, bits: str
+) -> list[Any]:
+    """What the view shows for the result in `folder`, in `MaterialView.outputs` order: the folder, the note, the
+    texture, the maps with captions, the tiled and relit previews, the glb of `shape`, the zip, the single files."""
+    material = Material.load(folder / MATERIAL_DIR)
+    gallery = [(str(folder / MATERIAL_DIR / f"{name}.png"), label) for name, label in MAP_LABELS.items()]
+    tiled, relit = relit_files(folder, material, azimuth, elevation, kind)
+    return [
+        str(folder),
+        (folder / "note.md").read_text(encoding="utf-8"),
+        str(folder / TEXTURE_FILE),
+        gallery,
+        tiled,
+        relit,
+        str(folder / f"{shape}.glb"),
+        export_zip(folder, material, profile, bits),
+        map_files(folder),
+    ]
+
+
 # --- the UI ---------------------------------------------------------------------------------------------------------
 
 
@@ -132,25 +155,21 @@ class MaterialView:
 
     @property
     def outputs(self) -> list[gr.components.Component]:
-        return [self.result, self.note, self.texture, self.maps, self.tiled, self.relit, self.model3d, self.archive, self.files]
-
-    def show(self, folder: Path, azimuth: float, elevation: float, kind: str, shape: str, profile: str, bits: str):
-        """The values of `outputs` for the result in `folder`."""
-        material = Material.load(folder / MATERIAL_DIR)
-        gallery = [(str(folder / MATERIAL_DIR / f"{name}.png"), label) for name, label in MAP_LABELS.items()]
-        tiled, relit = relit_files(folder, material, azimuth, elevation, kind)
-        note = (folder / "note.md").read_text(encoding="utf-8")
         return [
-            str(folder),
-            note,
-            str(folder / TEXTURE_FILE),
-            gallery,
-            tiled,
-            relit,
-            str(folder / f"{shape}.glb"),
-            export_zip(folder, material, profile, bits),
-            map_files(folder),
+            self.result,
+            self.note,
+            self.texture,
+            self.maps,
+            self.tiled,
+            self.relit,
+            self.model3d,
+            self.archive,
+            self.files,
         ]
+
+    def show(self, folder: Path, *controls: Any) -> list[Any]:
+        """The values of `outputs` for the result in `folder` (see `result_values`)."""
+        return result_values(folder, *controls)
 
     def controls(self) -> list[gr.components.Component]:
         return [self.azimuth, self.elevation, self.light_kind, self.shape, self.profile, self.bits]
@@ -181,12 +200,20 @@ class MaterialView:
 
         light_inputs = [self.result, self.azimuth, self.elevation, self.light_kind]
         for control in (self.azimuth, self.elevation):
-            control.release(update_light, light_inputs, [self.tiled, self.relit], api_visibility="private", queue=False)
-        self.light_kind.change(update_light, light_inputs, [self.tiled, self.relit], api_visibility="private", queue=False)
+            control.release(
+                update_light, light_inputs, [self.tiled, self.relit], api_visibility="private", queue=False
+            )
+        self.light_kind.change(
+            update_light, light_inputs, [self.tiled, self.relit], api_visibility="private", queue=False
+        )
         self.shape.change(update_shape, [self.result, self.shape], self.model3d, api_visibility="private", queue=False)
         for control in (self.profile, self.bits):
             control.change(
-                update_archive, [self.result, self.profile, self.bits], self.archive, api_visibility="private", queue=False
+                update_archive,
+                [self.result, self.profile, self.bits],
+                self.archive,
+                api_visibility="private",
+                queue=False,
             )
 
 
@@ -196,8 +223,9 @@ def create_material_view(workspace: Workspace) -> MaterialView:
     note = gr.Markdown()
     with gr.Row():
         with gr.Column(scale=3):
-            texture = gr.Image(label="Texture (the input of the estimation)", type="filepath", interactive=False,
-                               height=256)
+            texture = gr.Image(
+                label="Texture (the input of the estimation)", type="filepath", interactive=False, height=256
+            )
             maps = gr.Gallery(label="Maps", columns=5, height="auto", object_fit="contain", elem_id="material-maps")
             with gr.Row():
                 tiled = gr.Image(label="3x3 tiled preview (relit)", type="filepath", interactive=False)
@@ -215,8 +243,22 @@ def create_material_view(workspace: Workspace) -> MaterialView:
             archive = gr.File(label="Download (zip)", interactive=False, elem_id="material-zip")
             files = gr.File(label="Single maps and .glb", file_count="multiple", interactive=False)
     view = MaterialView(
-        workspace, result, note, texture, maps, tiled, relit, azimuth, elevation, light_kind, shape, model3d, profile, bits,
-        archive, files,
+        workspace,
+        result,
+        note,
+        texture,
+        maps,
+        tiled,
+        relit,
+        azimuth,
+        elevation,
+        light_kind,
+        shape,
+        model3d,
+        profile,
+        bits,
+        archive,
+        files,
     )
     view.wire()
     return view
@@ -227,6 +269,10 @@ def result_note(title: str, backend: str, details: dict[str, Any] | None = None)
     lines = [f"**{title}** - {backend}"]
     if details:
         lines.append("")
-        lines.append(" · ".join(f"{key}: `{json.dumps(value) if not isinstance(value, str) else value}`"
-                                for key, value in details.items()))
+        lines.append(
+            " · ".join(
+                f"{key}: `{json.dumps(value) if not isinstance(value, str) else value}`"
+                for key, value in details.items()
+            )
+        )
     return "\n".join(lines)

@@ -36,15 +36,20 @@ class ModelUnavailable(RuntimeError):
 
 def _in_hub_cache(reference: str, filename: str) -> bool:
     """Whether `reference` is a local path, or a hub repo (or `repo/file`) whose `filename` is in the local cache."""
-    if Path(reference).expanduser().exists():
+    local = Path(reference).expanduser()
+    if local.exists():
         return True
     parts = reference.split("/")
-    if len(parts) < 2:
+    if local.is_absolute() or reference.startswith((".", "~")) or len(parts) < 2:
         return False
     repo_id, inner = "/".join(parts[:2]), "/".join(parts[2:]) or filename
     from huggingface_hub import try_to_load_from_cache
+    from huggingface_hub.errors import HFValidationError
 
-    return isinstance(try_to_load_from_cache(repo_id, inner), str)
+    try:
+        return isinstance(try_to_load_from_cache(repo_id, inner), str)
+    except HFValidationError:
+        return False
 
 
 def _help(what: str, reference: str, size_key: str | None, setting: str) -> str:
@@ -149,8 +154,9 @@ class ModelManager:
             return classic_estimator(args, "CHORD_ESTIMATOR=classic")
         if not self.chord_weights_available() and not self.settings.allow_downloads:
             if choice == "chord":
-                raise ModelUnavailable(_help("The Chord checkpoint", args.checkpoint or CHORD_HUB_REPO, None,
-                                             "CHORD_CHECKPOINT"))
+                raise ModelUnavailable(
+                    _help("The Chord checkpoint", args.checkpoint or CHORD_HUB_REPO, None, "CHORD_CHECKPOINT")
+                )
             return classic_estimator(args, "no Chord weights on this server and downloads are off")
         try:
             estimator = load_estimator(args)
@@ -158,7 +164,8 @@ class ModelManager:
             if choice == "chord":
                 raise ModelUnavailable(str(err)) from err
             return classic_estimator(args, f"the Chord weights could not be loaded ({err})")
-        estimator.pipe.set_progress_bar_config(disable=False, desc="Chord chain")
+        if estimator.model.get("name") == "chord":
+            estimator.pipe.set_progress_bar_config(disable=False, desc="Chord chain")  # shown in the UI
         return estimator
 
     def estimator_label(self) -> str:
@@ -171,9 +178,8 @@ class ModelManager:
             return "Chord (weights found; loaded on first use)."
         if self.settings.allow_downloads:
             return "Chord if its weights can be downloaded on first use, else the classic estimator."
-        return (
-            "Classic estimator, the offline default (no Chord weights on this server). "
-            + _help("The Chord checkpoint", self.settings.checkpoint or CHORD_HUB_REPO, None, "CHORD_CHECKPOINT")
+        return "Classic estimator, the offline default (no Chord weights on this server). " + _help(
+            "The Chord checkpoint", self.settings.checkpoint or CHORD_HUB_REPO, None, "CHORD_CHECKPOINT"
         )
 
     # --- SDXL -------------------------------------------------------------------------------------------------------

@@ -1,0 +1,162 @@
+"""Structure tab: a layout to follow (edges, line art or depth, made from an upload by the library's periodic
+preprocessors) drives SDXL through a ControlNet; the tileable result is estimated.
+
+The control preview works offline (the preprocessors need no weights); generating needs SDXL and the ControlNet.
+"""
+
+import gradio as gr
+import torch
+
+from chord_pipeline.io.images import load_image, save_image
+from chord_pipeline.material import Material
+from chord_pipeline.pipelines.generation.control import CONTROL_KINDS, control_image
+
+from .context import ACCELERATOR, AppContext, CancelToken, progress_step
+from .files import InputError, image_upload
+from .material_view import create_material_view, result_note
+from .models import describe_estimator
+from .text_to_material import check_prompt, check_seed
+
+TITLE = "Structure"
+KIND_HELP = {
+    "edges": "edges of the upload (Canny-like, periodic)",
+    "lineart": "line art drawn from the upload (or upload a drawing: dark lines on white)",
+    "depth": "the upload read as a height map (white = high)",
+}
+
+
+def make_control(context: AppContext, source: str | None, kind: str, size: int) -> torch.Tensor:
+    """The ControlNet condition `[1, 3, size, size]` of `kind` from the uploaded `source`."""
+    if kind not in CONTROL_KINDS:
+        raise InputError(f"Control type must be one of {CONTROL_KINDS}, got {kind!r}.")
+    channels = 1 if kind == "depth" else 3
+    image = context.workspace.load_image(source, "Structure image", channels=channels)
+    return control_image(kind, image, size=(size, size))
+
+
+def preview_control(context: AppContext, source: str | None, kind: str) -> str:
+    control = make_control(context, source, kind, min(context.models.generation_size, 512))
+    folder = context.workspace.new_result("control")
+    return str(save_image(folder / f"control_{kind}.png", control[0]))
+
+
+def structure_to_material(
+    context: AppContext,
+    source: str | None,
+    kind: str,
+    prompt: str | None,
+    scale: float,
+    seed: float | None,
+    steps: float,
+    token: CancelToken,
+    progress: gr.Progress | None = None,
+) -> tuple[Material, str, torch.Tensor]:
+    prompt = check_prompt(prompt)
+    seed_value = check_seed(seed)
+    size = context.models.generation_size
+    control = make_control(context, source, kind, size)
+    progress_step(progress, 0.02, f"Loading SDXL and the {kind} ControlNet")
+    generator = context.models.generator(controlnet=kind)
+    token.check()
+    result = generator(
+        prompt,
+        control_image=control,
+        controlnet_conditioning_scale=float(scale),
+        seed=seed_value,
+        num_inference_steps=int(steps),
+        height=size,
+        width=size,
+        callback_on_step_end=token.diffusers_callback(),
+        estimator_kwargs={"processing_resolution": context.settings.processing_resolution},
+    )
+    token.check()
+    result.material.metadata["name"] = f"structure_{kind}"
+    note = result_note(
+        f"Material following a {kind} map",
+        f"SDXL `{generator.model_id}` + ControlNet `{context.settings.controlnets[kind]}` + "
+        f"{describe_estimator(context.models.estimator())}",
+        {"seed": result.seed, "control scale": float(scale), "steps": int(steps), "size": f"{size}x{size}"},
+    )
+    return result.material, note, load_image(result.texture)[0]
+
+
+def build(context: AppContext) -> None:
+    gr.Markdown(
+        "Upload a layout (a sketch, a photo, a height map), pick how to read it, check the control map, then generate "
+        "a material that follows it. " + "; ".join(f"**{kind}**: {text}" for kind, text in KIND_HELP.items()) + "."
+    )
+    gr.Markdown(f"Generation: {context.models.generation_label()}")
+    with gr.Row():
+        with gr.Column(scale=1):
+            source = image_upload(label="Structure image", type="filepath", format="png")
+            kind = gr.Radio(list(CONTROL_KINDS), value="edges", label="Control type")
+            preview_button = gr.Button("Preview control map")
+            control = gr.Image(label="Control map (what the ControlNet sees)", type="filepath", interactive=False)
+            prompt = gr.Textbox(label="Prompt", placeholder="ornate stone carving")
+            scale = gr.Slider(0.0, 2.0, value=0.8, step=0.05, label="Control strength")
+            with gr.Accordion("Settings", open=False):
+                seed = gr.Number(label="Seed (-1 = random)", value=-1, precision=0)
+                steps = gr.Slider(1, 100, value=context.settings.generation_steps, step=1, label="Steps")
+            with gr.Row():
+                run = gr.Button("Generate material", variant="primary")
+                cancel = gr.Button("Cancel", variant="stop")
+        with gr.Column(scale=3):
+            view = create_material_view(context.workspace)
+
+    def preview(source, kind):
+        try:
+            return preview_control(context, source, kind)
+        except InputError as err:
+            raise gr.Error(str(err), title="Please check the input", print_exception=False) from None
+
+    preview_button.click(preview, [source, kind], control, api_name="control_map")
+
+    def generate(
+        source,
+        kind,
+        prompt,
+        scale,
+        seed,
+        steps,
+        azimuth,
+        elevation,
+        light,
+        shape,
+        profile,
+        bits,
+        request: gr.Request,
+        progress=gr.Progress(track_tqdm=True),
+    ):
+        return context.jobs.run(
+            "structure",
+            lambda token, progress: structure_to_material(
+                context, source, kind, prompt, scale, seed, steps, token, progress
+            ),
+            view,
+            (azimuth, elevation, light, shape, profile, bits),
+            request,
+            progress,
+        )
+
+    event = run.click(
+        generate,
+        [source, kind, prompt, scale, seed, steps, *view.controls()],
+        view.outputs,
+        api_name="structure_to_material",
+        concurrency_id=ACCELERATOR,
+        concurrency_limit=context.settings.concurrency,
+    )
+    cancel.click(context.jobs.cancel, None, view.note, cancels=[event], api_visibility="private", queue=False)
+
+
+def create_demo(context: AppContext | None = None) -> gr.Blocks:
+    """The tab as an app of its own (`python -m demo.structure`)."""
+    from .app_shell import standalone
+
+    return standalone(TITLE, build, context)
+
+
+if __name__ == "__main__":
+    from .app_shell import launch
+
+    launch(create_demo())

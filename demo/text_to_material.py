@@ -1,0 +1,183 @@
+"""Text to Material tab: a prompt becomes a tileable texture (SDXL, circular padding), then its PBR material.
+
+Offline (no SDXL on the server) the tab offers a labelled fallback: a procedural material chosen from the prompt's
+keywords (`chord_pipeline.procedural.prompts`), estimated like any texture, so the whole view still works.
+"""
+
+import gradio as gr
+import torch
+
+from chord_pipeline.data.rendering import render_training_image
+from chord_pipeline.io.images import load_image
+from chord_pipeline.material import Material
+from chord_pipeline.physics.render import Lights
+from chord_pipeline.pipelines.generation.prompts import DEFAULT_NEGATIVE_PROMPT
+from chord_pipeline.procedural.prompts import match_prompt
+
+from .context import ACCELERATOR, AppContext, CancelToken, progress_step
+from .examples import EXAMPLE_PROMPTS
+from .files import InputError
+from .material_view import create_material_view, result_note
+from .models import describe_estimator
+
+TITLE = "Text to Material"
+BACKENDS = ("SDXL + Chord", "Procedural (offline)")
+MAX_SEED = 2**32 - 1
+
+
+def check_prompt(prompt: str | None) -> str:
+    prompt = (prompt or "").strip()
+    if not prompt:
+        raise InputError("Prompt: describe the material, e.g. 'mossy cobblestones'.")
+    if len(prompt) > 500:
+        raise InputError("Prompt: keep it under 500 characters (SDXL reads 77 tokens).")
+    return prompt
+
+
+def check_seed(seed: float | None) -> int | None:
+    if seed is None or int(seed) < 0:
+        return None
+    if int(seed) > MAX_SEED:
+        raise InputError(f"Seed: use -1 (random) or an integer up to {MAX_SEED}.")
+    return int(seed)
+
+
+def procedural_texture(prompt: str, size: int, seed: int | None) -> tuple[Material, torch.Tensor, str]:
+    """The offline fallback: a procedural material for the prompt, its rendering under Chord's light, and what
+    was matched."""
+    from chord_pipeline.procedural import generate_material
+
+    match = match_prompt(prompt)
+    material = generate_material(match.family, size, seed=seed or 0, **match.params)
+    texture = render_training_image(material, Lights.directional())[0][0]
+    return material, texture, match.describe()
+
+
+def text_to_material(
+    context: AppContext,
+    prompt: str,
+    backend: str,
+    negative_prompt: str,
+    seed: float | None,
+    steps: float,
+    guidance: float,
+    token: CancelToken,
+    progress: gr.Progress | None = None,
+) -> tuple[Material, str, torch.Tensor]:
+    prompt = check_prompt(prompt)
+    seed_value = check_seed(seed)
+    size = context.models.generation_size
+    if backend not in BACKENDS:
+        raise InputError(f"Backend must be one of {BACKENDS}, got {backend!r}.")
+    if backend == BACKENDS[1]:
+        progress_step(progress, 0.1, "Building the procedural material")
+        material, texture, matched = procedural_texture(prompt, min(size, 1024), seed_value)
+        material.metadata.update({"prompt": prompt, "name": material.metadata.get("family", "procedural")})
+        note = result_note(
+            "Offline fallback: procedural material",
+            f"{matched}. Exact procedural maps (the texture shows them under Chord's light); this is not SDXL, "
+            "see above for what real text-to-material needs.",
+        )
+        return material, note, texture
+    progress_step(progress, 0.02, "Loading SDXL")
+    generator = context.models.generator()
+    token.check()
+    result = generator(
+        prompt,
+        negative_prompt=negative_prompt if negative_prompt is not None else DEFAULT_NEGATIVE_PROMPT,
+        seed=seed_value,
+        num_inference_steps=int(steps),
+        guidance_scale=float(guidance),
+        height=size,
+        width=size,
+        callback_on_step_end=token.diffusers_callback(),
+        estimator_kwargs={"processing_resolution": context.settings.processing_resolution},
+    )
+    token.check()
+    material = result.material
+    material.metadata["name"] = "generated"
+    note = result_note(
+        "Generated material",
+        f"SDXL `{generator.model_id}` + {describe_estimator(context.models.estimator())}",
+        {"seed": result.seed, "steps": int(steps), "guidance": float(guidance), "size": f"{size}x{size}"},
+    )
+    return material, note, load_image(result.texture)[0]
+
+
+def build(context: AppContext) -> None:
+    sdxl = context.models.sdxl_available() or context.settings.allow_downloads
+    gr.Markdown(
+        "Describe a material; SDXL (circular padding, so it tiles) paints a top-down texture lit from the top-left "
+        "and Chord estimates its maps."
+    )
+    gr.Markdown(f"Generation: {context.models.generation_label()}", elem_id="text-backend")
+    with gr.Row():
+        with gr.Column(scale=1):
+            prompt = gr.Textbox(label="Prompt", placeholder="mossy cobblestones", lines=2)
+            backend = gr.Radio(
+                list(BACKENDS),
+                value=BACKENDS[0] if sdxl else BACKENDS[1],
+                label="Backend",
+                info="Procedural: offline stand-in from the prompt's keywords (bricks, tiles, wood, metal, ...).",
+            )
+            with gr.Accordion("Settings", open=False):
+                negative = gr.Textbox(label="Negative prompt", value=DEFAULT_NEGATIVE_PROMPT, lines=2)
+                seed = gr.Number(label="Seed (-1 = random)", value=-1, precision=0)
+                steps = gr.Slider(1, 100, value=context.settings.generation_steps, step=1, label="Steps")
+                guidance = gr.Slider(0.0, 15.0, value=5.0, step=0.5, label="Guidance scale")
+            with gr.Row():
+                run = gr.Button("Generate material", variant="primary")
+                cancel = gr.Button("Cancel", variant="stop")
+            gr.Examples([[text] for text in EXAMPLE_PROMPTS], inputs=[prompt], label="Example prompts")
+        with gr.Column(scale=3):
+            view = create_material_view(context.workspace)
+
+    def generate(
+        prompt,
+        backend,
+        negative,
+        seed,
+        steps,
+        guidance,
+        azimuth,
+        elevation,
+        light,
+        shape,
+        profile,
+        bits,
+        request: gr.Request,
+        progress=gr.Progress(track_tqdm=True),
+    ):
+        return context.jobs.run(
+            "text",
+            lambda token, progress: text_to_material(
+                context, prompt, backend, negative, seed, steps, guidance, token, progress
+            ),
+            view,
+            (azimuth, elevation, light, shape, profile, bits),
+            request,
+            progress,
+        )
+
+    event = run.click(
+        generate,
+        [prompt, backend, negative, seed, steps, guidance, *view.controls()],
+        view.outputs,
+        api_name="text_to_material",
+        concurrency_id=ACCELERATOR,
+        concurrency_limit=context.settings.concurrency,
+    )
+    cancel.click(context.jobs.cancel, None, view.note, cancels=[event], api_visibility="private", queue=False)
+
+
+def create_demo(context: AppContext | None = None) -> gr.Blocks:
+    """The tab as an app of its own (`python -m demo.text_to_material`)."""
+    from .app_shell import standalone
+
+    return standalone(TITLE, build, context)
+
+
+if __name__ == "__main__":
+    from .app_shell import launch
+
+    launch(create_demo())

@@ -1,0 +1,382 @@
+"""The app's handlers, called directly: classic and tiny-SDXL backends, bad input, file access, cancellation."""
+
+from __future__ import annotations
+
+import zipfile
+from pathlib import Path
+
+import pytest
+import torch
+
+gr = pytest.importorskip("gradio")
+
+from app_support import classic_context, editor_value, texture, tiny_context, upload  # noqa: E402
+
+from chord_pipeline.io.images import load_image  # noqa: E402
+from chord_pipeline.material import MAP_NAMES, Material  # noqa: E402
+from chord_pipeline.utils.tiny_models import SIZE  # noqa: E402
+from demo import edit, estimate, image_to_material, structure, text_to_material  # noqa: E402
+from demo.context import Cancelled, CancelToken  # noqa: E402
+from demo.files import InputError, mask_from_editor  # noqa: E402
+from demo.material_view import (  # noqa: E402
+    MATERIAL_DIR,
+    preview_lights,
+    publish_material,
+    render_preview,
+    result_values,
+)
+from demo.models import ModelUnavailable  # noqa: E402
+from demo.settings import Settings, SettingsError  # noqa: E402
+
+CONTROLS = (135.0, 45.0, "directional", "sphere", "gltf", "8-bit")
+
+
+@pytest.fixture
+def classic(tmp_path):
+    return classic_context(tmp_path)
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory):
+    return tiny_context(tmp_path_factory.mktemp("tiny"))
+
+
+def _root(context) -> Path:
+    return context.settings.workdir.parent
+
+
+class _View:
+    """Stands in for the view's components; `show` is the real one (it only reads the result folder)."""
+
+    outputs = list(range(9))
+    show = staticmethod(result_values)
+
+
+# --- Estimate --------------------------------------------------------------------------------------------------
+
+
+def test_estimate_with_the_classic_backend(classic):
+    image = texture(48, seed=1)
+    material, note, shown = estimate.estimate_material(
+        classic, upload(_root(classic), "t.png", image), 0, CancelToken()
+    )
+    assert isinstance(material, Material) and material.size == (48, 48)
+    assert "Classic estimator, the offline default" in note
+    torch.testing.assert_close(shown[0], image, atol=1 / 255, rtol=0)
+    assert material.metadata["source"] == "t.png"
+
+
+def test_job_publishes_everything_the_view_shows(classic):
+    path = upload(_root(classic), "t.png", texture(32))
+    values = classic.jobs.run(
+        "estimate",
+        lambda token, progress: estimate.estimate_material(classic, path, 0, token),
+        _View(),
+        CONTROLS,
+        None,
+    )
+    folder, note, shown, gallery, tiled, relit, model3d, archive, files = values
+    folder = Path(folder)
+    assert folder.parent == classic.workspace.results and "Classic" in note
+    assert [caption for _, caption in gallery] == [
+        "Base colour",
+        "Normal (DirectX)",
+        "Height (16-bit)",
+        "Roughness",
+        "Metalness",
+    ]
+    assert all(Path(image).is_file() for image, _ in gallery) and Path(shown).is_file()
+    assert load_image(tiled).shape[-2:] == (96, 96) and load_image(relit).shape[-2:] == (32, 32)
+    assert Path(model3d).name == "sphere.glb" and Path(model3d).is_file()
+    with zipfile.ZipFile(archive) as bundle:
+        names = bundle.namelist()
+    assert any(name.endswith(".glb") for name in names) and any("normal" in name.lower() for name in names)
+    assert {Path(name).stem for name in files} >= set(MAP_NAMES[:5]) | {"plane", "sphere"}
+    assert Material.load(folder / MATERIAL_DIR).size == (32, 32)
+
+
+def test_relight_changes_with_the_light():
+    material = Material(**{k: v for k, v in _flat_material().items()})
+    left, _ = render_preview(material, 180.0, 30.0, "directional")
+    right, _ = render_preview(material, 0.0, 30.0, "directional")
+    # The bump's left flank faces a light from the left (azimuth 180), the right flank one from the right.
+    assert left[:, :, 8].mean() > right[:, :, 8].mean() and right[:, :, -9].mean() > left[:, :, -9].mean()
+    point, _ = render_preview(material, 135.0, 45.0, "point")
+    assert bool(preview_lights(135.0, 45.0, "point").is_point.all()) and point.shape == left.shape
+    with pytest.raises(InputError, match="Light type"):
+        preview_lights(0, 45, "spot")
+
+
+def _flat_material() -> dict[str, torch.Tensor]:
+    from chord_pipeline.physics.height import height_to_normal
+
+    cols = torch.linspace(0, 1, 32)
+    height = torch.exp(-((cols - 0.5) ** 2) / 0.02).expand(32, 32)
+    return {
+        "basecolor": torch.full((3, 32, 32), 0.6),
+        "normal": height_to_normal(height[None, None], strength=8.0)[0],
+        "height": height[None],
+        "roughness": torch.full((1, 32, 32), 0.5),
+        "metalness": torch.zeros(1, 32, 32),
+    }
+
+
+# --- bad input, file access --------------------------------------------------------------------------------------
+
+
+def test_files_outside_the_app_folders_are_refused(classic, tmp_path):
+    outside = tmp_path / "secret.png"
+    outside.write_bytes(Path(upload(_root(classic), "t.png", texture(16))).read_bytes())
+    for path in (outside, Path(__file__), Path("/etc/passwd"), classic.workspace.results / ".." / ".." / "secret.png"):
+        with pytest.raises(InputError, match="cannot be read through the app"):
+            classic.workspace.load_image(str(path), "Texture")
+
+
+def test_non_images_and_oversized_images_get_clear_messages(classic):
+    root = _root(classic)
+    (root / "uploads").mkdir(parents=True, exist_ok=True)
+    (root / "uploads" / "notes.png").write_text("not an image")
+    with pytest.raises(InputError, match="Texture: this file is not an image"):
+        classic.workspace.load_image(str(root / "uploads" / "notes.png"), "Texture")
+    big = upload(root, "big.png", torch.rand(3, 8, 300))
+    with pytest.raises(InputError, match="largest side allowed here is 256 px"):
+        estimate.estimate_material(classic, big, 0, CancelToken())
+    with pytest.raises(InputError, match="please upload an image"):
+        estimate.estimate_material(classic, None, 0, CancelToken())
+
+
+def test_job_errors_become_ui_messages_and_leave_no_result(classic):
+    def bad(token, progress):
+        raise InputError("Texture: nope")
+
+    with pytest.raises(gr.Error, match="Texture: nope"):
+        classic.jobs.run("estimate", bad, _View(), CONTROLS, None)
+
+    def broken(token, progress):
+        return Material(**_flat_material()), "note", "not a tensor"
+
+    with pytest.raises(gr.Error, match="The job failed"):
+        classic.jobs.run("estimate", broken, _View(), CONTROLS, None)
+    assert classic.workspace.result_folders() == []
+
+
+def test_an_expired_result_is_reported(classic):
+    with pytest.raises(InputError, match="There is no material yet"):
+        classic.workspace.check_result(None)
+    with pytest.raises(InputError, match="expired"):
+        classic.workspace.check_result(str(classic.workspace.results / "gone"))
+    with pytest.raises(InputError, match="expired"):
+        classic.workspace.check_result(str(classic.workspace.examples))
+
+
+def test_results_are_bounded_in_number_and_age(tmp_path):
+    context = classic_context(tmp_path, max_results=3)
+    folders = [context.workspace.new_result("x") for _ in range(5)]
+    assert context.workspace.result_folders() == folders[-3:]
+    context = classic_context(tmp_path / "ttl", result_ttl=1)
+    old = context.workspace.new_result("x")
+    import os
+
+    os.utime(old, (0, 0))
+    assert context.workspace.prune() == 1 and not old.exists()
+
+
+# --- cancellation ------------------------------------------------------------------------------------------------
+
+
+def test_cancel_stops_the_job_and_saves_nothing(classic):
+    class Request:
+        session_hash = "abc"
+
+    def work(token, progress):
+        assert classic.jobs.cancel(Request()).startswith("**Cancelled.**")  # the Cancel button, mid-job
+        token.check()
+        raise AssertionError("not reached")
+
+    values = classic.jobs.run("estimate", work, _View(), CONTROLS, Request())
+    assert values[1].startswith("**Cancelled.**") and classic.workspace.result_folders() == []
+    assert classic.jobs.cancel(Request()) == "Nothing is running."
+
+
+def test_cancel_interrupts_a_diffusers_loop(tiny):
+    token = CancelToken()
+    steps = []
+
+    def count(pipe, step, timestep, kwargs):
+        steps.append(step)
+        token.cancel()
+        return token.diffusers_callback()(pipe, step, timestep, kwargs)
+
+    generator = tiny.models.generator()
+    generator.generate_texture("oak", num_inference_steps=6, height=SIZE, width=SIZE, callback_on_step_end=count)
+    assert steps == [0]  # the loop skipped every later step
+    assert token.cancelled
+    with pytest.raises(Cancelled):
+        token.check()
+
+
+# --- Text to Material --------------------------------------------------------------------------------------------
+
+
+def test_text_offline_fallback_is_procedural_and_labelled(classic):
+    material, note, shown = text_to_material.text_to_material(
+        classic, "old red brick wall", "Procedural (offline)", "", -1, 2, 5.0, CancelToken()
+    )
+    assert material.metadata["family"] == "bricks" and material.metadata["params"]["brick_color"] == "red"
+    assert note.startswith("**Offline fallback: procedural material**") and shown.shape == (3, SIZE, SIZE)
+
+
+def test_text_without_sdxl_explains_what_is_needed(classic):
+    with pytest.raises(ModelUnavailable, match="CHORD_SDXL_MODEL"):
+        text_to_material.text_to_material(classic, "oak", "SDXL + Chord", "", -1, 2, 5.0, CancelToken())
+    with pytest.raises(InputError, match="Prompt"):
+        text_to_material.text_to_material(classic, "  ", "SDXL + Chord", "", -1, 2, 5.0, CancelToken())
+    with pytest.raises(InputError, match="Seed"):
+        text_to_material.text_to_material(classic, "oak", "SDXL + Chord", "", 2**40, 2, 5.0, CancelToken())
+
+
+def test_text_with_tiny_sdxl(tiny):
+    material, note, shown = text_to_material.text_to_material(
+        tiny, "oak planks", "SDXL + Chord", "", 7, 2, 5.0, CancelToken()
+    )
+    assert material.size == (SIZE, SIZE) and material.metadata["seed"] == 7
+    assert note.startswith("**Generated material**") and shown.shape == (3, SIZE, SIZE)
+
+
+# --- Image to Material, Structure -------------------------------------------------------------------------------
+
+
+def test_image_variation_with_tiny_sdxl(tiny):
+    reference = upload(_root(tiny), "ref.png", texture(SIZE, seed=2))
+    material, note, _ = image_to_material.image_to_material(
+        tiny, reference, "oak", image_to_material.MODES[0], 0.5, 3, 2, CancelToken()
+    )
+    assert material.metadata["mode"] == "img2img" and "Variation" in note
+
+
+def test_image_style_needs_the_ip_adapter(tiny):
+    reference = upload(_root(tiny), "ref.png", texture(SIZE, seed=2))
+    with pytest.raises(ModelUnavailable, match="CHORD_IP_ADAPTER"):
+        image_to_material.image_to_material(
+            tiny, reference, "oak", image_to_material.MODES[1], 0.5, 3, 2, CancelToken()
+        )
+    with pytest.raises(InputError, match="Strength"):
+        image_to_material.image_to_material(
+            tiny, reference, "oak", image_to_material.MODES[0], 0.0, 3, 2, CancelToken()
+        )
+
+
+def test_structure_preview_works_offline_and_generation_uses_the_controlnet(classic, tiny):
+    source = upload(_root(classic), "layout.png", texture(64, seed=4))
+    control = load_image(structure.preview_control(classic, source, "edges"))
+    assert control.shape[-2:] == (SIZE, SIZE)
+    with pytest.raises(ModelUnavailable, match="CHORD_SDXL_MODEL"):
+        structure.structure_to_material(classic, source, "depth", "stone", 0.8, 1, 2, CancelToken())
+    source = upload(_root(tiny), "layout.png", texture(64, seed=4))
+    material, note, _ = structure.structure_to_material(tiny, source, "lineart", "stone", 0.8, 1, 2, CancelToken())
+    assert material.metadata["mode"] == "controlnet" and "lineart" in note
+    with pytest.raises(InputError, match="Control type"):
+        structure.make_control(tiny, source, "normals", SIZE)
+
+
+# --- Edit ----------------------------------------------------------------------------------------------------------
+
+
+def test_editor_mask_checks():
+    image = texture(SIZE)
+    mask = mask_from_editor(editor_value(image, (4, 12, 8, 20)), (SIZE, SIZE))
+    assert mask.sum() == 8 * 12
+    with pytest.raises(InputError, match="paint the region"):
+        mask_from_editor(editor_value(image, None), (SIZE, SIZE))
+    with pytest.raises(InputError, match="does not match|but the texture is"):
+        mask_from_editor(editor_value(texture(16), (0, 4, 0, 4)), (SIZE, SIZE))
+
+
+def test_offline_edit_keeps_every_map_outside_the_mask(classic):
+    image = texture(SIZE, seed=5)
+    value = editor_value(image, (8, 20, 8, 20))
+    original, _, _ = estimate.estimate_material(classic, upload(_root(classic), "t.png", image), 0, CancelToken())
+    material, note, shown = edit.edit_region(
+        classic, value, "rusty steel", "Procedural (offline)", 2.0, 1, 2, CancelToken()
+    )
+    assert "Offline fallback" in note and shown.shape == (3, SIZE, SIZE)
+    from chord_pipeline.pipelines.generation.editing import feather_mask
+
+    far = feather_mask(mask_from_editor(value, (SIZE, SIZE)), 2.0, size=(SIZE, SIZE))[0, 0] == 0
+    assert far.float().mean() > 0.2  # beyond the feathered edge
+    for name in ("basecolor", "roughness", "metalness", "normal"):
+        before, after = getattr(original, name), getattr(material, name)
+        assert torch.equal(before[:, far], after[:, far]), name
+        assert not torch.equal(before[:, 12:16, 12:16], after[:, 12:16, 12:16]), name
+
+
+def test_edit_with_tiny_sdxl_and_bad_masks(tiny):
+    image = texture(SIZE, seed=6)
+    material, note, _ = edit.edit_region(
+        tiny, editor_value(image, (8, 20, 8, 20)), "moss", edit.BACKENDS[0], 2.0, 1, 2, CancelToken()
+    )
+    assert material.size == (SIZE, SIZE) and note.startswith("**Edited material**")
+    with pytest.raises(InputError, match="upload the texture"):
+        edit.edit_region(tiny, None, "moss", edit.BACKENDS[0], 2.0, 1, 2, CancelToken())
+    odd = editor_value(texture(36), (0, 8, 0, 8))
+    with pytest.raises(InputError, match="multiples of 8"):
+        edit.edit_region(tiny, odd, "moss", edit.BACKENDS[0], 2.0, 1, 2, CancelToken())
+
+
+# --- settings, models -------------------------------------------------------------------------------------------
+
+
+def test_settings_from_the_environment(tmp_path):
+    settings = Settings.from_env(
+        {"CHORD_MAX_RESOLUTION": "1024", "HF_HUB_OFFLINE": "1", "CHORD_WORKDIR": str(tmp_path), "CHORD_DTYPE": "fp16"}
+    )
+    assert settings.max_resolution == 1024 and settings.allow_downloads is False and settings.dtype == "fp16"
+    assert settings.workdir == tmp_path.resolve() and settings.results_dir == tmp_path.resolve() / "results"
+    for env, name in (
+        ({"CHORD_MAX_RESOLUTION": "big"}, "CHORD_MAX_RESOLUTION"),
+        ({"CHORD_QUEUE_SIZE": "0"}, "CHORD_QUEUE_SIZE"),
+        ({"CHORD_ESTIMATOR": "magic"}, "CHORD_ESTIMATOR"),
+        ({"CHORD_ALLOW_DOWNLOADS": "maybe"}, "CHORD_ALLOW_DOWNLOADS"),
+    ):
+        with pytest.raises(SettingsError, match=name):
+            Settings.from_env(env)
+
+
+def test_model_manager_offline(tmp_path):
+    from demo.models import ModelManager
+
+    settings = Settings.from_env({}, workdir=tmp_path, allow_downloads=False, checkpoint=str(tmp_path / "none"))
+    manager = ModelManager(settings)
+    assert not manager.chord_weights_available() and not manager.sdxl_available()
+    assert "offline default" in manager.estimator_label() and "CHORD_SDXL_MODEL" in manager.generation_label()
+    estimator = manager.estimator()
+    assert estimator.model["name"] == "classic" and manager.estimator() is estimator  # loaded once
+    with pytest.raises(ModelUnavailable, match="CHORD_SDXL_MODEL"):
+        manager.generator()
+    strict = ModelManager(
+        Settings.from_env(
+            {}, workdir=tmp_path, allow_downloads=False, estimator="chord", checkpoint=str(tmp_path / "none")
+        )
+    )
+    with pytest.raises(ModelUnavailable, match="CHORD_CHECKPOINT"):
+        strict.estimator()
+
+
+def test_generator_is_shared_between_modes(tiny):
+    generator = tiny.models.generator()
+    with_controlnet = tiny.models.generator(controlnet="edges")
+    assert with_controlnet is generator
+    assert generator.pipeline_for("controlnet").unet is generator.base.unet
+    assert generator.pipeline_for("inpaint").unet is generator.base.unet
+
+
+def test_publish_writes_the_texture_and_both_meshes(classic):
+    folder = classic.workspace.new_result("x")
+    publish_material(Material(**_flat_material()), folder, "note", torch.rand(1, 3, 32, 32))
+    assert {path.name for path in folder.iterdir()} == {
+        "texture.png",
+        MATERIAL_DIR,
+        "plane.glb",
+        "sphere.glb",
+        "note.md",
+    }
