@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from . import demo, estimate, evaluate, generate
+from . import demo, estimate, evaluate, generate, train
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -13,7 +13,7 @@ def build_parser() -> argparse.ArgumentParser:
         prog="chord", description="Chord: PBR materials from texture images (generate, estimate, export, evaluate)."
     )
     subparsers = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for module in (demo, generate, estimate, evaluate):
+    for module in (demo, generate, estimate, evaluate, train):
         module.add_parser(subparsers)
     return parser
 

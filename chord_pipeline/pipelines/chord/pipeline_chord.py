@@ -506,13 +506,16 @@ def run_chord_chain(
     # 2. Normal from the image and the approximate irradiance (paper eq. 3).
     irradiance = approximate_irradiance(image, basecolor)  # [B,3,H,W]
     if light_direction is None:
-        light_direction = estimate_light_direction(irradiance)  # [B,3]
+        # The light search and the grid search are arg-maxima: no gradient flows through them (in training).
+        light_direction = estimate_light_direction(irradiance.detach())  # [B,3]
     light_direction = light_direction.to(device=image.device, dtype=torch.float32)
     normal = predict(normal_target, {"render": render_latent, "approxIrr": encode(irradiance)})
     if on_step is not None:
         on_step()
     # 3. Roughness and metalness from the image and the grid search (paper eqs. 4-6).
-    rm = search_roughness_metalness(image, basecolor, normal, light_direction, view=grid_search_view)  # [B,2,H,W]
+    rm = search_roughness_metalness(
+        image, basecolor.detach(), normal.detach(), light_direction, view=grid_search_view
+    )  # [B,2,H,W]
     approx_rm = torch.cat([rm, torch.zeros_like(rm[:, :1])], dim=1)  # [B,3,H,W]
     rou_met = predict(rm_target, {"render": render_latent, "approxRM": encode(approx_rm)})
     if on_step is not None:
