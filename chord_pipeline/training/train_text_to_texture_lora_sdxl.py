@@ -1,0 +1,515 @@
+"""A texture LoRA for SDXL, the generation stage of Chord (paper sections 4.1 and 5.1), in the layout of diffusers'
+`train_text_to_image_lora_sdxl.py` example.
+
+The paper fine-tunes SDXL on about 1,000 materials rendered by Chord's renderer under its directional light from the
+top-left, with descriptive captions. This script renders such a library first (`--train_data procedural`: the
+procedural families, captioned for free; or a folder of materials, captioned by `caption.txt` files, their
+material.json or their folder names) or reads one already rendered (`--train_data_dir`, an image folder with a
+`metadata.jsonl` of `file_name`/`text` lines), then trains a LoRA (peft) on the UNet's attention projections with the
+standard denoising loss. Captions go through the generation prompt template (`TEXTURE_PROMPT_TEMPLATE`), so the
+LoRA learns the prompts `ChordMaterialGenerator` sends. The UNet and VAE pad circularly during training
+(`--no_seamless` to turn it off): the textures tile, as the generation stage makes them.
+
+    accelerate launch -m chord_pipeline.training.train_text_to_texture_lora_sdxl \\
+        --pretrained_model_name_or_path stabilityai/stable-diffusion-xl-base-1.0 \\
+        --train_data procedural --num_materials 1000 --resolution 1024 --output_dir chord-texture-lora
+    chord train-lora ...    # the same options, one process
+
+The result (`OUTPUT_DIR/pytorch_lora_weights.safetensors`, diffusers' LoRA format) loads into the generation
+pipeline: `chord generate --lora OUTPUT_DIR ...` or `ChordMaterialGenerator.base.load_lora_weights(OUTPUT_DIR)`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import shutil
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import torch
+
+__all__ = ["LoraTrainingResult", "main", "parse_args"]
+
+LORA_TARGET_MODULES: tuple[str, ...] = ("to_k", "to_q", "to_v", "to_out.0")
+LIBRARY_FOLDER = "texture_library"
+VALIDATION_FOLDER = "validation"
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from .train_chord import LR_SCHEDULERS
+
+    parser = argparse.ArgumentParser(
+        prog="chord train-lora",
+        description="Train an SDXL texture LoRA (the generation stage) on materials rendered under Chord's light.",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    model = parser.add_argument_group("model")
+    model.add_argument("--pretrained_model_name_or_path", required=True, help="SDXL (hub id or diffusers folder).")
+    model.add_argument("--pretrained_vae_model_name_or_path", default=None, help="Another VAE (e.g. an fp16 fix).")
+    model.add_argument("--revision", default=None)
+    model.add_argument("--variant", default=None, help="Weight variant, e.g. fp16.")
+    model.add_argument("--rank", type=int, default=16, help="LoRA rank (alpha = rank).")
+
+    data = parser.add_argument_group("data")
+    data.add_argument(
+        "--train_data",
+        default=None,
+        help="Render a library first: 'procedural' or a folder of materials (written to OUTPUT_DIR/texture_library).",
+    )
+    data.add_argument("--train_data_dir", default=None, help="An already rendered library (metadata.jsonl).")
+    data.add_argument("--num_materials", type=int, default=1000, help="Materials to render (paper: ~1,000).")
+    data.add_argument("--procedural_families", nargs="+", default=None, help="Procedural families (default: all).")
+    data.add_argument("--material_scale", type=float, default=None, help="Resize factor for folder materials.")
+    data.add_argument("--resolution", type=int, default=1024, help="Training size (a multiple of 8).")
+    data.add_argument(
+        "--caption_template",
+        default=None,
+        help="Prompt template with {subject} (default: the generation template); 'none' for the bare captions.",
+    )
+    data.add_argument("--proportion_empty_prompts", type=float, default=0.0, help="Caption dropout (for CFG).")
+    data.add_argument("--no_random_transpose", action="store_true", help="No transposes (the only light-safe flip).")
+    data.add_argument("--no_seamless", action="store_true", help="Zero padding instead of circular during training.")
+    data.add_argument("--dataloader_num_workers", type=int, default=0)
+
+    val = parser.add_argument_group("validation")
+    val.add_argument("--validation_prompt", default=None, help="A texture subject, e.g. 'weathered oak planks'.")
+    val.add_argument("--num_validation_images", type=int, default=2)
+    val.add_argument("--validation_steps", type=int, default=500, help="Validate every N steps (and at the end).")
+    val.add_argument("--validation_inference_steps", type=int, default=30)
+
+    train = parser.add_argument_group("optimisation")
+    train.add_argument("--output_dir", default="chord-texture-lora")
+    train.add_argument("--seed", type=int, default=0)
+    train.add_argument("--train_batch_size", type=int, default=1, help="Per device.")
+    train.add_argument("--num_train_epochs", type=int, default=100)
+    train.add_argument("--max_train_steps", type=int, default=None, help="Overrides --num_train_epochs.")
+    train.add_argument("--gradient_accumulation_steps", type=int, default=1)
+    train.add_argument("--gradient_checkpointing", action="store_true")
+    train.add_argument("--learning_rate", type=float, default=1e-4)
+    train.add_argument("--scale_lr", action="store_true")
+    train.add_argument("--lr_scheduler", choices=LR_SCHEDULERS, default="constant")
+    train.add_argument("--lr_warmup_steps", type=int, default=0)
+    train.add_argument("--snr_gamma", type=float, default=None, help="Min-SNR weighting (5.0 is common).")
+    train.add_argument("--noise_offset", type=float, default=0.0)
+    train.add_argument("--adam_beta1", type=float, default=0.9)
+    train.add_argument("--adam_beta2", type=float, default=0.999)
+    train.add_argument("--adam_weight_decay", type=float, default=1e-2)
+    train.add_argument("--adam_epsilon", type=float, default=1e-8)
+    train.add_argument("--max_grad_norm", type=float, default=1.0)
+    train.add_argument("--mixed_precision", choices=("no", "fp16", "bf16"), default=None)
+    train.add_argument("--allow_tf32", action="store_true")
+
+    logs = parser.add_argument_group("logging and checkpoints")
+    logs.add_argument("--report_to", default="none", help="'tensorboard', 'wandb', 'all' or 'none'.")
+    logs.add_argument("--logging_dir", default="logs")
+    logs.add_argument("--tracker_project_name", default="chord-texture-lora")
+    logs.add_argument("--checkpointing_steps", type=int, default=500)
+    logs.add_argument("--checkpoints_total_limit", type=int, default=None)
+    logs.add_argument("--resume_from_checkpoint", default=None, help="A checkpoint-N folder, or 'latest'.")
+    return parser
+
+
+def check_args(args: argparse.Namespace) -> argparse.Namespace:
+    """Validates the arguments together; raises `ValueError` naming the argument."""
+    from .train_chord import TRACKERS, _tracker_names
+
+    if (args.train_data is None) == (args.train_data_dir is None):
+        raise ValueError("Give exactly one of `--train_data` (render a library) or `--train_data_dir` (a library).")
+    if args.train_data is not None and args.train_data != "procedural" and not Path(args.train_data).is_dir():
+        raise ValueError(f"`--train_data` must be 'procedural' or a folder of materials, got {args.train_data!r}.")
+    if args.train_data_dir is not None and not Path(args.train_data_dir).is_dir():
+        raise ValueError(f"`--train_data_dir` {args.train_data_dir!r} is not a folder.")
+    if args.resolution < 8 or args.resolution % 8:
+        raise ValueError(f"`--resolution` must be a positive multiple of 8, got {args.resolution}.")
+    for name in (
+        "rank",
+        "num_materials",
+        "num_validation_images",
+        "validation_inference_steps",
+        "train_batch_size",
+        "num_train_epochs",
+        "gradient_accumulation_steps",
+        "checkpointing_steps",
+    ):
+        if getattr(args, name) < 1:
+            raise ValueError(f"`--{name}` must be at least 1, got {getattr(args, name)}.")
+    for name in ("validation_steps", "lr_warmup_steps", "dataloader_num_workers"):
+        if getattr(args, name) < 0:
+            raise ValueError(f"`--{name}` must be at least 0, got {getattr(args, name)}.")
+    if args.max_train_steps is not None and args.max_train_steps < 1:
+        raise ValueError(f"`--max_train_steps` must be at least 1, got {args.max_train_steps}.")
+    if args.checkpoints_total_limit is not None and args.checkpoints_total_limit < 1:
+        raise ValueError(f"`--checkpoints_total_limit` must be at least 1, got {args.checkpoints_total_limit}.")
+    if not 0.0 <= args.proportion_empty_prompts <= 1.0:
+        raise ValueError(f"`--proportion_empty_prompts` must be in [0, 1], got {args.proportion_empty_prompts}.")
+    if args.caption_template not in (None, "none") and "{subject}" not in args.caption_template:
+        raise ValueError(
+            f"`--caption_template` must contain {{subject}} (or be 'none'), got {args.caption_template!r}."
+        )
+    if not args.learning_rate > 0:
+        raise ValueError(f"`--learning_rate` must be positive, got {args.learning_rate}.")
+    unknown = sorted(set(_tracker_names(args.report_to)) - set(TRACKERS))
+    if unknown:
+        raise ValueError(f"`--report_to` must name trackers from {tuple(TRACKERS)}, 'all' or 'none', got {unknown}.")
+    return args
+
+
+def parse_args(input_args: Sequence[str] | None = None) -> argparse.Namespace:
+    """The LoRA training options (`chord train-lora --help`); `input_args` defaults to the command line."""
+    parser = build_parser()
+    args = parser.parse_args(input_args)
+    try:
+        return check_args(args)
+    except ValueError as error:
+        parser.error(str(error))
+
+
+def prompt_for(caption: str, template: str | None) -> str:
+    """The training prompt of a caption: the generation template filled with it (`template` None: the default
+    `TEXTURE_PROMPT_TEMPLATE`; `"none"`: the caption as it is)."""
+    from ..pipelines.generation.prompts import TEXTURE_PROMPT_TEMPLATE, build_prompt
+
+    if template == "none":
+        return caption
+    return build_prompt(caption, template or TEXTURE_PROMPT_TEMPLATE)
+
+
+def encode_captions(
+    pipeline, captions: list[str], template: str | None, device: torch.device
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """The SDXL prompt embeddings `[B, 77, D]` and pooled embeddings `[B, D2]` of the captions' prompts
+    (`prompt_for`), with the pipeline's own `encode_prompt` (frozen text encoders, no classifier-free copy)."""
+    prompts = [prompt_for(caption, template) for caption in captions]
+    with torch.no_grad():
+        embeds, _, pooled, _ = pipeline.encode_prompt(
+            prompts, device=device, num_images_per_prompt=1, do_classifier_free_guidance=False
+        )
+    return embeds, pooled
+
+
+def sdxl_time_ids(resolution: int, batch_size: int, device: torch.device, dtype: torch.dtype) -> torch.Tensor:
+    """SDXL's micro-conditioning `(original size, crop top-left, target size)` of uncropped square textures
+    (what generation asks for), `[B, 6]`."""
+    ids = torch.tensor([resolution, resolution, 0, 0, resolution, resolution], device=device, dtype=dtype)
+    return ids[None].expand(batch_size, -1)
+
+
+@dataclass
+class LoraTrainingResult:
+    """What `main` returns: the steps done, `(step, loss)` per step (averaged over processes), the output folder,
+    the saved LoRA file and the validation images written (paths)."""
+
+    global_step: int
+    losses: list[tuple[int, float]] = field(default_factory=list)
+    output_dir: str = ""
+    lora_file: str = ""
+    validation_images: list[str] = field(default_factory=list)
+
+
+def main(args: argparse.Namespace) -> LoraTrainingResult:
+    """Trains the texture LoRA as `args` say (see `parse_args`)."""
+    from accelerate import Accelerator
+    from accelerate.logging import get_logger
+    from accelerate.utils import DataLoaderConfiguration, ProjectConfiguration, set_seed
+    from diffusers import AutoencoderKL, DDPMScheduler, StableDiffusionXLPipeline
+    from diffusers.optimization import get_scheduler
+    from diffusers.training_utils import cast_training_params, compute_snr
+    from diffusers.utils import convert_state_dict_to_diffusers, convert_unet_state_dict_to_peft
+    from peft import LoraConfig
+    from peft.utils import get_peft_model_state_dict, set_peft_model_state_dict
+    from tqdm.auto import tqdm
+
+    from ..pipelines.generation.pipeline_generation import ChordMaterialGenerator
+    from ..utils.seamless import set_conv_padding
+    from .data import TextureCaptionDataset, render_texture_library
+    from .initialization import ModelLoadError
+    from .train_chord import CHECKPOINT_PREFIX, available_trackers, checkpoint_folders, derived_seed, prune_checkpoints
+
+    check_args(args)
+    output_dir = Path(args.output_dir)
+    trackers, missing_trackers = available_trackers(args.report_to)
+    accelerator = Accelerator(
+        gradient_accumulation_steps=args.gradient_accumulation_steps,
+        mixed_precision=args.mixed_precision,
+        log_with=trackers or None,
+        project_config=ProjectConfiguration(
+            project_dir=str(output_dir), logging_dir=str(output_dir / args.logging_dir)
+        ),
+        dataloader_config=DataLoaderConfiguration(use_seedable_sampler=True, data_seed=args.seed),
+    )
+    logger = get_logger(__name__, log_level="INFO")
+    if missing_trackers:
+        logger.warning(f"Not installed, so not logging to: {missing_trackers}.")
+    if args.allow_tf32 and torch.cuda.is_available():
+        torch.backends.cuda.matmul.allow_tf32 = True
+    set_seed(args.seed)
+
+    # 1. The captioned library (rendered once, by the main process).
+    if args.train_data is not None:
+        library = output_dir / LIBRARY_FOLDER
+        if accelerator.is_main_process:
+            if library.exists():
+                shutil.rmtree(library)
+            render_texture_library(
+                args.train_data,
+                library,
+                resolution=args.resolution,
+                num_materials=args.num_materials,
+                seed=args.seed,
+                families=args.procedural_families,
+                material_scale=args.material_scale,
+            )
+        accelerator.wait_for_everyone()
+    else:
+        library = Path(args.train_data_dir)
+    dataset = TextureCaptionDataset(library, args.resolution, args.seed, not args.no_random_transpose)
+
+    # 2. SDXL, frozen, with a LoRA on the UNet's attention projections.
+    weight_dtype = {"fp16": torch.float16, "bf16": torch.bfloat16}.get(accelerator.mixed_precision, torch.float32)
+    try:
+        pipeline = StableDiffusionXLPipeline.from_pretrained(
+            args.pretrained_model_name_or_path, revision=args.revision, variant=args.variant
+        )
+        vae = pipeline.vae
+        if args.pretrained_vae_model_name_or_path:
+            vae = AutoencoderKL.from_pretrained(args.pretrained_vae_model_name_or_path, revision=args.revision)
+            pipeline.vae = vae
+    except OSError as error:
+        raise ModelLoadError(f"Could not load SDXL from {args.pretrained_model_name_or_path!r}: {error}") from error
+    pipeline.set_progress_bar_config(disable=True)
+    unet, text_encoders = pipeline.unet, (pipeline.text_encoder, pipeline.text_encoder_2)
+    noise_scheduler = DDPMScheduler.from_config(pipeline.scheduler.config)
+    for module in (unet, vae, *text_encoders):
+        module.requires_grad_(False)
+    unet.to(accelerator.device, dtype=weight_dtype)
+    for encoder in text_encoders:
+        encoder.to(accelerator.device, dtype=weight_dtype)
+    # The SDXL VAE overflows in float16: it stays in float32 unless another VAE is given (e.g. an fp16 fix).
+    vae.to(accelerator.device, dtype=weight_dtype if args.pretrained_vae_model_name_or_path else torch.float32)
+    if not args.no_seamless:
+        set_conv_padding(unet, "circular")
+        set_conv_padding(vae, "circular", hand_pad=True)
+    unet.add_adapter(
+        LoraConfig(
+            r=args.rank, lora_alpha=args.rank, init_lora_weights="gaussian", target_modules=list(LORA_TARGET_MODULES)
+        )
+    )
+    if weight_dtype != torch.float32:
+        cast_training_params(unet, dtype=torch.float32)  # the LoRA's weights train in float32
+    if args.gradient_checkpointing:
+        unet.enable_gradient_checkpointing()
+
+    def lora_layers(model) -> dict[str, torch.Tensor]:
+        return convert_state_dict_to_diffusers(get_peft_model_state_dict(accelerator.unwrap_model(model)))
+
+    def save_model_hook(models, weights, folder):
+        if accelerator.is_main_process:
+            for model in models:
+                StableDiffusionXLPipeline.save_lora_weights(folder, unet_lora_layers=lora_layers(model))
+                weights.pop()
+
+    def load_model_hook(models, folder):
+        model = accelerator.unwrap_model(models.pop())
+        state_dict, _ = StableDiffusionXLPipeline.lora_state_dict(folder)
+        unet_state = {key[len("unet.") :]: value for key, value in state_dict.items() if key.startswith("unet.")}
+        set_peft_model_state_dict(model, convert_unet_state_dict_to_peft(unet_state), adapter_name="default")
+        if weight_dtype != torch.float32:
+            cast_training_params(model, dtype=torch.float32)
+
+    accelerator.register_save_state_pre_hook(save_model_hook)
+    accelerator.register_load_state_pre_hook(load_model_hook)
+
+    # 3. Optimizer, data, schedule.
+    learning_rate = args.learning_rate
+    if args.scale_lr:
+        learning_rate *= args.gradient_accumulation_steps * args.train_batch_size * accelerator.num_processes
+    trainable = [parameter for parameter in unet.parameters() if parameter.requires_grad]
+    optimizer = torch.optim.AdamW(
+        trainable,
+        lr=learning_rate,
+        betas=(args.adam_beta1, args.adam_beta2),
+        weight_decay=args.adam_weight_decay,
+        eps=args.adam_epsilon,
+    )
+    dataloader = torch.utils.data.DataLoader(
+        dataset,
+        batch_size=args.train_batch_size,
+        shuffle=True,
+        num_workers=args.dataloader_num_workers,
+        drop_last=True,
+    )
+    updates_per_epoch = math.ceil(
+        math.ceil(len(dataloader) / accelerator.num_processes) / args.gradient_accumulation_steps
+    )
+    if updates_per_epoch < 1:
+        raise ValueError(
+            f"The library ({len(dataset)} images) gives no full batch of `--train_batch_size` per process."
+        )
+    max_train_steps = args.max_train_steps or args.num_train_epochs * updates_per_epoch
+    num_epochs = math.ceil(max_train_steps / updates_per_epoch)
+    lr_scheduler = get_scheduler(
+        args.lr_scheduler,
+        optimizer=optimizer,
+        num_warmup_steps=args.lr_warmup_steps * accelerator.num_processes,
+        num_training_steps=max_train_steps * accelerator.num_processes,
+    )
+    unet, optimizer, dataloader, lr_scheduler = accelerator.prepare(unet, optimizer, dataloader, lr_scheduler)
+    if accelerator.is_main_process and trackers:
+        config = {key: value for key, value in vars(args).items() if isinstance(value, (int, float, str, bool))}
+        accelerator.init_trackers(args.tracker_project_name, config=config)
+    logger.info(f"***** LoRA training: {len(dataset)} textures, {num_epochs} epochs, {max_train_steps} steps *****")
+
+    global_step, first_epoch, resume_batches = 0, 0, 0
+    if args.resume_from_checkpoint:
+        found = checkpoint_folders(output_dir) if args.resume_from_checkpoint == "latest" else []
+        path = found[-1] if found else None
+        if args.resume_from_checkpoint != "latest":
+            path = Path(args.resume_from_checkpoint)
+            path = path if path.is_dir() else output_dir / args.resume_from_checkpoint
+            if not path.is_dir():
+                raise ValueError(f"`--resume_from_checkpoint` {args.resume_from_checkpoint!r} is not a checkpoint.")
+        if path is not None:
+            accelerator.load_state(str(path))
+            global_step = int(path.name[len(CHECKPOINT_PREFIX) :])
+            first_epoch = global_step // updates_per_epoch
+            resume_batches = (global_step % updates_per_epoch) * args.gradient_accumulation_steps
+
+    result = LoraTrainingResult(global_step=global_step, output_dir=str(output_dir))
+    validation_dir = output_dir / VALIDATION_FOLDER
+
+    def run_validation(generator_pipeline, step: int) -> None:
+        if not (accelerator.is_main_process and args.validation_prompt):
+            return
+        validation_dir.mkdir(parents=True, exist_ok=True)
+        generator = ChordMaterialGenerator(generator_pipeline)
+        # The prompt as training saw it: the default template, another template, or none ("none").
+        template = {} if args.caption_template is None else {"template": None}
+        if args.caption_template not in (None, "none"):
+            template["template"] = args.caption_template
+        for index in range(args.num_validation_images):
+            texture = generator.generate_texture(
+                args.validation_prompt,
+                **template,
+                seed=args.seed + index,
+                num_inference_steps=args.validation_inference_steps,
+                height=args.resolution,
+                width=args.resolution,
+            )
+            path = validation_dir / f"step-{step}-{index}.png"
+            texture.save(path)
+            result.validation_images.append(str(path))
+
+    progress = tqdm(
+        range(max_train_steps), initial=global_step, desc="Steps", disable=not accelerator.is_local_main_process
+    )
+    micro_step = global_step * args.gradient_accumulation_steps
+    for epoch in range(first_epoch, num_epochs):
+        dataset.seed = derived_seed(args.seed, epoch)
+        dataloader.set_epoch(epoch)
+        batches = dataloader
+        if epoch == first_epoch and resume_batches:
+            batches = accelerator.skip_first_batches(dataloader, resume_batches)
+        for batch in batches:
+            generator = torch.Generator().manual_seed(derived_seed(args.seed, micro_step, accelerator.process_index))
+            micro_step += 1
+            with accelerator.accumulate(unet):
+                pixels = batch["pixel_values"].to(accelerator.device, dtype=vae.dtype) * 2.0 - 1.0
+                with torch.no_grad():
+                    latents = vae.encode(pixels).latent_dist.sample(generator=generator) * vae.config.scaling_factor
+                latents = latents.to(weight_dtype)
+                noise = torch.randn(latents.shape, generator=generator).to(latents)
+                if args.noise_offset:
+                    noise = noise + args.noise_offset * torch.randn(
+                        (latents.shape[0], latents.shape[1], 1, 1), generator=generator
+                    ).to(latents)
+                batch_size = latents.shape[0]
+                steps = noise_scheduler.config.num_train_timesteps
+                timesteps = torch.randint(0, steps, (batch_size,), generator=generator).to(latents.device)
+                noisy = noise_scheduler.add_noise(latents, noise, timesteps)
+                captions = [
+                    "" if float(torch.rand((), generator=generator)) < args.proportion_empty_prompts else caption
+                    for caption in batch["caption"]
+                ]
+                prompt_embeds, pooled = encode_captions(pipeline, captions, args.caption_template, accelerator.device)
+                added = {
+                    "text_embeds": pooled.to(weight_dtype),
+                    "time_ids": sdxl_time_ids(args.resolution, batch_size, accelerator.device, weight_dtype),
+                }
+                prediction = unet(
+                    noisy, timesteps, prompt_embeds.to(weight_dtype), added_cond_kwargs=added, return_dict=False
+                )[0]
+                if noise_scheduler.config.prediction_type == "v_prediction":
+                    target = noise_scheduler.get_velocity(latents, noise, timesteps)
+                else:
+                    target = noise
+                if args.snr_gamma is None:
+                    loss = torch.nn.functional.mse_loss(prediction.float(), target.float())
+                else:
+                    # Min-SNR weighting (Hang et al. 2023), as in diffusers' examples.
+                    snr = compute_snr(noise_scheduler, timesteps)
+                    weights = torch.stack([snr, args.snr_gamma * torch.ones_like(snr)], dim=1).min(dim=1)[0]
+                    weights = weights / snr if noise_scheduler.config.prediction_type == "epsilon" else weights
+                    weights = (
+                        weights / (snr + 1) if noise_scheduler.config.prediction_type == "v_prediction" else weights
+                    )
+                    per_item = torch.nn.functional.mse_loss(prediction.float(), target.float(), reduction="none")
+                    loss = (per_item.mean(dim=(1, 2, 3)) * weights).mean()
+                accelerator.backward(loss)
+                if accelerator.sync_gradients and args.max_grad_norm > 0:
+                    accelerator.clip_grad_norm_(trainable, args.max_grad_norm)
+                optimizer.step()
+                lr_scheduler.step()
+                optimizer.zero_grad(set_to_none=True)
+
+            if accelerator.sync_gradients:
+                global_step += 1
+                progress.update(1)
+                mean_loss = accelerator.gather(loss.detach().reshape(1)).mean().item()
+                result.losses.append((global_step, mean_loss))
+                accelerator.log({"loss": mean_loss, "lr": lr_scheduler.get_last_lr()[0]}, step=global_step)
+                progress.set_postfix(loss=f"{mean_loss:.4f}")
+                if global_step % args.checkpointing_steps == 0:
+                    if accelerator.is_main_process:
+                        prune_checkpoints(output_dir, args.checkpoints_total_limit)
+                    accelerator.wait_for_everyone()
+                    accelerator.save_state(str(output_dir / f"{CHECKPOINT_PREFIX}{global_step}"))
+                if (
+                    args.validation_steps
+                    and global_step % args.validation_steps == 0
+                    and global_step < max_train_steps
+                ):
+                    run_validation(pipeline, global_step)
+            if global_step >= max_train_steps:
+                break
+        if global_step >= max_train_steps:
+            break
+    progress.close()
+
+    # 4. Save the LoRA the diffusers way; validate by loading it into a fresh generation pipeline.
+    accelerator.wait_for_everyone()
+    if accelerator.is_main_process:
+        StableDiffusionXLPipeline.save_lora_weights(output_dir, unet_lora_layers=lora_layers(unet))
+        result.lora_file = str(output_dir / "pytorch_lora_weights.safetensors")
+    del unet, vae, text_encoders, pipeline, optimizer
+    accelerator.free_memory()
+    if accelerator.is_main_process:
+        if args.validation_prompt:
+            # `torch_dtype` only when it is not the default (diffusers 0.4x renames the argument).
+            dtype_kwargs = {"torch_dtype": weight_dtype} if weight_dtype != torch.float32 else {}
+            fresh = StableDiffusionXLPipeline.from_pretrained(
+                args.pretrained_model_name_or_path, revision=args.revision, variant=args.variant, **dtype_kwargs
+            )
+            if args.pretrained_vae_model_name_or_path:
+                fresh.vae = AutoencoderKL.from_pretrained(args.pretrained_vae_model_name_or_path, **dtype_kwargs)
+            fresh.load_lora_weights(output_dir)
+            fresh.set_progress_bar_config(disable=True)
+            run_validation(fresh.to(accelerator.device), global_step)
+    accelerator.end_training()
+    result.global_step = global_step
+    return result
+
+
+if __name__ == "__main__":
+    main(parse_args())
