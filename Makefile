@@ -11,7 +11,7 @@ CONSTRAINTS ?= constraints/latest.txt
 PYTEST_ARGS ?=
 LINT_PATHS := $(wildcard chord_pipeline tests benchmarks demo app.py)
 
-.PHONY: run test test-slow test-weights test-compat lint bench clean
+.PHONY: run test test-slow test-weights test-compat lint bench browser-deps clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -22,8 +22,9 @@ $(VENV)/.installed-%: pyproject.toml $(CONSTRAINTS) | $(BIN)/python
 	$(BIN)/pip install -q -c $(CONSTRAINTS) -e ".[$*]"
 	touch $@
 
+# The app (app.py): offline on the classic estimator and procedural materials until weights are available.
 run: $(VENV)/.installed-app
-	$(BIN)/python -m chord_pipeline demo
+	$(BIN)/python app.py
 
 test: $(VENV)/.installed-dev,app,notebooks
 	$(BIN)/ruff check $(LINT_PATHS)
@@ -47,6 +48,12 @@ lint: $(VENV)/.installed-dev,app,notebooks
 
 bench: $(VENV)/.installed-dev
 	$(BIN)/python benchmarks/bench_grid_search.py
+
+# Debian's Chromium for the browser test (tests/test_app_browser.py); Playwright drives it, never its own download.
+browser-deps:
+	@command -v chromium >/dev/null 2>&1 || { \
+	  if [ "$$(id -u)" = 0 ]; then apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium; \
+	  else sudo apt-get update -qq && sudo DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium; fi; }
 
 clean:
 	rm -rf $(VENV) .venv-tf4 build *.egg-info .pytest_cache

@@ -18,8 +18,8 @@ TABS = (text_to_material, image_to_material, structure, edit, estimate)
 def create_app(context: AppContext | None = None) -> gr.Blocks:
     """All tabs sharing one settings object, workspace, model manager and queue."""
     context = context or AppContext.create()
-    ttl = context.settings.result_ttl
-    with gr.Blocks(title="Chord: PBR materials", delete_cache=(max(60, ttl // 4), ttl)) as demo:
+    ttl = context.settings.result_ttl  # Gradio's copies of results go when the results do
+    with gr.Blocks(title="Chord: PBR materials", delete_cache=(ttl, ttl)) as demo:
         gr.Markdown(HEADER)
         with gr.Tabs():
             for tab in TABS:

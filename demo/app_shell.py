@@ -27,7 +27,7 @@ def standalone(title: str, build: Callable[[AppContext], None], context: AppCont
     """One tab as an app of its own."""
     context = context or AppContext.create()
     ttl = context.settings.result_ttl
-    with gr.Blocks(title=f"Chord - {title}", delete_cache=(max(60, ttl // 4), ttl)) as demo:
+    with gr.Blocks(title=f"Chord - {title}", delete_cache=(ttl, ttl)) as demo:
         gr.Markdown(f"# Chord - {title}")
         build(context)
     return prepare(demo, context)

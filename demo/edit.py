@@ -132,7 +132,7 @@ def build(context: AppContext) -> None:
                 run = gr.Button("Regenerate region", variant="primary")
                 cancel = gr.Button("Cancel", variant="stop")
         with gr.Column(scale=3):
-            view = create_material_view(context.workspace)
+            view = create_material_view(context.workspace, "edit")
 
     def regenerate(
         value,

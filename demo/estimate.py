@@ -74,7 +74,7 @@ def build(context: AppContext) -> None:
                 label="Examples (procedural materials rendered under Chord's light)",
             )
         with gr.Column(scale=3):
-            view = create_material_view(context.workspace)
+            view = create_material_view(context.workspace, "estimate")
 
     def estimate(
         image,

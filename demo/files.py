@@ -6,6 +6,7 @@ own upload folder. A path from anywhere else is refused, whatever a client sends
 
 from __future__ import annotations
 
+import logging
 import os
 import shutil
 import threading
@@ -21,6 +22,8 @@ from PIL import Image
 from chord_pipeline.io.images import load_image
 
 from .settings import Settings
+
+logger = logging.getLogger(__name__)
 
 
 class InputError(ValueError):
@@ -39,7 +42,15 @@ def image_upload(**kwargs) -> gr.Image:
     def checked_preprocess(payload):
         try:
             return preprocess(payload)
-        except (OSError, ValueError, Image.DecompressionBombError):
+        except FileNotFoundError:
+            raise gr.Error(
+                f"{component.label}: the upload expired before the job ran (uploads are kept for a while only); "
+                "please upload it again.",
+                title="Please check the input",
+                print_exception=False,
+            ) from None
+        except (OSError, ValueError, Image.DecompressionBombError) as err:
+            logger.info("could not decode an upload for %r: %s", component.label, err)
             raise gr.Error(
                 f"{component.label}: {NOT_AN_IMAGE}", title="Please check the input", print_exception=False
             ) from None

@@ -85,7 +85,7 @@ def build(context: AppContext) -> None:
                 run = gr.Button("Generate material", variant="primary")
                 cancel = gr.Button("Cancel", variant="stop")
         with gr.Column(scale=3):
-            view = create_material_view(context.workspace)
+            view = create_material_view(context.workspace, "image")
 
     def generate(
         reference,

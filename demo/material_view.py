@@ -217,8 +217,9 @@ class MaterialView:
             )
 
 
-def create_material_view(workspace: Workspace) -> MaterialView:
-    """Lays out the material view in the current Blocks context."""
+def create_material_view(workspace: Workspace, name: str) -> MaterialView:
+    """Lays out the material view in the current Blocks context; `name` prefixes its element ids (`<name>-maps`,
+    `<name>-zip`, ...), which must be unique in the page."""
     result = gr.State(None)
     note = gr.Markdown()
     with gr.Row():
@@ -226,7 +227,9 @@ def create_material_view(workspace: Workspace) -> MaterialView:
             texture = gr.Image(
                 label="Texture (the input of the estimation)", type="filepath", interactive=False, height=256
             )
-            maps = gr.Gallery(label="Maps", columns=5, height="auto", object_fit="contain", elem_id="material-maps")
+            maps = gr.Gallery(
+                label="Maps", columns=5, rows=1, height=220, object_fit="contain", elem_id=f"{name}-maps"
+            )
             with gr.Row():
                 tiled = gr.Image(label="3x3 tiled preview (relit)", type="filepath", interactive=False)
                 relit = gr.Image(label="Relit", type="filepath", interactive=False)
@@ -240,7 +243,7 @@ def create_material_view(workspace: Workspace) -> MaterialView:
             with gr.Row():
                 profile = gr.Dropdown(list(EXPORT_PROFILES), value="gltf", label="Export profile")
                 bits = gr.Radio(list(BIT_DEPTHS), value="8-bit", label="Map bit depth (height is 16-bit)")
-            archive = gr.File(label="Download (zip)", interactive=False, elem_id="material-zip")
+            archive = gr.File(label="Download (zip)", interactive=False, elem_id=f"{name}-zip")
             files = gr.File(label="Single maps and .glb", file_count="multiple", interactive=False)
     view = MaterialView(
         workspace,

@@ -130,7 +130,7 @@ def build(context: AppContext) -> None:
                 cancel = gr.Button("Cancel", variant="stop")
             gr.Examples([[text] for text in EXAMPLE_PROMPTS], inputs=[prompt], label="Example prompts")
         with gr.Column(scale=3):
-            view = create_material_view(context.workspace)
+            view = create_material_view(context.workspace, "text")
 
     def generate(
         prompt,

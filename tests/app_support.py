@@ -74,3 +74,82 @@ def editor_value(image: torch.Tensor, box: tuple[int, int, int, int] | None) -> 
         r0, r1, c0, c1 = box
         layer[r0:r1, c0:c1] = (255, 0, 102, 255)
     return {"background": background, "layers": [layer], "composite": background}
+
+
+# --- the app as `make run` starts it -------------------------------------------------------------------------------
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+URL_LINE = "Chord app running at "
+
+
+def make_run_command() -> list[str]:
+    """The recipe of `make run` (from the Makefile), with `$(BIN)/python` replaced by this interpreter."""
+    import shlex
+    import sys
+
+    lines = (REPO_ROOT / "Makefile").read_text().splitlines()
+    recipe = lines[lines.index(next(line for line in lines if line.startswith("run:"))) + 1].strip()
+    return shlex.split(recipe.replace("$(BIN)/python", shlex.quote(sys.executable)))
+
+
+def free_port() -> int:
+    import socket
+
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
+
+
+class AppProcess:
+    """`make run`'s command in a subprocess on a free port, offline, with its folders under `root`."""
+
+    def __init__(self, root: Path, timeout: float = 240.0, **env: str):
+        import os
+        import subprocess
+        import threading
+
+        self.root = root
+        self.workdir = root / "workdir"
+        self.gradio_dir = root / "gradio"
+        environment = {
+            **os.environ,
+            "HF_HUB_OFFLINE": "1",
+            "GRADIO_ANALYTICS_ENABLED": "False",
+            "GRADIO_SERVER_PORT": str(free_port()),
+            "GRADIO_TEMP_DIR": str(self.gradio_dir),
+            "CHORD_WORKDIR": str(self.workdir),
+            "CHORD_ESTIMATOR": "classic",
+            **env,
+        }
+        self.process = subprocess.Popen(
+            make_run_command(),
+            cwd=REPO_ROOT,
+            env=environment,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+        )
+        self.lines: list[str] = []
+        found = threading.Event()
+
+        def read() -> None:
+            for line in self.process.stdout:
+                self.lines.append(line)
+                if line.startswith(URL_LINE):
+                    found.set()
+
+        threading.Thread(target=read, daemon=True).start()
+        if not found.wait(timeout) or self.process.poll() is not None:
+            self.stop()
+            raise RuntimeError("the app did not print its URL:\n" + "".join(self.lines[-40:]))
+        self.url = next(line for line in self.lines if line.startswith(URL_LINE))[len(URL_LINE) :].strip()
+
+    def stop(self) -> None:
+        import subprocess
+
+        if self.process.poll() is None:
+            self.process.terminate()
+            try:
+                self.process.wait(30)
+            except subprocess.TimeoutExpired:
+                self.process.kill()

@@ -20,19 +20,3 @@ def test_demo_writes_a_complete_tileable_material(tmp_path: Path, capsys) -> Non
     assert load_image(out / "relit_corners.png").shape == (1, 3, 64, 256)
     printed = capsys.readouterr().out
     assert "seam score" in printed and str(out / "material.glb") in printed
-
-
-def test_make_run_recipe_works(tmp_path: Path) -> None:
-    """The command `make run` executes (its recipe in the Makefile), run with this interpreter."""
-    import shlex
-    import subprocess
-    import sys
-
-    makefile = (Path(__file__).resolve().parents[1] / "Makefile").read_text().splitlines()
-    recipe = makefile[makefile.index(next(line for line in makefile if line.startswith("run:"))) + 1].strip()
-    command = shlex.split(recipe.replace("$(BIN)/python", shlex.quote(sys.executable)))
-    result = subprocess.run(
-        [*command, "--out", str(tmp_path / "demo"), "--size", "32"], capture_output=True, text=True, timeout=300
-    )
-    assert result.returncode == 0, result.stderr
-    assert (tmp_path / "demo" / "material" / "material.json").is_file()

@@ -1,0 +1,105 @@
+"""`make run` on this machine, then a burst of 20 concurrent Estimate requests at 512x512 against that one app."""
+
+from __future__ import annotations
+
+import concurrent.futures
+import gc
+import time
+from pathlib import Path
+
+import pytest
+import torch
+
+gr = pytest.importorskip("gradio")
+gradio_client = pytest.importorskip("gradio_client")
+psutil = pytest.importorskip("psutil")
+httpx = pytest.importorskip("httpx")
+
+from app_support import AppProcess  # noqa: E402
+
+from chord_pipeline.io.images import load_image, save_image  # noqa: E402
+from chord_pipeline.pipelines.classic import ClassicChordEstimator  # noqa: E402
+from demo.examples import EXAMPLE_MATERIALS  # noqa: E402
+
+CONTROLS = (135.0, 45.0, "directional", "sphere", "gltf", "8-bit")
+BURST = 20
+SIZE = 512
+TTL = 900  # nothing expires during the test: the burst must not lose uploads waiting in the queue
+MAX_RESULTS = 8
+
+
+@pytest.fixture(scope="module")
+def app(tmp_path_factory):
+    process = AppProcess(
+        tmp_path_factory.mktemp("load"),
+        CHORD_PROCESSING_RESOLUTION="512",
+        CHORD_MAX_RESULTS=str(MAX_RESULTS),
+        CHORD_RESULT_TTL=str(TTL),
+        CHORD_QUEUE_SIZE="32",
+    )
+    yield process
+    process.stop()
+
+
+def test_make_run_starts_the_app_and_prints_its_url(app):
+    assert app.url.startswith("http://127.0.0.1:")
+    page = httpx.get(app.url, timeout=30)
+    assert page.status_code == 200 and "Chord" in page.text
+
+
+def test_burst_of_concurrent_estimates(app, tmp_path):
+    from chord_pipeline.data.rendering import render_training_image
+    from chord_pipeline.physics.render import Lights
+    from chord_pipeline.procedural import generate_material
+
+    # Five different 512x512 textures, so a mixed-up response would show.
+    inputs, expected = [], []
+    estimator = ClassicChordEstimator()
+    for family, seed in EXAMPLE_MATERIALS:
+        image = render_training_image(generate_material(family, SIZE, seed=seed + 10), Lights.directional())[0]
+        path = save_image(tmp_path / f"{family}.png", image[0])
+        inputs.append(path)
+        basecolor = estimator(load_image(path), processing_resolution=SIZE, output_type="pt").basecolor[0]
+        expected.append(basecolor)
+
+    client = gradio_client.Client(app.url, verbose=False)
+    server = psutil.Process(app.process.pid)
+
+    def estimate(index: int):
+        return client.predict(
+            gradio_client.handle_file(str(inputs[index % len(inputs)])), SIZE, *CONTROLS, api_name="/estimate"
+        )
+
+    for index in range(3):  # warm-up: first use loads the estimator and fills the allocator's pools
+        estimate(index)
+    gc.collect()
+    time.sleep(1)
+    memory_before = server.memory_info().rss
+
+    started = time.time()
+    with concurrent.futures.ThreadPoolExecutor(BURST) as pool:
+        results = list(pool.map(estimate, range(BURST)))
+    burst_seconds = time.time() - started
+
+    for index, (note, _, gallery, *_previews, archive, _) in enumerate(results):
+        assert "Classic" in note
+        basecolor = load_image(gallery[0]["image"])[0]
+        assert basecolor.shape[-2:] == (SIZE, SIZE)
+        # The response is the estimate of its own input (8-bit PNG round trip).
+        torch.testing.assert_close(basecolor, expected[index % len(inputs)], atol=1.01 / 255, rtol=0)
+        assert Path(archive).is_file()
+
+    # Still answering, and memory back to where it was (no tensors kept per request).
+    assert estimate(0)[0].startswith("**Estimated material**")
+    time.sleep(1)
+    memory_after = server.memory_info().rss
+    grown = (memory_after - memory_before) / 2**20
+    print(
+        f"burst of {BURST}: {burst_seconds:.1f} s; server RSS {memory_before / 2**20:.0f} -> "
+        f"{memory_after / 2**20:.0f} MiB"
+    )
+    assert grown < 150, f"server memory grew by {grown:.0f} MiB over the burst"
+
+    # Temporary files: the app keeps at most MAX_RESULTS result folders (Gradio's copies expire with them after the
+    # TTL: see test_app_server.py::test_expired_results_leave_no_files).
+    assert len(list((app.workdir / "results").iterdir())) == MAX_RESULTS
