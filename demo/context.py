@@ -7,6 +7,8 @@ cancellation or an out-of-memory error into a clear message, publishes the mater
 
 from __future__ import annotations
 
+import ctypes
+import ctypes.util
 import dataclasses
 import gc
 import logging
@@ -128,9 +130,27 @@ class JobRunner:
             with self._lock:
                 if self._tokens.get(session) is token:
                     del self._tokens[session]
-            gc.collect()
-            if torch.cuda.is_available():
-                torch.cuda.empty_cache()
+            release_memory()
+
+
+def _malloc_trim() -> Callable[[], Any] | None:
+    try:
+        return ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6").malloc_trim
+    except (OSError, AttributeError):  # not glibc (macOS, Windows, musl)
+        return None
+
+
+_MALLOC_TRIM = _malloc_trim()
+
+
+def release_memory() -> None:
+    """After a job: collect garbage, give the accelerator's cached blocks back, and (glibc) return freed heap pages
+    to the system, so a server's memory goes back down after a burst of requests handled on many threads."""
+    gc.collect()
+    if torch.cuda.is_available():
+        torch.cuda.empty_cache()
+    if _MALLOC_TRIM is not None:
+        _MALLOC_TRIM(0)
 
 
 @dataclasses.dataclass

@@ -98,7 +98,7 @@ def test_burst_of_concurrent_estimates(app, tmp_path):
         f"burst of {BURST}: {burst_seconds:.1f} s; server RSS {memory_before / 2**20:.0f} -> "
         f"{memory_after / 2**20:.0f} MiB"
     )
-    assert grown < 150, f"server memory grew by {grown:.0f} MiB over the burst"
+    assert grown < 100, f"server memory grew by {grown:.0f} MiB over the burst"
 
     # Temporary files: the app keeps at most MAX_RESULTS result folders (Gradio's copies expire with them after the
     # TTL: see test_app_server.py::test_expired_results_leave_no_files).
