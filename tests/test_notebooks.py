@@ -41,6 +41,7 @@ REAL_WEIGHTS_LABEL = "Chord v1 (published weights)"
 MAX_NOTEBOOK_BYTES = 1_500_000
 MAX_IMAGE_SIDE, MAX_IMAGE_HEIGHT = 1100, 320
 CELL_TIMEOUT = 300  # seconds, generous: the test machine is shared
+REAL_WEIGHTS_CELL_TIMEOUT = 3600  # the real models may run on a CPU
 LINK = re.compile(r"\]\(([^)#\s]+\.ipynb)\)")
 
 
@@ -160,10 +161,10 @@ def _listing() -> set[str]:
     return {path.name for path in REPO_ROOT.iterdir()} | {f"notebooks/{path.name}" for path in NOTEBOOK_DIR.iterdir()}
 
 
-def _run(runner, path: Path, workdir: Path, **kwargs) -> dict:
+def _run(runner, path: Path, workdir: Path, cell_timeout: int = CELL_TIMEOUT, **kwargs) -> dict:
     before = _listing()
     try:
-        result = runner.execute_notebook(path, cell_timeout=CELL_TIMEOUT, workdir=workdir, **kwargs)
+        result = runner.execute_notebook(path, cell_timeout=cell_timeout, workdir=workdir, **kwargs)
     except runner.NotebookExecutionError as error:
         pytest.fail(str(error), pytrace=False)
     assert _listing() == before, "running a notebook wrote next to it or into the repository"
@@ -218,6 +219,6 @@ def _chord_weights_here() -> bool:
 def test_notebook_uses_the_real_weights_when_present(path, runner, tmp_path):
     if not _chord_weights_here():
         pytest.skip("the Chord v1 weights are not on this machine (hub cache or CHORD_CHECKPOINT)")
-    notebook = _run(runner, path, tmp_path, local_weights=True)
+    notebook = _run(runner, path, tmp_path, cell_timeout=REAL_WEIGHTS_CELL_TIMEOUT, local_weights=True)
     assert not _problems(path.name, notebook)
     assert REAL_WEIGHTS_LABEL in _text_outputs(notebook)
