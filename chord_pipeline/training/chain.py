@@ -82,10 +82,11 @@ class SingleStepChain(_ChainModule):
         scheduler (`DDIMScheduler`): The zero-terminal-SNR v-prediction schedule (only t = T is used).
         grid_search_view (`str`, defaults to `"perspective"`): Camera of the roughness/metalness search, as the
             pipeline's `grid_search_view`.
-        chain_gradients (`bool`, defaults to `False`): Let the losses of later steps flow back into earlier steps
-            through the VAE encoder of the conditioning images. Off by default: each step is trained by its own
-            maps' losses (the render terms reach every step through its own predicted map), and the encoder's
-            activations are not kept.
+        chain_gradients (`bool`, defaults to `False`): Let the normal step's losses flow back into the basecolor
+            step through the VAE encoder of the approximate irradiance (the light search and the grid search are
+            arg-maxima and pass no gradient, so the last step never reaches earlier ones). Off by default: each
+            step is trained by its own maps' losses (the render terms reach every step through its own predicted
+            map), and the encoder's activations are not kept.
     """
 
     def __init__(
