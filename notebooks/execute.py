@@ -102,6 +102,8 @@ def _kernel_manager(spec_root: Path) -> AsyncKernelManager:
 
     write_kernel_spec(spec_root / KERNEL_NAME, overrides={"display_name": "chord_pipeline notebooks"})
     specs = KernelSpecManager(kernel_dirs=[str(spec_root)], ensure_native_kernel=False)
+    if os.name != "posix":  # no IPC sockets on Windows: TCP on localhost
+        return AsyncKernelManager(kernel_name=KERNEL_NAME, kernel_spec_manager=specs)
     # IPC sockets in the scratch folder rather than TCP ports on localhost.
     return AsyncKernelManager(
         kernel_name=KERNEL_NAME, kernel_spec_manager=specs, transport="ipc", ip=str(spec_root / "kernel-ipc")
