@@ -11,6 +11,7 @@ import ctypes
 import ctypes.util
 import dataclasses
 import gc
+import inspect
 import logging
 import shutil
 import threading
@@ -167,6 +168,59 @@ class AppContext:
         settings = settings or Settings.from_env()
         workspace = Workspace(settings, **workspace_kwargs)
         return cls(settings, workspace, models or ModelManager(settings), JobRunner(workspace))
+
+
+VIEW_CONTROL_NAMES = ("azimuth", "elevation", "light", "shape", "profile", "bits")
+
+
+def connect_job(
+    context: AppContext,
+    kind: str,
+    work: Callable[..., tuple[Material, str, torch.Tensor]],
+    inputs: dict[str, gr.components.Component],
+    view: MaterialView,
+    run: gr.Button,
+    cancel: gr.Button,
+    api_name: str,
+) -> Any:
+    """Wires a tab's Run and Cancel buttons: Run calls `work(context, *input values, token, progress)` through
+    `JobRunner.run` in the accelerator's concurrency group, and fills the material view; Cancel stops it.
+
+    The handler's signature names the inputs (`inputs` keys, then the view's controls), so the API page and
+    `gradio_client` show them by name; Gradio passes the request and the progress tracker after them, by position.
+    """
+    names = (*inputs, *VIEW_CONTROL_NAMES)
+
+    def handler(*values: Any) -> list[Any]:
+        own, controls = values[: len(inputs)], values[len(inputs) : len(names)]
+        request, progress = values[len(names) :]
+        return context.jobs.run(
+            kind,
+            lambda token, progress: work(context, *own, token, progress),
+            view,
+            controls,
+            request,
+            progress,
+        )
+
+    parameter = inspect.Parameter
+    handler.__signature__ = inspect.Signature(
+        [parameter(name, parameter.POSITIONAL_OR_KEYWORD) for name in names]
+        + [
+            parameter("request", parameter.POSITIONAL_OR_KEYWORD, annotation=gr.Request),
+            parameter("progress", parameter.POSITIONAL_OR_KEYWORD, default=gr.Progress(track_tqdm=True)),
+        ]
+    )
+    event = run.click(
+        handler,
+        [*inputs.values(), *view.controls()],
+        view.outputs,
+        api_name=api_name,
+        concurrency_id=ACCELERATOR,
+        concurrency_limit=context.settings.concurrency,
+    )
+    cancel.click(context.jobs.cancel, None, view.note, cancels=[event], api_visibility="private", queue=False)
+    return event
 
 
 def progress_step(progress: gr.Progress | None, fraction: float, message: str) -> None:

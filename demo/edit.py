@@ -16,7 +16,7 @@ from chord_pipeline.pipelines.generation.editing import composite_materials, edi
 from chord_pipeline.procedural import generate_material
 from chord_pipeline.procedural.prompts import match_prompt
 
-from .context import ACCELERATOR, AppContext, CancelToken, progress_step
+from .context import AppContext, CancelToken, connect_job, progress_step
 from .files import InputError, mask_from_editor
 from .material_view import create_material_view, result_note
 from .models import describe_estimator
@@ -134,42 +134,16 @@ def build(context: AppContext) -> None:
         with gr.Column(scale=3):
             view = create_material_view(context.workspace, "edit")
 
-    def regenerate(
-        value,
-        prompt,
-        backend,
-        feather,
-        seed,
-        steps,
-        azimuth,
-        elevation,
-        light,
-        shape,
-        profile,
-        bits,
-        request: gr.Request,
-        progress=gr.Progress(track_tqdm=True),
-    ):
-        return context.jobs.run(
-            "edit",
-            lambda token, progress: edit_region(
-                context, value, prompt, backend, feather, seed, steps, token, progress
-            ),
-            view,
-            (azimuth, elevation, light, shape, profile, bits),
-            request,
-            progress,
-        )
-
-    event = run.click(
-        regenerate,
-        [editor, prompt, backend, feather, seed, steps, *view.controls()],
-        view.outputs,
-        api_name="edit",
-        concurrency_id=ACCELERATOR,
-        concurrency_limit=context.settings.concurrency,
+    connect_job(
+        context,
+        "edit",
+        edit_region,
+        {"editor": editor, "prompt": prompt, "backend": backend, "feather": feather, "seed": seed, "steps": steps},
+        view,
+        run,
+        cancel,
+        "edit",
     )
-    cancel.click(context.jobs.cancel, None, view.note, cancels=[event], api_visibility="private", queue=False)
 
 
 def create_demo(context: AppContext | None = None) -> gr.Blocks:

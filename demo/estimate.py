@@ -8,7 +8,7 @@ import torch
 
 from chord_pipeline.material import Material
 
-from .context import ACCELERATOR, AppContext, CancelToken, progress_step
+from .context import AppContext, CancelToken, connect_job, progress_step
 from .examples import example_textures
 from .files import image_upload
 from .material_view import create_material_view, result_note
@@ -22,10 +22,11 @@ DESCRIPTION = (
 
 
 def estimate_material(
-    context: AppContext, image: str | None, resolution: int, token: CancelToken, progress: gr.Progress | None = None
+    context: AppContext, image: str | None, resolution: float, token: CancelToken, progress: gr.Progress | None = None
 ) -> tuple[Material, str, torch.Tensor]:
     """The tab's work: load the upload within the limits, run the estimator, describe what ran."""
     tensor = context.workspace.load_image(image, "Texture")
+    resolution = int(resolution or 0)
     progress_step(progress, 0.05, "Loading the estimator")
     estimator = context.models.estimator()
     token.check()
@@ -76,39 +77,17 @@ def build(context: AppContext) -> None:
         with gr.Column(scale=3):
             view = create_material_view(context.workspace, "estimate")
 
-    def estimate(
-        image,
-        resolution,
-        azimuth,
-        elevation,
-        light,
-        shape,
-        profile,
-        bits,
-        request: gr.Request,
-        progress=gr.Progress(track_tqdm=True),
-    ):
-        return context.jobs.run(
-            "estimate",
-            lambda token, progress: estimate_material(context, image, int(resolution), token, progress),
-            view,
-            (azimuth, elevation, light, shape, profile, bits),
-            request,
-            progress,
-        )
-
-    event = run.click(
-        estimate,
-        [image, resolution, *view.controls()],
-        view.outputs,
-        api_name="estimate",
-        concurrency_id=ACCELERATOR,
-        concurrency_limit=context.settings.concurrency,
+    event = connect_job(
+        context,
+        "estimate",
+        estimate_material,
+        {"image": image, "resolution": resolution},
+        view,
+        run,
+        cancel,
+        "estimate",
     )
-    event.then(
-        lambda: f"Estimator: {context.models.estimator_label()}", None, backend, api_visibility="private", queue=False
-    )
-    cancel.click(context.jobs.cancel, None, view.note, cancels=[event], api_visibility="private", queue=False)
+    event.then(lambda: f"Estimator: {context.models.estimator_label()}", None, backend, api_visibility="private")
 
 
 def create_demo(context: AppContext | None = None) -> gr.Blocks:

@@ -8,7 +8,7 @@ import torch
 from chord_pipeline.io.images import load_image
 from chord_pipeline.material import Material
 
-from .context import ACCELERATOR, AppContext, CancelToken, progress_step
+from .context import AppContext, CancelToken, connect_job, progress_step
 from .files import InputError, image_upload
 from .material_view import create_material_view, result_note
 from .models import describe_estimator
@@ -87,42 +87,16 @@ def build(context: AppContext) -> None:
         with gr.Column(scale=3):
             view = create_material_view(context.workspace, "image")
 
-    def generate(
-        reference,
-        prompt,
-        mode,
-        strength,
-        seed,
-        steps,
-        azimuth,
-        elevation,
-        light,
-        shape,
-        profile,
-        bits,
-        request: gr.Request,
-        progress=gr.Progress(track_tqdm=True),
-    ):
-        return context.jobs.run(
-            "image",
-            lambda token, progress: image_to_material(
-                context, reference, prompt, mode, strength, seed, steps, token, progress
-            ),
-            view,
-            (azimuth, elevation, light, shape, profile, bits),
-            request,
-            progress,
-        )
-
-    event = run.click(
-        generate,
-        [reference, prompt, mode, strength, seed, steps, *view.controls()],
-        view.outputs,
-        api_name="image_to_material",
-        concurrency_id=ACCELERATOR,
-        concurrency_limit=context.settings.concurrency,
+    connect_job(
+        context,
+        "image",
+        image_to_material,
+        {"reference": reference, "prompt": prompt, "mode": mode, "strength": strength, "seed": seed, "steps": steps},
+        view,
+        run,
+        cancel,
+        "image_to_material",
     )
-    cancel.click(context.jobs.cancel, None, view.note, cancels=[event], api_visibility="private", queue=False)
 
 
 def create_demo(context: AppContext | None = None) -> gr.Blocks:

@@ -11,7 +11,7 @@ from chord_pipeline.io.images import load_image, save_image
 from chord_pipeline.material import Material
 from chord_pipeline.pipelines.generation.control import CONTROL_KINDS, control_image
 
-from .context import ACCELERATOR, AppContext, CancelToken, progress_step
+from .context import AppContext, CancelToken, connect_job, progress_step
 from .files import InputError, image_upload
 from .material_view import create_material_view, result_note
 from .models import describe_estimator
@@ -111,42 +111,16 @@ def build(context: AppContext) -> None:
 
     preview_button.click(preview, [source, kind], control, api_name="control_map")
 
-    def generate(
-        source,
-        kind,
-        prompt,
-        scale,
-        seed,
-        steps,
-        azimuth,
-        elevation,
-        light,
-        shape,
-        profile,
-        bits,
-        request: gr.Request,
-        progress=gr.Progress(track_tqdm=True),
-    ):
-        return context.jobs.run(
-            "structure",
-            lambda token, progress: structure_to_material(
-                context, source, kind, prompt, scale, seed, steps, token, progress
-            ),
-            view,
-            (azimuth, elevation, light, shape, profile, bits),
-            request,
-            progress,
-        )
-
-    event = run.click(
-        generate,
-        [source, kind, prompt, scale, seed, steps, *view.controls()],
-        view.outputs,
-        api_name="structure_to_material",
-        concurrency_id=ACCELERATOR,
-        concurrency_limit=context.settings.concurrency,
+    connect_job(
+        context,
+        "structure",
+        structure_to_material,
+        {"source": source, "kind": kind, "prompt": prompt, "scale": scale, "seed": seed, "steps": steps},
+        view,
+        run,
+        cancel,
+        "structure_to_material",
     )
-    cancel.click(context.jobs.cancel, None, view.note, cancels=[event], api_visibility="private", queue=False)
 
 
 def create_demo(context: AppContext | None = None) -> gr.Blocks:

@@ -14,7 +14,7 @@ from chord_pipeline.physics.render import Lights
 from chord_pipeline.pipelines.generation.prompts import DEFAULT_NEGATIVE_PROMPT
 from chord_pipeline.procedural.prompts import match_prompt
 
-from .context import ACCELERATOR, AppContext, CancelToken, progress_step
+from .context import AppContext, CancelToken, connect_job, progress_step
 from .examples import EXAMPLE_PROMPTS
 from .files import InputError
 from .material_view import create_material_view, result_note
@@ -132,42 +132,23 @@ def build(context: AppContext) -> None:
         with gr.Column(scale=3):
             view = create_material_view(context.workspace, "text")
 
-    def generate(
-        prompt,
-        backend,
-        negative,
-        seed,
-        steps,
-        guidance,
-        azimuth,
-        elevation,
-        light,
-        shape,
-        profile,
-        bits,
-        request: gr.Request,
-        progress=gr.Progress(track_tqdm=True),
-    ):
-        return context.jobs.run(
-            "text",
-            lambda token, progress: text_to_material(
-                context, prompt, backend, negative, seed, steps, guidance, token, progress
-            ),
-            view,
-            (azimuth, elevation, light, shape, profile, bits),
-            request,
-            progress,
-        )
-
-    event = run.click(
-        generate,
-        [prompt, backend, negative, seed, steps, guidance, *view.controls()],
-        view.outputs,
-        api_name="text_to_material",
-        concurrency_id=ACCELERATOR,
-        concurrency_limit=context.settings.concurrency,
+    connect_job(
+        context,
+        "text",
+        text_to_material,
+        {
+            "prompt": prompt,
+            "backend": backend,
+            "negative": negative,
+            "seed": seed,
+            "steps": steps,
+            "guidance": guidance,
+        },
+        view,
+        run,
+        cancel,
+        "text_to_material",
     )
-    cancel.click(context.jobs.cancel, None, view.note, cancels=[event], api_visibility="private", queue=False)
 
 
 def create_demo(context: AppContext | None = None) -> gr.Blocks:
