@@ -207,7 +207,7 @@ def connect_job(
     handler.__signature__ = inspect.Signature(
         [parameter(name, parameter.POSITIONAL_OR_KEYWORD) for name in names]
         + [
-            parameter("request", parameter.POSITIONAL_OR_KEYWORD, annotation=gr.Request),
+            parameter("request", parameter.POSITIONAL_OR_KEYWORD, default=None, annotation=gr.Request),
             parameter("progress", parameter.POSITIONAL_OR_KEYWORD, default=gr.Progress(track_tqdm=True)),
         ]
     )
