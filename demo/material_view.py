@@ -225,7 +225,7 @@ def create_material_view(workspace: Workspace, name: str) -> MaterialView:
     with gr.Row():
         with gr.Column(scale=3):
             texture = gr.Image(
-                label="Texture (the input of the estimation)", type="filepath", interactive=False, height=256
+                label="Texture (the image behind the maps)", type="filepath", interactive=False, height=256
             )
             maps = gr.Gallery(
                 label="Maps", columns=5, rows=1, height=220, object_fit="contain", elem_id=f"{name}-maps"
