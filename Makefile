@@ -9,7 +9,7 @@ TORCH_SPEC ?= torch==2.13.0
 #   make test CONSTRAINTS=constraints/transformers4.txt VENV=.venv-tf4
 CONSTRAINTS ?= constraints/latest.txt
 PYTEST_ARGS ?=
-LINT_PATHS := $(wildcard chord_pipeline tests benchmarks demo app.py)
+LINT_PATHS := $(wildcard chord_pipeline tests benchmarks demo notebooks app.py)
 
 .PHONY: run test test-slow test-weights test-compat lint bench browser-deps clean
 

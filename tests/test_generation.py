@@ -358,3 +358,16 @@ def test_ip_adapter_scale_zero_equals_no_adapter(base):
     at_one = generator.generate_texture("oak", ip_adapter_image=reference, ip_adapter_scale=1.0, **kwargs)
     assert (at_zero - without).abs().max().item() < 1e-5
     assert (at_one - without).abs().max().item() > 1e-3
+
+
+def test_derived_pipelines_follow_the_progress_bar_settings(generator):
+    generator.set_progress_bar_config(disable=True)
+    assert generator.img2img._progress_bar_config == {"disable": True}
+    assert generator.inpaint._progress_bar_config == {"disable": True}
+
+
+def test_zero_denoising_steps_is_an_argument_error(generator):
+    with pytest.raises(ValueError, match="`num_inference_steps` x `strength`"):
+        generator.generate_texture(
+            "oak", reference_image=_image(), strength=0.3, **{**SMALL, "num_inference_steps": 2}
+        )

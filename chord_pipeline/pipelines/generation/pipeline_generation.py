@@ -253,6 +253,8 @@ class ChordMaterialGenerator:
                 pipeline = StableDiffusionXLInpaintPipeline.from_pipe(self.base)
             else:
                 pipeline = StableDiffusionXLControlNetPipeline.from_pipe(self.base, controlnet=self.controlnet)
+            # Pipelines derived later follow the progress-bar settings given to the generator.
+            pipeline.set_progress_bar_config(**getattr(self.base, "_progress_bar_config", {}))
             self._derived[mode] = pipeline
         # An IP-Adapter loaded on the base after the derivation registered its image encoder there only.
         for name in ("image_encoder", "feature_extractor"):
@@ -498,6 +500,13 @@ class ChordMaterialGenerator:
             )
         else:
             kwargs.update(height=height, width=width)
+
+        if "strength" in kwargs and int(num_inference_steps * kwargs["strength"]) < 1:
+            # The stock pipelines denoise int(steps * strength) steps; zero steps fails deep in the VAE decode.
+            raise ValueError(
+                f"`num_inference_steps` x `strength` must be at least 1 step, got {num_inference_steps} x "
+                f"{kwargs['strength']}: raise `num_inference_steps` or `strength`."
+            )
 
         if latents is not None:
             expected = (1, pipeline.unet.config.in_channels, height // pipeline.vae_scale_factor)
