@@ -171,6 +171,9 @@ def build_parser() -> argparse.ArgumentParser:
         help="'tensorboard', 'wandb', 'all' or 'none' (metrics.jsonl is always written).",
     )
     logs.add_argument("--logging_dir", default="logs", help="Tracker folder, relative to --output_dir.")
+    logs.add_argument(
+        "--disable_progress_bar", action="store_true", help="No step progress bar (log files, notebooks)."
+    )
     logs.add_argument("--tracker_project_name", default="chord-estimator")
     logs.add_argument("--checkpointing_steps", type=int, default=1000)
     logs.add_argument("--checkpoints_total_limit", type=int, default=None, help="Keep at most this many checkpoints.")
@@ -226,8 +229,6 @@ def parse_args(input_args: Sequence[str] | None = None) -> argparse.Namespace:
     """The training options (`chord train --help`); `input_args` defaults to the command line."""
     parser = build_parser()
     args = parser.parse_args(input_args)
-    env_local_rank = int(os.environ.get("LOCAL_RANK", -1))
-    args.local_rank = env_local_rank
     try:
         return check_args(args)
     except ValueError as error:
@@ -296,6 +297,21 @@ def prune_checkpoints(output_dir: str | os.PathLike, limit: int | None) -> list[
     for path in removed:
         shutil.rmtree(path)
     return removed
+
+
+def resume_checkpoint(resume_from_checkpoint: str | None, output_dir: str | os.PathLike) -> Path | None:
+    """The checkpoint `--resume_from_checkpoint` names: `"latest"` (the newest in `output_dir`, None if there is
+    none: a new run), a folder, or a folder name inside `output_dir`."""
+    if not resume_from_checkpoint:
+        return None
+    if resume_from_checkpoint == "latest":
+        found = checkpoint_folders(output_dir)
+        return found[-1] if found else None
+    path = Path(resume_from_checkpoint)
+    path = path if path.is_dir() else Path(output_dir) / resume_from_checkpoint
+    if not path.is_dir() or not path.name.startswith(CHECKPOINT_PREFIX):
+        raise ValueError(f"`--resume_from_checkpoint` {resume_from_checkpoint!r} is not a checkpoint-N folder.")
+    return path
 
 
 def build_components(args: argparse.Namespace):
@@ -565,23 +581,15 @@ def main(args: argparse.Namespace) -> TrainingResult:
 
     # 5. Resume.
     global_step, first_epoch, resume_batches = 0, 0, 0
-    if args.resume_from_checkpoint:
-        if args.resume_from_checkpoint == "latest":
-            found = checkpoint_folders(output_dir)
-            path = found[-1] if found else None
-        else:
-            path = Path(args.resume_from_checkpoint)
-            path = path if path.is_dir() else output_dir / args.resume_from_checkpoint
-            if not path.is_dir():
-                raise ValueError(f"`--resume_from_checkpoint` {args.resume_from_checkpoint!r} is not a checkpoint.")
-        if path is None:
-            logger.info(f"No checkpoint in {output_dir}: starting a new run.")
-        else:
-            logger.info(f"Resuming from {path}")
-            accelerator.load_state(str(path))
-            global_step = int(path.name[len(CHECKPOINT_PREFIX) :])
-            first_epoch = global_step // updates_per_epoch
-            resume_batches = (global_step % updates_per_epoch) * args.gradient_accumulation_steps
+    path = resume_checkpoint(args.resume_from_checkpoint, output_dir)
+    if args.resume_from_checkpoint and path is None:
+        logger.info(f"No checkpoint in {output_dir}: starting a new run.")
+    if path is not None:
+        logger.info(f"Resuming from {path}")
+        accelerator.load_state(str(path))
+        global_step = int(path.name[len(CHECKPOINT_PREFIX) :])
+        first_epoch = global_step // updates_per_epoch
+        resume_batches = (global_step % updates_per_epoch) * args.gradient_accumulation_steps
 
     result = TrainingResult(
         global_step=global_step, output_dir=str(output_dir), process_index=accelerator.process_index
@@ -600,7 +608,10 @@ def main(args: argparse.Namespace) -> TrainingResult:
 
     # 6. The loop.
     progress = tqdm(
-        range(max_train_steps), initial=global_step, desc="Steps", disable=not accelerator.is_local_main_process
+        range(max_train_steps),
+        initial=global_step,
+        desc="Steps",
+        disable=args.disable_progress_bar or not accelerator.is_local_main_process,
     )
     latent_scale = 2 ** (len(vae.config.block_out_channels) - 1)
     started = time.perf_counter()

@@ -104,6 +104,9 @@ def build_parser() -> argparse.ArgumentParser:
     logs = parser.add_argument_group("logging and checkpoints")
     logs.add_argument("--report_to", default="none", help="'tensorboard', 'wandb', 'all' or 'none'.")
     logs.add_argument("--logging_dir", default="logs")
+    logs.add_argument(
+        "--disable_progress_bar", action="store_true", help="No step progress bar (log files, notebooks)."
+    )
     logs.add_argument("--tracker_project_name", default="chord-texture-lora")
     logs.add_argument("--checkpointing_steps", type=int, default=500)
     logs.add_argument("--checkpoints_total_limit", type=int, default=None)
@@ -223,9 +226,9 @@ def main(args: argparse.Namespace) -> LoraTrainingResult:
 
     from ..pipelines.generation.pipeline_generation import ChordMaterialGenerator
     from ..utils.seamless import set_conv_padding
-    from .data import TextureCaptionDataset, render_texture_library
+    from .data import LIBRARY_METADATA, TextureCaptionDataset, render_texture_library
     from .initialization import ModelLoadError
-    from .train_chord import CHECKPOINT_PREFIX, available_trackers, checkpoint_folders, derived_seed, prune_checkpoints
+    from .train_chord import CHECKPOINT_PREFIX, available_trackers, derived_seed, prune_checkpoints, resume_checkpoint
 
     check_args(args)
     output_dir = Path(args.output_dir)
@@ -249,7 +252,9 @@ def main(args: argparse.Namespace) -> LoraTrainingResult:
     # 1. The captioned library (rendered once, by the main process).
     if args.train_data is not None:
         library = output_dir / LIBRARY_FOLDER
-        if accelerator.is_main_process:
+        # A resumed run reuses the library its first run rendered (rendering is deterministic, and slow at 1024).
+        reuse = args.resume_from_checkpoint is not None and (library / LIBRARY_METADATA).is_file()
+        if accelerator.is_main_process and not reuse:
             if library.exists():
                 shutil.rmtree(library)
             render_texture_library(
@@ -362,19 +367,13 @@ def main(args: argparse.Namespace) -> LoraTrainingResult:
     logger.info(f"***** LoRA training: {len(dataset)} textures, {num_epochs} epochs, {max_train_steps} steps *****")
 
     global_step, first_epoch, resume_batches = 0, 0, 0
-    if args.resume_from_checkpoint:
-        found = checkpoint_folders(output_dir) if args.resume_from_checkpoint == "latest" else []
-        path = found[-1] if found else None
-        if args.resume_from_checkpoint != "latest":
-            path = Path(args.resume_from_checkpoint)
-            path = path if path.is_dir() else output_dir / args.resume_from_checkpoint
-            if not path.is_dir():
-                raise ValueError(f"`--resume_from_checkpoint` {args.resume_from_checkpoint!r} is not a checkpoint.")
-        if path is not None:
-            accelerator.load_state(str(path))
-            global_step = int(path.name[len(CHECKPOINT_PREFIX) :])
-            first_epoch = global_step // updates_per_epoch
-            resume_batches = (global_step % updates_per_epoch) * args.gradient_accumulation_steps
+    path = resume_checkpoint(args.resume_from_checkpoint, output_dir)
+    if path is not None:
+        logger.info(f"Resuming from {path}")
+        accelerator.load_state(str(path))
+        global_step = int(path.name[len(CHECKPOINT_PREFIX) :])
+        first_epoch = global_step // updates_per_epoch
+        resume_batches = (global_step % updates_per_epoch) * args.gradient_accumulation_steps
 
     result = LoraTrainingResult(global_step=global_step, output_dir=str(output_dir))
     validation_dir = output_dir / VALIDATION_FOLDER
@@ -402,7 +401,10 @@ def main(args: argparse.Namespace) -> LoraTrainingResult:
             result.validation_images.append(str(path))
 
     progress = tqdm(
-        range(max_train_steps), initial=global_step, desc="Steps", disable=not accelerator.is_local_main_process
+        range(max_train_steps),
+        initial=global_step,
+        desc="Steps",
+        disable=args.disable_progress_bar or not accelerator.is_local_main_process,
     )
     micro_step = global_step * args.gradient_accumulation_steps
     for epoch in range(first_epoch, num_epochs):
