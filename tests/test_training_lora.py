@@ -211,3 +211,36 @@ def test_chord_train_lora_cli(tiny_model, capsys):
     assert cli_main(["train-lora", "--help"]) == 0
     assert "--pretrained_model_name_or_path" in capsys.readouterr().out
     assert cli_main(["train-lora", "--pretrained_model_name_or_path", str(tiny_model)]) == 2
+
+
+def test_lora_resume_from_latest_checkpoint_is_exact(tiny_model, tmp_path):
+    """Resuming from a mid-epoch checkpoint (reusing the rendered library) ends with the same LoRA, bit for bit."""
+    import shutil
+
+    common = [
+        "--pretrained_model_name_or_path",
+        str(tiny_model),
+        "--train_data",
+        "procedural",
+        "--num_materials",
+        "3",
+        "--resolution",
+        str(SIZE),
+        "--max_train_steps",
+        "4",
+        "--learning_rate",
+        "1e-2",
+        "--rank",
+        "2",
+        "--checkpointing_steps",
+        "2",
+    ]
+    straight = main(parse_args([*common, "--output_dir", str(tmp_path / "straight")]))
+    shutil.copytree(tmp_path / "straight" / "checkpoint-2", tmp_path / "resumed" / "checkpoint-2")
+    shutil.copytree(tmp_path / "straight" / "texture_library", tmp_path / "resumed" / "texture_library")
+    resumed = main(
+        parse_args([*common, "--output_dir", str(tmp_path / "resumed"), "--resume_from_checkpoint", "latest"])
+    )
+    assert resumed.losses == straight.losses[2:]
+    expected, got = load_file(straight.lora_file), load_file(resumed.lora_file)
+    assert expected.keys() == got.keys() and all(torch.equal(expected[key], got[key]) for key in expected)
