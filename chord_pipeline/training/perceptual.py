@@ -113,7 +113,8 @@ def _features_state_dict(
     if missing:
         raise PerceptualWeightsUnavailable(
             f"{source} is not a VGG-16 state dict in torchvision's layout: no tensors for "
-            f"{['features.' + name for name in missing[:4]]}{' ...' if len(missing) > 4 else ''}. " + _how_to_proceed()
+            f"{', '.join('features.' + name for name in missing[:4])}"
+            f"{f' and {len(missing) - 4} more' if len(missing) > 4 else ''}. " + _how_to_proceed()
         )
     for name, value in found.items():
         if value.shape != expected[name].shape:
