@@ -714,3 +714,20 @@ def test_chord_train_cli(offline_hub, tmp_path, capsys):
     options = ["--chord_checkpoint", missing, "--perceptual_weight", "0", "--render_perceptual_weight", "0"]
     assert cli_main(["train", *options, "--output_dir", str(tmp_path / "run")]) == 3
     assert "no-such.safetensors" in capsys.readouterr().err
+
+
+def test_bf16_autocast_run_keeps_the_vae_as_loaded(tmp_path, monkeypatch):
+    """`--mixed_precision bf16` (accelerate's autocast, here on the CPU) trains; the frozen VAE is saved exactly as
+    it was loaded. Requested trackers that are not installed degrade to metrics.jsonl with a warning."""
+    from chord_pipeline.training import train_chord
+
+    monkeypatch.setitem(train_chord.TRACKERS, "tensorboard", "a_tracker_module_that_is_not_installed")
+    assert train_chord.available_trackers("tensorboard") == ([], ["tensorboard"])
+    options = [*TINY_ARGS, "--max_train_steps", "2", "--train_batch_size", "2", "--mixed_precision", "bf16"]
+    options += ["--skip_initial_validation", "--num_validation_materials", "1", "--report_to", "tensorboard"]
+    result = main(parse_args([*options, "--output_dir", str(tmp_path / "bf16")]))
+    assert len(result.losses) == 2 and all(loss == loss for _, loss in result.losses)  # finite, not NaN
+    _, initial_vae, _ = random_components("tiny", seed=0)
+    saved = ChordPipeline.from_pretrained(str(tmp_path / "bf16")).vae.state_dict()
+    assert all(torch.equal(value, saved[key]) for key, value in initial_vae.state_dict().items())
+    assert (tmp_path / "bf16" / "metrics.jsonl").read_text().count("\n") == 3  # 2 steps + the final validation

@@ -561,10 +561,8 @@ def main(args: argparse.Namespace) -> TrainingResult:
     model, optimizer, train_dataloader, lr_scheduler = accelerator.prepare(
         model, optimizer, train_dataloader, lr_scheduler
     )
-    # The frozen VAE in the mixed-precision dtype (the trained UNet keeps float32 master weights).
-    weight_dtype = {"fp16": torch.float16, "bf16": torch.bfloat16}.get(accelerator.mixed_precision, torch.float32)
-    if weight_dtype != torch.float32:
-        vae.to(dtype=weight_dtype)
+    # The frozen VAE keeps its float32 weights (84 M parameters): under mixed precision accelerate's autocast runs its
+    # convolutions in the low precision anyway, and checkpoints then hold the VAE exactly as it was loaded.
     validation_materials = build_validation_materials(args) if accelerator.is_main_process else []
 
     if accelerator.is_main_process and trackers:
