@@ -23,7 +23,13 @@ from chord_pipeline.material import Material
 from chord_pipeline.pipelines.generation import ChordMaterialGenerator
 from chord_pipeline.pipelines.generation.prompts import TEXTURE_PROMPT_TEMPLATE
 from chord_pipeline.training.data import LIBRARY_METADATA, TextureCaptionDataset, render_texture_library
-from chord_pipeline.training.train_text_to_texture_lora_sdxl import main, parse_args, prompt_for, sdxl_time_ids
+from chord_pipeline.training.train_text_to_texture_lora_sdxl import (
+    main,
+    min_snr_weights,
+    parse_args,
+    prompt_for,
+    sdxl_time_ids,
+)
 from chord_pipeline.utils.tiny_models import tiny_sdxl
 
 SIZE = 32
@@ -124,6 +130,9 @@ def test_prompts_and_micro_conditioning():
     assert prompt_for("red bricks", "a photo of {subject}") == "a photo of red bricks"
     ids = sdxl_time_ids(64, 2, torch.device("cpu"), torch.float32)
     assert ids.tolist() == [[64, 64, 0, 0, 64, 64]] * 2
+    snr = torch.tensor([0.5, 5.0, 50.0])
+    assert torch.allclose(min_snr_weights(snr, 5.0, "epsilon"), torch.tensor([1.0, 1.0, 0.1]))
+    assert torch.allclose(min_snr_weights(snr, 5.0, "v_prediction"), torch.tensor([0.5 / 1.5, 5.0 / 6.0, 5.0 / 51.0]))
 
 
 def test_parse_args_names_the_bad_argument(tiny_model, capsys):

@@ -401,6 +401,20 @@ def validate(pipeline, materials: list, lighting: str) -> dict[str, float]:
     return metrics
 
 
+def pretraining_noise(
+    latent_shape: tuple[int, ...], num_train_timesteps: int, generator: torch.Generator
+) -> tuple[dict[str, torch.Tensor], dict[str, torch.Tensor]]:
+    """Per chain target: standard normal noise of `latent_shape` and uniform timesteps in [0, T), one per item."""
+    from ..models.configs import CHAIN_STEPS
+
+    noise = {target: torch.randn(latent_shape, generator=generator) for target, _ in CHAIN_STEPS}
+    timesteps = {
+        target: torch.randint(0, num_train_timesteps, (latent_shape[0],), generator=generator)
+        for target, _ in CHAIN_STEPS
+    }
+    return noise, timesteps
+
+
 @dataclass
 class TrainingResult:
     """What `main` returns (diffusers' example scripts return nothing; this makes runs testable).
@@ -447,7 +461,6 @@ def main(args: argparse.Namespace) -> TrainingResult:
     from diffusers.optimization import get_scheduler
     from tqdm.auto import tqdm
 
-    from ..models.configs import CHAIN_STEPS
     from ..models.lego_unet import LegoUNet2DConditionModel
     from ..pipelines.chord.pipeline_chord import ChordPipeline
     from .chain import NOISE_INPUT, DiffusionPretraining, SingleStepChain, chain_maps
@@ -632,14 +645,8 @@ def main(args: argparse.Namespace) -> TrainingResult:
                     lights = random_loss_lights(weights.num_render_lights, generator) if weights.needs_render else None
                     loss, terms = single_step_loss(prediction, truth, weights, lights, perceptual)
                 else:
-                    batch_size, _, height, width = image.shape
-                    shape = (batch_size, 4, height // latent_scale, width // latent_scale)
-                    noise = {target: torch.randn(shape, generator=generator) for target, _ in CHAIN_STEPS}
-                    steps = scheduler.config.num_train_timesteps
-                    timesteps = {
-                        target: torch.randint(0, steps, (batch_size,), generator=generator)
-                        for target, _ in CHAIN_STEPS
-                    }
+                    latent_shape = (image.shape[0], 4, image.shape[2] // latent_scale, image.shape[3] // latent_scale)
+                    noise, timesteps = pretraining_noise(latent_shape, scheduler.config.num_train_timesteps, generator)
                     outputs = model(image, truth, noise, timesteps)
                     terms = {f"v_{target}": v_prediction_loss(*pair) for target, pair in outputs.items()}
                     loss = sum(terms.values())

@@ -199,6 +199,17 @@ def sdxl_time_ids(resolution: int, batch_size: int, device: torch.device, dtype:
     return ids[None].expand(batch_size, -1)
 
 
+def min_snr_weights(snr: torch.Tensor, gamma: float, prediction_type: str) -> torch.Tensor:
+    """Min-SNR loss weights (Hang et al. 2023) per timestep: `min(SNR, gamma)`, divided by `SNR` for epsilon
+    prediction and by `SNR + 1` for v-prediction, so that each weights the x0 error as `min(SNR, gamma)` does."""
+    clipped = torch.minimum(snr, torch.full_like(snr, gamma))
+    if prediction_type == "epsilon":
+        return clipped / snr
+    if prediction_type == "v_prediction":
+        return clipped / (snr + 1)
+    return clipped
+
+
 @dataclass
 class LoraTrainingResult:
     """What `main` returns: the steps done, `(step, loss)` per step (averaged over processes), the output folder,
@@ -449,13 +460,8 @@ def main(args: argparse.Namespace) -> LoraTrainingResult:
                 if args.snr_gamma is None:
                     loss = torch.nn.functional.mse_loss(prediction.float(), target.float())
                 else:
-                    # Min-SNR weighting (Hang et al. 2023), as in diffusers' examples.
                     snr = compute_snr(noise_scheduler, timesteps)
-                    weights = torch.stack([snr, args.snr_gamma * torch.ones_like(snr)], dim=1).min(dim=1)[0]
-                    weights = weights / snr if noise_scheduler.config.prediction_type == "epsilon" else weights
-                    weights = (
-                        weights / (snr + 1) if noise_scheduler.config.prediction_type == "v_prediction" else weights
-                    )
+                    weights = min_snr_weights(snr, args.snr_gamma, noise_scheduler.config.prediction_type)
                     per_item = torch.nn.functional.mse_loss(prediction.float(), target.float(), reduction="none")
                     loss = (per_item.mean(dim=(1, 2, 3)) * weights).mean()
                 accelerator.backward(loss)
