@@ -716,7 +716,18 @@ def test_chord_train_cli(offline_hub, tmp_path, capsys):
     assert "no-such.safetensors" in capsys.readouterr().err
 
 
-def test_bf16_autocast_run_keeps_the_vae_as_loaded(tmp_path, monkeypatch):
+@pytest.fixture
+def fresh_accelerator_state():
+    """accelerate keeps one process-wide state, fixed by the first `Accelerator`: a run with another mixed precision
+    needs it cleared (as accelerate's own tests do), and cleared again after for the runs that follow."""
+    from accelerate.state import AcceleratorState
+
+    AcceleratorState._reset_state(reset_partial_state=True)
+    yield
+    AcceleratorState._reset_state(reset_partial_state=True)
+
+
+def test_bf16_autocast_run_keeps_the_vae_as_loaded(tmp_path, monkeypatch, fresh_accelerator_state):
     """`--mixed_precision bf16` (accelerate's autocast, here on the CPU) trains; the frozen VAE is saved exactly as
     it was loaded. Requested trackers that are not installed degrade to metrics.jsonl with a warning."""
     from chord_pipeline.training import train_chord
