@@ -59,6 +59,7 @@ from chord_pipeline.training.perceptual import (
     load_vgg16_features,
 )
 from chord_pipeline.training.train_chord import (
+    build_validation_materials,
     checkpoint_folders,
     main,
     parse_args,
@@ -742,3 +743,27 @@ def test_bf16_autocast_run_keeps_the_vae_as_loaded(tmp_path, monkeypatch, fresh_
     saved = ChordPipeline.from_pretrained(str(tmp_path / "bf16")).vae.state_dict()
     assert all(torch.equal(value, saved[key]) for key, value in initial_vae.state_dict().items())
     assert (tmp_path / "bf16" / "metrics.jsonl").read_text().count("\n") == 3  # 2 steps + the final validation
+
+
+def test_training_and_validation_on_a_folder_of_materials(tmp_path):
+    """`--train_data` and `--validation_data` take MatSynth-style folders (`<category>/<material>/` maps): crops at
+    the training resolution, validation on the folder's materials resized and centre-cropped."""
+    from chord_pipeline.material import Material
+
+    generator = torch.Generator().manual_seed(0)
+    for category, name in (("wood", "oak"), ("stone", "slate"), ("stone", "granite")):
+        maps = {
+            key: torch.rand(3 if key in ("basecolor", "normal") else 1, 48, 40, generator=generator)
+            for key in ("basecolor", "normal", "height", "roughness", "metalness")
+        }
+        Material(**maps, tileable=True).save(tmp_path / "library" / category / name)
+    options = [*TINY_ARGS, "--train_data", str(tmp_path / "library"), "--validation_data", str(tmp_path / "library")]
+    options += ["--max_train_steps", "2", "--train_batch_size", "1", "--skip_initial_validation"]
+    args = parse_args([*options, "--wrap_crops", "--output_dir", str(tmp_path / "run")])
+    materials = build_validation_materials(args)
+    assert [name for name, _ in materials] == ["granite", "slate", "oak"]
+    assert all(material.size == (SIZE, SIZE) for _, material in materials)
+    result = main(args)
+    assert len(result.losses) == 2
+    ((step, metrics),) = result.validation
+    assert step == 2 and metrics["val/mean_psnr"] > 0
