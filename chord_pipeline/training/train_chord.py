@@ -453,11 +453,45 @@ class _MetricsLog:
 # ------------------------------------------------------------------------------------------------------------- main
 
 
-def main(args: argparse.Namespace) -> TrainingResult:
-    """Trains the estimator as `args` say (see `parse_args`)."""
+def setup_accelerator(args: argparse.Namespace, logger_name: str) -> tuple[Any, Any, list[str]]:
+    """The `Accelerator` of a training run, its logger and the trackers in use, after the checks every run makes.
+
+    Trackers asked for but not installed are skipped with a warning; the data order depends on (seed, epoch) only, so
+    a resumed run sees the same batches; a multi-process launch that set up no distributed training is refused (each
+    process would train alone and all would write the same output folder); TF32 and the seed are set.
+    """
     from accelerate import Accelerator
     from accelerate.logging import get_logger
     from accelerate.utils import DataLoaderConfiguration, ProjectConfiguration, set_seed
+
+    output_dir = Path(args.output_dir)
+    trackers, missing_trackers = available_trackers(args.report_to)
+    accelerator = Accelerator(
+        gradient_accumulation_steps=args.gradient_accumulation_steps,
+        mixed_precision=args.mixed_precision,
+        log_with=trackers or None,
+        project_config=ProjectConfiguration(
+            project_dir=str(output_dir), logging_dir=str(output_dir / args.logging_dir)
+        ),
+        dataloader_config=DataLoaderConfiguration(use_seedable_sampler=True, data_seed=args.seed),
+    )
+    logger = get_logger(logger_name, log_level="INFO")
+    world_size = int(os.environ.get("WORLD_SIZE", "1"))
+    if world_size > 1 and accelerator.num_processes == 1:
+        raise ValueError(
+            f"Launched as {world_size} processes, but accelerate set up no distributed training: on CPUs, launch with "
+            "`ACCELERATE_USE_CPU=1 accelerate launch --multi_gpu --num_processes N ...`."
+        )
+    if missing_trackers:
+        logger.warning(f"Not installed, so not logging to: {missing_trackers}.")
+    if args.allow_tf32 and torch.cuda.is_available():
+        torch.backends.cuda.matmul.allow_tf32 = True
+    set_seed(args.seed)
+    return accelerator, logger, trackers
+
+
+def main(args: argparse.Namespace) -> TrainingResult:
+    """Trains the estimator as `args` say (see `parse_args`)."""
     from diffusers.optimization import get_scheduler
     from tqdm.auto import tqdm
 
@@ -469,30 +503,7 @@ def main(args: argparse.Namespace) -> TrainingResult:
 
     check_args(args)
     output_dir = Path(args.output_dir)
-    trackers, missing_trackers = available_trackers(args.report_to)
-    accelerator = Accelerator(
-        gradient_accumulation_steps=args.gradient_accumulation_steps,
-        mixed_precision=args.mixed_precision,
-        log_with=trackers or None,
-        project_config=ProjectConfiguration(
-            project_dir=str(output_dir), logging_dir=str(output_dir / args.logging_dir)
-        ),
-        # The shuffling order then depends on (seed, epoch) only, so a resumed run sees the same batches.
-        dataloader_config=DataLoaderConfiguration(use_seedable_sampler=True, data_seed=args.seed),
-    )
-    logger = get_logger(__name__, log_level="INFO")
-    world_size = int(os.environ.get("WORLD_SIZE", "1"))
-    if world_size > 1 and accelerator.num_processes == 1:
-        # Each process would train alone and all would write the same output folder.
-        raise ValueError(
-            f"Launched as {world_size} processes, but accelerate set up no distributed training: on CPUs, launch with "
-            "`ACCELERATE_USE_CPU=1 accelerate launch --multi_gpu --num_processes N ...`."
-        )
-    if missing_trackers:
-        logger.warning(f"Not installed, so not logging to: {missing_trackers}; metrics go to {METRICS_FILE} only.")
-    if args.allow_tf32 and torch.cuda.is_available():
-        torch.backends.cuda.matmul.allow_tf32 = True
-    set_seed(args.seed)
+    accelerator, logger, trackers = setup_accelerator(args, __name__)
     if accelerator.is_main_process:
         output_dir.mkdir(parents=True, exist_ok=True)
     metrics_log = _MetricsLog(output_dir / METRICS_FILE, accelerator.is_main_process)

@@ -224,9 +224,6 @@ class LoraTrainingResult:
 
 def main(args: argparse.Namespace) -> LoraTrainingResult:
     """Trains the texture LoRA as `args` say (see `parse_args`)."""
-    from accelerate import Accelerator
-    from accelerate.logging import get_logger
-    from accelerate.utils import DataLoaderConfiguration, ProjectConfiguration, set_seed
     from diffusers import AutoencoderKL, DDPMScheduler, StableDiffusionXLPipeline
     from diffusers.optimization import get_scheduler
     from diffusers.training_utils import cast_training_params, compute_snr
@@ -239,26 +236,11 @@ def main(args: argparse.Namespace) -> LoraTrainingResult:
     from ..utils.seamless import set_conv_padding
     from .data import LIBRARY_METADATA, TextureCaptionDataset, render_texture_library
     from .initialization import ModelLoadError
-    from .train_chord import CHECKPOINT_PREFIX, available_trackers, derived_seed, prune_checkpoints, resume_checkpoint
+    from .train_chord import CHECKPOINT_PREFIX, derived_seed, prune_checkpoints, resume_checkpoint, setup_accelerator
 
     check_args(args)
     output_dir = Path(args.output_dir)
-    trackers, missing_trackers = available_trackers(args.report_to)
-    accelerator = Accelerator(
-        gradient_accumulation_steps=args.gradient_accumulation_steps,
-        mixed_precision=args.mixed_precision,
-        log_with=trackers or None,
-        project_config=ProjectConfiguration(
-            project_dir=str(output_dir), logging_dir=str(output_dir / args.logging_dir)
-        ),
-        dataloader_config=DataLoaderConfiguration(use_seedable_sampler=True, data_seed=args.seed),
-    )
-    logger = get_logger(__name__, log_level="INFO")
-    if missing_trackers:
-        logger.warning(f"Not installed, so not logging to: {missing_trackers}.")
-    if args.allow_tf32 and torch.cuda.is_available():
-        torch.backends.cuda.matmul.allow_tf32 = True
-    set_seed(args.seed)
+    accelerator, logger, trackers = setup_accelerator(args, __name__)
 
     # 1. The captioned library (rendered once, by the main process).
     if args.train_data is not None:
