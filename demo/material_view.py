@@ -232,11 +232,13 @@ def create_material_view(workspace: Workspace, name: str) -> MaterialView:
             )
             with gr.Row():
                 tiled = gr.Image(label="3x3 tiled preview (relit)", type="filepath", interactive=False)
-                relit = gr.Image(label="Relit", type="filepath", interactive=False)
+                relit = gr.Image(label="Relit", type="filepath", interactive=False, elem_id=f"{name}-relit")
             with gr.Row():
                 azimuth = gr.Slider(0, 360, value=DEFAULT_AZIMUTH, step=5, label="Light azimuth (deg, 135 = top-left)")
                 elevation = gr.Slider(5, 90, value=DEFAULT_ELEVATION, step=5, label="Light elevation (deg)")
-                light_kind = gr.Radio(list(LIGHT_KINDS), value="directional", label="Light type")
+                light_kind = gr.Radio(
+                    list(LIGHT_KINDS), value="directional", label="Light type", elem_id=f"{name}-light"
+                )
         with gr.Column(scale=2):
             model3d = gr.Model3D(label="3D preview (.glb)", height=360, clear_color=(0.12, 0.12, 0.12, 1.0))
             shape = gr.Radio(list(SHAPES), value="sphere", label="Preview shape")

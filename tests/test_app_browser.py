@@ -87,6 +87,16 @@ def test_estimate_tab_in_a_browser(app, tmp_path):
             event.value.save_as(saved)
             assert saved.read_bytes()[:2] == b"PK"  # a zip archive
             assert "Classic estimator, the offline default" in page.locator("body").inner_text()
+            # The relight control re-renders the previews (an event the page calls, not the public API).
+            relit = page.locator("#estimate-relit img")
+            before = relit.get_attribute("src")
+            page.locator("#estimate-light").get_by_text("point").click()
+            page.wait_for_function(
+                "before => document.querySelector('#estimate-relit img').getAttribute('src') !== before",
+                arg=before,
+                timeout=60_000,
+            )
+            assert "point" in relit.get_attribute("src")
         finally:
             browser.close()
     assert Path(tmp_path / "estimate.png").is_file()
