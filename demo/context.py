@@ -109,7 +109,7 @@ class JobRunner:
             token.check()
             folder = self.workspace.new_result(kind)
             publish_material(material, folder, note, texture)
-            return view.show(folder, *controls)
+            return view.show(folder, *controls, material=material)
         except Cancelled:
             message = "**Cancelled.** The job was stopped; nothing was saved."
             return [gr.skip(), message, *[gr.skip()] * (len(view.outputs) - 2)]

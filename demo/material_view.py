@@ -68,13 +68,21 @@ def render_preview(
 
 
 def publish_material(material: Material, folder: Path, note: str, texture: torch.Tensor) -> None:
-    """Writes everything the view shows into the result `folder`: the texture the material comes from, its maps, the
-    glb files and the note."""
+    """Writes a job's result into its `folder`: the texture the material comes from, its maps and the note. The
+    previews, `.glb` files and zips are made from them when the view first asks for each."""
     save_image(folder / TEXTURE_FILE, texture.reshape(-1, *texture.shape[-2:]).clamp(0, 1))
     material.save(folder / MATERIAL_DIR, overwrite=True)
-    for shape in SHAPES:
-        export_glb(material, folder / f"{shape}.glb", mesh=shape)
     (folder / "note.md").write_text(note, encoding="utf-8")
+
+
+def glb_file(folder: Path, material: Material, shape: str) -> str:
+    """The result's `.glb` on `shape` (`"plane"` or `"sphere"`), written on first request."""
+    if shape not in SHAPES:
+        raise InputError(f"Preview shape must be one of {SHAPES}, got {shape!r}.")
+    path = folder / f"{shape}.glb"
+    if not path.is_file():
+        export_glb(material, path, mesh=shape)
+    return str(path)
 
 
 def load_result(workspace: Workspace, folder: str | None) -> tuple[Path, Material]:
@@ -102,20 +110,30 @@ def export_zip(folder: Path, material: Material, profile: str, bits: str) -> str
     return str(path)
 
 
-def map_files(folder: Path) -> list[str]:
+def map_files(folder: Path, glb: str) -> list[str]:
+    """The single files offered for download: every map PNG of the result, and the `.glb` being previewed."""
     material_dir = folder / MATERIAL_DIR
     files = [material_dir / f"{name}.png" for name in MAP_NAMES if (material_dir / f"{name}.png").is_file()]
-    return [str(path) for path in files] + [str(folder / f"{shape}.glb") for shape in SHAPES]
+    return [str(path) for path in files] + [glb]
 
 
 def result_values(
-    folder: Path, azimuth: float, elevation: float, kind: str, shape: str, profile: str, bits: str
+    folder: Path,
+    azimuth: float,
+    elevation: float,
+    kind: str,
+    shape: str,
+    profile: str,
+    bits: str,
+    material: Material | None = None,
 ) -> list[Any]:
     """What the view shows for the result in `folder`, in `MaterialView.outputs` order: the folder, the note, the
-    texture, the maps with captions, the tiled and relit previews, the glb of `shape`, the zip, the single files."""
-    material = Material.load(folder / MATERIAL_DIR)
+    texture, the maps with captions, the tiled and relit previews, the glb of `shape`, the zip, the single files.
+    `material` is the folder's material when the caller has it in memory already."""
+    material = Material.load(folder / MATERIAL_DIR) if material is None else material
     gallery = [(str(folder / MATERIAL_DIR / f"{name}.png"), label) for name, label in MAP_LABELS.items()]
     tiled, relit = relit_files(folder, material, azimuth, elevation, kind)
+    glb = glb_file(folder, material, shape)
     return [
         str(folder),
         (folder / "note.md").read_text(encoding="utf-8"),
@@ -123,9 +141,9 @@ def result_values(
         gallery,
         tiled,
         relit,
-        str(folder / f"{shape}.glb"),
+        glb,
         export_zip(folder, material, profile, bits),
-        map_files(folder),
+        map_files(folder, glb),
     ]
 
 
@@ -167,9 +185,9 @@ class MaterialView:
             self.files,
         ]
 
-    def show(self, folder: Path, *controls: Any) -> list[Any]:
+    def show(self, folder: Path, *controls: Any, material: Material | None = None) -> list[Any]:
         """The values of `outputs` for the result in `folder` (see `result_values`)."""
-        return result_values(folder, *controls)
+        return result_values(folder, *controls, material=material)
 
     def controls(self) -> list[gr.components.Component]:
         return [self.azimuth, self.elevation, self.light_kind, self.shape, self.profile, self.bits]
@@ -186,10 +204,11 @@ class MaterialView:
 
         def update_shape(folder, shape):
             try:
-                path = self.workspace.check_result(folder)
+                path, material = load_result(self.workspace, folder)
+                glb = glb_file(path, material, shape)
             except InputError as err:
                 raise gr.Error(str(err)) from None
-            return str(path / f"{shape}.glb")
+            return glb, map_files(path, glb)
 
         def update_archive(folder, profile, bits):
             try:
@@ -206,7 +225,9 @@ class MaterialView:
         self.light_kind.change(
             update_light, light_inputs, [self.tiled, self.relit], api_visibility="private", queue=False
         )
-        self.shape.change(update_shape, [self.result, self.shape], self.model3d, api_visibility="private", queue=False)
+        self.shape.change(
+            update_shape, [self.result, self.shape], [self.model3d, self.files], api_visibility="private", queue=False
+        )
         for control in (self.profile, self.bits):
             control.change(
                 update_archive,
@@ -241,12 +262,14 @@ def create_material_view(workspace: Workspace, name: str) -> MaterialView:
                 )
         with gr.Column(scale=2):
             model3d = gr.Model3D(label="3D preview (.glb)", height=360, clear_color=(0.12, 0.12, 0.12, 1.0))
-            shape = gr.Radio(list(SHAPES), value="sphere", label="Preview shape")
+            shape = gr.Radio(list(SHAPES), value="sphere", label="Preview shape", elem_id=f"{name}-shape")
             with gr.Row():
                 profile = gr.Dropdown(list(EXPORT_PROFILES), value="gltf", label="Export profile")
                 bits = gr.Radio(list(BIT_DEPTHS), value="8-bit", label="Map bit depth (height is 16-bit)")
             archive = gr.File(label="Download (zip)", interactive=False, elem_id=f"{name}-zip")
-            files = gr.File(label="Single maps and .glb", file_count="multiple", interactive=False)
+            files = gr.File(
+                label="Single maps and .glb", file_count="multiple", interactive=False, elem_id=f"{name}-files"
+            )
     view = MaterialView(
         workspace,
         result,

@@ -97,6 +97,11 @@ def test_estimate_tab_in_a_browser(app, tmp_path):
                 timeout=60_000,
             )
             assert "point" in relit.get_attribute("src")
+            # The preview shape makes that mesh's .glb, offered with the single maps.
+            page.locator("#estimate-shape").get_by_text("plane").click()
+            page.wait_for_function(
+                "() => document.querySelector('#estimate-files').innerText.includes('plane')", timeout=60_000
+            )
         finally:
             browser.close()
     assert Path(tmp_path / "estimate.png").is_file()

@@ -20,6 +20,7 @@ from demo.context import Cancelled, CancelToken  # noqa: E402
 from demo.files import InputError, mask_from_editor  # noqa: E402
 from demo.material_view import (  # noqa: E402
     MATERIAL_DIR,
+    glb_file,
     preview_lights,
     publish_material,
     render_preview,
@@ -91,7 +92,7 @@ def test_job_publishes_everything_the_view_shows(classic):
     with zipfile.ZipFile(archive) as bundle:
         names = bundle.namelist()
     assert any(name.endswith(".glb") for name in names) and any("normal" in name.lower() for name in names)
-    assert {Path(name).stem for name in files} >= set(MAP_NAMES[:5]) | {"plane", "sphere"}
+    assert {Path(name).stem for name in files} >= set(MAP_NAMES[:5]) | {"sphere"}
     assert Material.load(folder / MATERIAL_DIR).size == (32, 32)
 
 
@@ -370,13 +371,15 @@ def test_generator_is_shared_between_modes(tiny):
     assert generator.pipeline_for("inpaint").unet is generator.base.unet
 
 
-def test_publish_writes_the_texture_and_both_meshes(classic):
+def test_publish_writes_the_result_and_the_view_makes_the_rest_on_demand(classic):
     folder = classic.workspace.new_result("x")
-    publish_material(Material(**_flat_material()), folder, "note", torch.rand(1, 3, 32, 32))
-    assert {path.name for path in folder.iterdir()} == {
-        "texture.png",
-        MATERIAL_DIR,
-        "plane.glb",
-        "sphere.glb",
-        "note.md",
-    }
+    material = Material(**_flat_material())
+    publish_material(material, folder, "note", torch.rand(1, 3, 32, 32))
+    assert {path.name for path in folder.iterdir()} == {"texture.png", MATERIAL_DIR, "note.md"}
+    values = result_values(folder, *CONTROLS[:3], "plane", "unity", "16-bit", material=material)
+    assert Path(values[6]).name == "plane.glb" and values[-1][-1] == values[6]
+    assert Path(values[7]).name.endswith("_unity_16bit.zip")
+    assert not (folder / "sphere.glb").exists()
+    assert Path(glb_file(folder, material, "sphere")).is_file()
+    with pytest.raises(InputError, match="Preview shape"):
+        glb_file(folder, material, "cube")
