@@ -117,7 +117,7 @@ class JobRunner:
             raise gr.Error(str(err), title="Please check the input", print_exception=False) from None
         except ModelUnavailable as err:
             raise gr.Error(str(err), title="Model not available", duration=None, print_exception=False) from None
-        except torch.OutOfMemoryError:
+        except torch.cuda.OutOfMemoryError:  # torch.OutOfMemoryError from torch 2.5 on; this name since 1.13
             raise gr.Error(
                 "The accelerator ran out of memory. Lower the resolution (or the number of steps) and try again.",
                 title="Out of memory",
