@@ -490,9 +490,70 @@ def setup_accelerator(args: argparse.Namespace, logger_name: str) -> tuple[Any, 
     return accelerator, logger, trackers
 
 
+@dataclass
+class TrainingSchedule:
+    """The trainable parameters, optimizer, data loader and learning-rate schedule of a run, with its length."""
+
+    parameters: list[torch.nn.Parameter]
+    optimizer: torch.optim.Optimizer
+    dataloader: torch.utils.data.DataLoader
+    lr_scheduler: Any
+    updates_per_epoch: int
+    max_train_steps: int
+    num_epochs: int
+
+
+def training_schedule(
+    args: argparse.Namespace, accelerator: Any, parameters: Any, dataset: Any, what: str
+) -> TrainingSchedule:
+    """AdamW over the trainable `parameters` (the learning rate scaled by the total batch with `--scale_lr`), a
+    shuffled loader of full batches, and the `--lr_scheduler` schedule, as diffusers' training examples set them up.
+
+    Raises:
+        ValueError: `dataset` (named `what` in the message) gives no full batch per process.
+    """
+    from diffusers.optimization import get_scheduler
+
+    learning_rate = args.learning_rate
+    if args.scale_lr:
+        learning_rate *= args.gradient_accumulation_steps * args.train_batch_size * accelerator.num_processes
+    trainable = [parameter for parameter in parameters if parameter.requires_grad]
+    optimizer = torch.optim.AdamW(
+        trainable,
+        lr=learning_rate,
+        betas=(args.adam_beta1, args.adam_beta2),
+        weight_decay=args.adam_weight_decay,
+        eps=args.adam_epsilon,
+    )
+    dataloader = torch.utils.data.DataLoader(
+        dataset,
+        batch_size=args.train_batch_size,
+        shuffle=True,
+        num_workers=args.dataloader_num_workers,
+        drop_last=True,
+    )
+    batches_per_process = math.ceil(len(dataloader) / accelerator.num_processes)
+    updates_per_epoch = math.ceil(batches_per_process / args.gradient_accumulation_steps)
+    if updates_per_epoch < 1:
+        raise ValueError(
+            f"The {what} ({len(dataset)} items) give no full batch of `--train_batch_size` "
+            f"{args.train_batch_size} per process."
+        )
+    max_train_steps = args.max_train_steps or args.num_train_epochs * updates_per_epoch
+    lr_scheduler = get_scheduler(
+        args.lr_scheduler,
+        optimizer=optimizer,
+        num_warmup_steps=args.lr_warmup_steps * accelerator.num_processes,
+        num_training_steps=max_train_steps * accelerator.num_processes,
+    )
+    num_epochs = math.ceil(max_train_steps / updates_per_epoch)
+    return TrainingSchedule(
+        trainable, optimizer, dataloader, lr_scheduler, updates_per_epoch, max_train_steps, num_epochs
+    )
+
+
 def main(args: argparse.Namespace) -> TrainingResult:
     """Trains the estimator as `args` say (see `parse_args`)."""
-    from diffusers.optimization import get_scheduler
     from tqdm.auto import tqdm
 
     from ..models.lego_unet import LegoUNet2DConditionModel
@@ -548,40 +609,11 @@ def main(args: argparse.Namespace) -> TrainingResult:
     accelerator.register_load_state_pre_hook(load_model_hook)
 
     # 4. Optimizer, data, schedule.
-    learning_rate = args.learning_rate
-    if args.scale_lr:
-        learning_rate *= args.gradient_accumulation_steps * args.train_batch_size * accelerator.num_processes
-    trainable = [parameter for parameter in unet.parameters() if parameter.requires_grad]
-    optimizer = torch.optim.AdamW(
-        trainable,
-        lr=learning_rate,
-        betas=(args.adam_beta1, args.adam_beta2),
-        weight_decay=args.adam_weight_decay,
-        eps=args.adam_epsilon,
-    )
     train_dataset = build_train_dataset(args)
-    train_dataloader = torch.utils.data.DataLoader(
-        train_dataset,
-        batch_size=args.train_batch_size,
-        shuffle=True,
-        num_workers=args.dataloader_num_workers,
-        drop_last=True,
-    )
-    batches_per_process = math.ceil(len(train_dataloader) / accelerator.num_processes)
-    updates_per_epoch = math.ceil(batches_per_process / args.gradient_accumulation_steps)
-    if updates_per_epoch < 1:
-        raise ValueError(
-            f"The training data ({len(train_dataset)} items) give no full batch of `--train_batch_size` "
-            f"{args.train_batch_size} per process."
-        )
-    max_train_steps = args.max_train_steps or args.num_train_epochs * updates_per_epoch
-    num_epochs = math.ceil(max_train_steps / updates_per_epoch)
-    lr_scheduler = get_scheduler(
-        args.lr_scheduler,
-        optimizer=optimizer,
-        num_warmup_steps=args.lr_warmup_steps * accelerator.num_processes,
-        num_training_steps=max_train_steps * accelerator.num_processes,
-    )
+    schedule = training_schedule(args, accelerator, unet.parameters(), train_dataset, "training data")
+    optimizer, train_dataloader, lr_scheduler = schedule.optimizer, schedule.dataloader, schedule.lr_scheduler
+    updates_per_epoch, max_train_steps = schedule.updates_per_epoch, schedule.max_train_steps
+    num_epochs, trainable = schedule.num_epochs, schedule.parameters
     model, optimizer, train_dataloader, lr_scheduler = accelerator.prepare(
         model, optimizer, train_dataloader, lr_scheduler
     )

@@ -22,7 +22,6 @@ pipeline: `chord generate --lora OUTPUT_DIR ...` or `ChordMaterialGenerator.base
 from __future__ import annotations
 
 import argparse
-import math
 import shutil
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -225,7 +224,6 @@ class LoraTrainingResult:
 def main(args: argparse.Namespace) -> LoraTrainingResult:
     """Trains the texture LoRA as `args` say (see `parse_args`)."""
     from diffusers import AutoencoderKL, DDPMScheduler, StableDiffusionXLPipeline
-    from diffusers.optimization import get_scheduler
     from diffusers.training_utils import cast_training_params, compute_snr
     from diffusers.utils import convert_state_dict_to_diffusers, convert_unet_state_dict_to_peft
     from peft import LoraConfig
@@ -236,7 +234,14 @@ def main(args: argparse.Namespace) -> LoraTrainingResult:
     from ..utils.seamless import set_conv_padding
     from .data import LIBRARY_METADATA, TextureCaptionDataset, render_texture_library
     from .initialization import ModelLoadError
-    from .train_chord import CHECKPOINT_PREFIX, derived_seed, prune_checkpoints, resume_checkpoint, setup_accelerator
+    from .train_chord import (
+        CHECKPOINT_PREFIX,
+        derived_seed,
+        prune_checkpoints,
+        resume_checkpoint,
+        setup_accelerator,
+        training_schedule,
+    )
 
     check_args(args)
     output_dir = Path(args.output_dir)
@@ -320,39 +325,10 @@ def main(args: argparse.Namespace) -> LoraTrainingResult:
     accelerator.register_load_state_pre_hook(load_model_hook)
 
     # 3. Optimizer, data, schedule.
-    learning_rate = args.learning_rate
-    if args.scale_lr:
-        learning_rate *= args.gradient_accumulation_steps * args.train_batch_size * accelerator.num_processes
-    trainable = [parameter for parameter in unet.parameters() if parameter.requires_grad]
-    optimizer = torch.optim.AdamW(
-        trainable,
-        lr=learning_rate,
-        betas=(args.adam_beta1, args.adam_beta2),
-        weight_decay=args.adam_weight_decay,
-        eps=args.adam_epsilon,
-    )
-    dataloader = torch.utils.data.DataLoader(
-        dataset,
-        batch_size=args.train_batch_size,
-        shuffle=True,
-        num_workers=args.dataloader_num_workers,
-        drop_last=True,
-    )
-    updates_per_epoch = math.ceil(
-        math.ceil(len(dataloader) / accelerator.num_processes) / args.gradient_accumulation_steps
-    )
-    if updates_per_epoch < 1:
-        raise ValueError(
-            f"The library ({len(dataset)} images) gives no full batch of `--train_batch_size` per process."
-        )
-    max_train_steps = args.max_train_steps or args.num_train_epochs * updates_per_epoch
-    num_epochs = math.ceil(max_train_steps / updates_per_epoch)
-    lr_scheduler = get_scheduler(
-        args.lr_scheduler,
-        optimizer=optimizer,
-        num_warmup_steps=args.lr_warmup_steps * accelerator.num_processes,
-        num_training_steps=max_train_steps * accelerator.num_processes,
-    )
+    schedule = training_schedule(args, accelerator, unet.parameters(), dataset, "texture library")
+    optimizer, dataloader, lr_scheduler = schedule.optimizer, schedule.dataloader, schedule.lr_scheduler
+    updates_per_epoch, max_train_steps = schedule.updates_per_epoch, schedule.max_train_steps
+    num_epochs, trainable = schedule.num_epochs, schedule.parameters
     unet, optimizer, dataloader, lr_scheduler = accelerator.prepare(unet, optimizer, dataloader, lr_scheduler)
     if accelerator.is_main_process and trackers:
         config = {key: value for key, value in vars(args).items() if isinstance(value, (int, float, str, bool))}
