@@ -27,8 +27,9 @@ from typing import Literal, TypeVar
 
 import torch
 
-from ..material import Material
+from ..materials import Material
 from ..physics.render import Lights
+from ..utils import image_ops
 
 __all__ = [
     "flip",
@@ -288,7 +289,7 @@ def resize(maps: MapsT, size: int | tuple[int, int], periodic: bool = True) -> M
     Args:
         maps: A `Material` or a dict of map tensors (see `rot90`).
         size: `(height, width)` in pixels, or one integer for a square result.
-        periodic: Wrap around the borders (see `ChordImageProcessor.resize`).
+        periodic: Wrap around the borders (see `chord_pipeline.utils.image_ops.resize_periodic`).
 
     Returns:
         The same kind of object as `maps`, resized, values kept in [0, 1].
@@ -298,11 +299,10 @@ def resize(maps: MapsT, size: int | tuple[int, int], periodic: bool = True) -> M
     height, width = next(iter(tensors.values())).shape[-2:]
     if (out_h, out_w) == (height, width):
         return _rebuild(maps, dict(tensors))
-    from ..pipelines.chord.image_processor import ChordImageProcessor
 
     def interpolate(tensor: torch.Tensor) -> torch.Tensor:
         batched = tensor if tensor.ndim == 4 else tensor[None]
-        result = ChordImageProcessor.resize(batched.float(), (out_h, out_w), periodic)
+        result = image_ops.resize(batched.float(), (out_h, out_w), periodic=periodic)
         return result if tensor.ndim == 4 else result[0]
 
     out = {}
