@@ -11,21 +11,28 @@
 
 from __future__ import annotations
 
-import argparse
 import threading
-from pathlib import Path
 from typing import Any
 
-from chord_pipeline.cli.estimate import Estimator, classic_estimator, load_estimator
-from chord_pipeline.cli.generate import (
+from chord_pipeline.loading import (
+    LoadedEstimator,
+    classic_estimator,
+    load_controlnet,
+    load_estimator,
+    load_generator,
+    load_ip_adapter,
+)
+from chord_pipeline.models.configs import CHORD_CHECKPOINT_FILENAME, CHORD_HUB_REPO
+from chord_pipeline.models.official_checkpoint import ChordCheckpointError, ChordWeightsNotFoundError
+from chord_pipeline.utils.devices import choose_device, resolve_dtype
+from chord_pipeline.utils.hub import (
     DOWNLOAD_SIZES,
     IP_ADAPTER_SUBFOLDER,
     IP_ADAPTER_WEIGHTS,
     ModelLoadError,
-    load_generator,
+    in_hub_cache,
+    unavailable_help,
 )
-from chord_pipeline.models.configs import CHORD_CHECKPOINT_FILENAME, CHORD_HUB_REPO
-from chord_pipeline.utils.devices import choose_device, resolve_dtype
 
 from .settings import Settings
 
@@ -34,39 +41,12 @@ class ModelUnavailable(RuntimeError):
     """A model a tab needs is not available; the message says what it is and how to get it."""
 
 
-def _in_hub_cache(reference: str, filename: str) -> bool:
-    """Whether `reference` is a local path, or a hub repo (or `repo/file`) whose `filename` is in the local cache."""
-    local = Path(reference).expanduser()
-    if local.exists():
-        return True
-    parts = reference.split("/")
-    if local.is_absolute() or reference.startswith((".", "~")) or len(parts) < 2:
-        return False
-    repo_id, inner = "/".join(parts[:2]), "/".join(parts[2:]) or filename
-    from huggingface_hub import try_to_load_from_cache
-    from huggingface_hub.errors import HFValidationError
-
-    try:
-        return isinstance(try_to_load_from_cache(repo_id, inner), str)
-    except HFValidationError:
-        return False
-
-
-def _help(what: str, reference: str, size_key: str | None, setting: str) -> str:
-    size = f" ({DOWNLOAD_SIZES[size_key]})" if size_key else ""
-    return (
-        f"{what} `{reference}` is not available on this server{size}. To enable it: run once with downloads allowed "
-        f"(unset `HF_HUB_OFFLINE`, `CHORD_ALLOW_DOWNLOADS=1`; gated models also need their licence accepted on the "
-        f"Hugging Face hub and `HF_TOKEN` set), or point `{setting}` at a local copy, then restart the app."
-    )
-
-
 class ModelManager:
     """Loads and holds the app's models.
 
     Args:
         settings: Model ids, device, dtype and whether downloads are allowed.
-        estimator: A ready `chord_pipeline.cli.estimate.Estimator` to use instead of loading one (tests, notebooks).
+        estimator: A ready `chord_pipeline.loading.LoadedEstimator` to use instead of loading one (tests, notebooks).
         generator: A ready `ChordMaterialGenerator` to use instead of loading SDXL (tests: tiny components).
         controlnets: Ready ControlNet models by kind (`"edges"`, `"lineart"`, `"depth"`), same purpose.
     """
@@ -74,7 +54,7 @@ class ModelManager:
     def __init__(
         self,
         settings: Settings,
-        estimator: Estimator | None = None,
+        estimator: LoadedEstimator | None = None,
         generator: Any | None = None,
         controlnets: dict[str, Any] | None = None,
     ):
@@ -107,64 +87,47 @@ class ModelManager:
             return self.settings.generation_size
         return 1024 if self.device.type != "cpu" else 512
 
-    def _arguments(self) -> argparse.Namespace:
-        """The options of `chord estimate` / `chord generate` that this app's settings stand for."""
-        return argparse.Namespace(
-            pretrained=None,
-            checkpoint=self.settings.checkpoint,
-            base_config=None,
-            estimator=self.settings.estimator,
-            padding=None,
-            resolution=self.settings.processing_resolution,
-            tiled=False,
-            grid_search_view=None,
-            device=self.settings.device,
-            dtype=self.settings.dtype,
-            device_resolved=self.device,
-            dtype_resolved=self.dtype,
-            model_resolved=self.settings.sdxl_model,
-            variant="auto",
-            controlnet=None,
-            lora=[],
-            lora_scale=1.0,
-            ip_image=None,
-            ip_adapter=self.settings.ip_adapter,
-            quiet=False,
-        )
-
     # --- the estimator --------------------------------------------------------------------------------------------
 
     def chord_weights_available(self) -> bool:
         """Whether Chord's weights are local (configured file or hub cache), without loading or downloading."""
-        return _in_hub_cache(self.settings.checkpoint or CHORD_HUB_REPO, CHORD_CHECKPOINT_FILENAME)
+        return in_hub_cache(self.settings.checkpoint or CHORD_HUB_REPO, CHORD_CHECKPOINT_FILENAME)
 
-    def estimator(self) -> Estimator:
+    def estimator(self) -> LoadedEstimator:
         """The estimator, loaded on first call (Chord when possible, else classic; `Estimator.model` says which)."""
         with self._lock:
             if self._estimator is None:
                 self._estimator = self._load_estimator()
             return self._estimator
 
-    def _load_estimator(self) -> Estimator:
-        from chord_pipeline.models.official_checkpoint import ChordCheckpointError, ChordWeightsNotFoundError
+    def _load_estimator(self) -> LoadedEstimator:
+        settings = self.settings
+        choice = settings.estimator
 
-        args = self._arguments()
-        choice = self.settings.estimator
+        def classic(why: str) -> LoadedEstimator:
+            return classic_estimator(why, processing_resolution=settings.processing_resolution)
+
         if choice == "classic":
-            return classic_estimator(args, "CHORD_ESTIMATOR=classic")
-        if not self.chord_weights_available() and not self.settings.allow_downloads:
+            return classic("CHORD_ESTIMATOR=classic")
+        if not self.chord_weights_available() and not settings.allow_downloads:
             if choice == "chord":
-                raise ModelUnavailable(
-                    _help("The Chord checkpoint", args.checkpoint or CHORD_HUB_REPO, None, "CHORD_CHECKPOINT")
-                )
-            return classic_estimator(args, "no Chord weights on this server and downloads are off")
+                reference = settings.checkpoint or CHORD_HUB_REPO
+                raise ModelUnavailable(unavailable_help("The Chord checkpoint", reference, None, "CHORD_CHECKPOINT"))
+            return classic("no Chord weights on this server and downloads are off")
         try:
-            estimator = load_estimator(args)
+            estimator = load_estimator(
+                choice=choice,
+                checkpoint=settings.checkpoint,
+                device=self.device,
+                dtype=self.dtype,
+                processing_resolution=settings.processing_resolution,
+                choice_label="CHORD_ESTIMATOR=classic",
+            )
         except (ChordWeightsNotFoundError, ChordCheckpointError) as err:
             if choice == "chord":
                 raise ModelUnavailable(str(err)) from err
-            return classic_estimator(args, f"the Chord weights could not be loaded ({err})")
-        if estimator.model.get("name") == "chord":
+            return classic(f"the Chord weights could not be loaded ({err})")
+        if estimator.name == "chord":
             estimator.pipe.set_progress_bar_config(disable=False, desc="Chord chain")  # shown in the UI
         return estimator
 
@@ -178,14 +141,14 @@ class ModelManager:
             return "Chord (weights found; loaded on first use)."
         if self.settings.allow_downloads:
             return "Chord if its weights can be downloaded on first use, else the classic estimator."
-        return "Classic estimator, the offline default (no Chord weights on this server). " + _help(
+        return "Classic estimator, the offline default (no Chord weights on this server). " + unavailable_help(
             "The Chord checkpoint", self.settings.checkpoint or CHORD_HUB_REPO, None, "CHORD_CHECKPOINT"
         )
 
     # --- SDXL -------------------------------------------------------------------------------------------------------
 
     def sdxl_available(self) -> bool:
-        return self._generator is not None or _in_hub_cache(self.settings.sdxl_model, "model_index.json")
+        return self._generator is not None or in_hub_cache(self.settings.sdxl_model, "model_index.json")
 
     def generation_label(self) -> str:
         if self._generator is not None or self.sdxl_available():
@@ -195,7 +158,7 @@ class ModelManager:
                 f"SDXL `{self.settings.sdxl_model}` is downloaded on first use ({DOWNLOAD_SIZES['sdxl']}); that "
                 "takes a while once."
             )
-        return _help("The SDXL model", self.settings.sdxl_model, "sdxl", "CHORD_SDXL_MODEL")
+        return unavailable_help("The SDXL model", self.settings.sdxl_model, "sdxl", "CHORD_SDXL_MODEL")
 
     def generator(self, controlnet: str | None = None, ip_adapter: bool = False) -> Any:
         """The material generator, with the ControlNet of kind `controlnet` swapped in and/or the IP-Adapter loaded.
@@ -207,10 +170,12 @@ class ModelManager:
             if self._generator is None:
                 if not self.sdxl_available() and not self.settings.allow_downloads:
                     raise ModelUnavailable(
-                        _help("The SDXL model", self.settings.sdxl_model, "sdxl", "CHORD_SDXL_MODEL")
+                        unavailable_help("The SDXL model", self.settings.sdxl_model, "sdxl", "CHORD_SDXL_MODEL")
                     )
                 try:
-                    self._generator = load_generator(self._arguments(), self.estimator().pipe)
+                    self._generator = load_generator(
+                        self.settings.sdxl_model, estimator=self.estimator().pipe, device=self.device, dtype=self.dtype
+                    )
                 except ModelLoadError as err:
                     raise ModelUnavailable(str(err)) from err
             generator = self._generator
@@ -226,15 +191,14 @@ class ModelManager:
         if kind not in self._controlnets:
             reference = self.settings.controlnets[kind]
             setting = f"CHORD_CONTROLNET_{kind.upper()}"
-            if not _in_hub_cache(reference, "config.json") and not self.settings.allow_downloads:
-                raise ModelUnavailable(_help(f"The {kind} ControlNet", reference, "controlnet", setting))
-            from diffusers import ControlNetModel
-
+            if not in_hub_cache(reference, "config.json") and not self.settings.allow_downloads:
+                raise ModelUnavailable(unavailable_help(f"The {kind} ControlNet", reference, "controlnet", setting))
             try:
-                model = ControlNetModel.from_pretrained(reference, torch_dtype=self.dtype)
-            except (OSError, ValueError) as err:
+                model = load_controlnet(reference, dtype=self.dtype)
+            except ModelLoadError as err:
                 raise ModelUnavailable(
-                    _help(f"The {kind} ControlNet", reference, "controlnet", setting) + f" (cause: {err})"
+                    unavailable_help(f"The {kind} ControlNet", reference, "controlnet", setting)
+                    + f" (cause: {err.__cause__ or err})"
                 ) from err
             self._controlnets[kind] = model.to(self.device)
         return self._controlnets[kind]
@@ -244,21 +208,22 @@ class ModelManager:
             self._ip_adapter_loaded = True
             return
         reference = self.settings.ip_adapter
-        if not _in_hub_cache(reference, f"{IP_ADAPTER_SUBFOLDER}/{IP_ADAPTER_WEIGHTS}") and not (
+        if not in_hub_cache(reference, f"{IP_ADAPTER_SUBFOLDER}/{IP_ADAPTER_WEIGHTS}") and not (
             self.settings.allow_downloads
         ):
-            raise ModelUnavailable(_help("The IP-Adapter", reference, "ip_adapter", "CHORD_IP_ADAPTER"))
+            raise ModelUnavailable(unavailable_help("The IP-Adapter", reference, "ip_adapter", "CHORD_IP_ADAPTER"))
         try:
-            generator.base.load_ip_adapter(reference, subfolder=IP_ADAPTER_SUBFOLDER, weight_name=IP_ADAPTER_WEIGHTS)
-        except (OSError, ValueError) as err:
+            load_ip_adapter(generator.base, reference)
+        except ModelLoadError as err:
             raise ModelUnavailable(
-                _help("The IP-Adapter", reference, "ip_adapter", "CHORD_IP_ADAPTER") + f" (cause: {err})"
+                unavailable_help("The IP-Adapter", reference, "ip_adapter", "CHORD_IP_ADAPTER")
+                + f" (cause: {err.__cause__ or err})"
             ) from err
         generator.base.to(self.device)
         self._ip_adapter_loaded = True
 
 
-def describe_estimator(estimator: Estimator) -> str:
+def describe_estimator(estimator: LoadedEstimator) -> str:
     """The estimator as shown in the UI and recorded with results."""
     model = estimator.model
     if model.get("name") == "classic":

@@ -29,13 +29,10 @@ import tempfile
 from collections.abc import Mapping
 from pathlib import Path
 
-from chord_pipeline.cli.generate import DEFAULT_IP_ADAPTER, DEFAULT_MODEL
+from chord_pipeline.pipelines.generation.control import CONTROL_SIGNALS
+from chord_pipeline.utils.hub import DEFAULT_IP_ADAPTER, DEFAULT_SDXL_MODEL
 
-CONTROLNETS: dict[str, str] = {
-    "edges": "diffusers/controlnet-canny-sdxl-1.0",
-    "lineart": "xinsir/controlnet-scribble-sdxl-1.0",
-    "depth": "diffusers/controlnet-depth-sdxl-1.0",
-}
+CONTROLNETS: dict[str, str] = {kind: signal.default_controlnet for kind, signal in CONTROL_SIGNALS.items()}
 ESTIMATOR_CHOICES = ("auto", "chord", "classic")
 _TRUE = ("1", "true", "yes", "on")
 _FALSE = ("0", "false", "no", "off", "")
@@ -82,7 +79,7 @@ class Settings:
 
     checkpoint: str | None = None
     estimator: str = "auto"
-    sdxl_model: str = DEFAULT_MODEL
+    sdxl_model: str = DEFAULT_SDXL_MODEL
     controlnets: Mapping[str, str] = dataclasses.field(default_factory=lambda: dict(CONTROLNETS))
     ip_adapter: str = DEFAULT_IP_ADAPTER
     device: str = "auto"
@@ -113,7 +110,7 @@ class Settings:
         values = dict(
             checkpoint=env.get("CHORD_CHECKPOINT") or None,
             estimator=_choice(env, "CHORD_ESTIMATOR", "auto", ESTIMATOR_CHOICES),
-            sdxl_model=env.get("CHORD_SDXL_MODEL") or DEFAULT_MODEL,
+            sdxl_model=env.get("CHORD_SDXL_MODEL") or DEFAULT_SDXL_MODEL,
             controlnets={
                 kind: env.get(f"CHORD_CONTROLNET_{kind.upper()}") or default for kind, default in CONTROLNETS.items()
             },

@@ -8,8 +8,8 @@ import gradio as gr
 import torch
 
 from chord_pipeline.io.images import load_image, save_image
-from chord_pipeline.material import Material
-from chord_pipeline.pipelines.generation.control import CONTROL_KINDS, control_image
+from chord_pipeline.materials import Material
+from chord_pipeline.pipelines.generation.control import CONTROL_KINDS, CONTROL_SIGNALS, control_image
 
 from .context import AppContext, CancelToken, connect_job, progress_step
 from .files import InputError, image_upload
@@ -18,18 +18,14 @@ from .models import describe_estimator
 from .text_to_material import check_prompt, check_seed
 
 TITLE = "Structure"
-KIND_HELP = {
-    "edges": "edges of the upload (Canny-like, periodic)",
-    "lineart": "line art drawn from the upload (or upload a drawing: dark lines on white)",
-    "depth": "the upload read as a height map (white = high)",
-}
+KIND_HELP = {kind: signal.description for kind, signal in CONTROL_SIGNALS.items()}
 
 
 def make_control(context: AppContext, source: str | None, kind: str, size: int) -> torch.Tensor:
     """The ControlNet condition `[1, 3, size, size]` of `kind` from the uploaded `source`."""
     if kind not in CONTROL_KINDS:
         raise InputError(f"Control type must be one of {CONTROL_KINDS}, got {kind!r}.")
-    channels = 1 if kind == "depth" else 3
+    channels = CONTROL_SIGNALS[kind].input_channels
     image = context.workspace.load_image(source, "Structure image", channels=channels)
     return control_image(kind, image, size=(size, size))
 

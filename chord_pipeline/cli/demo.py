@@ -22,10 +22,11 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from ..examples import example_maps
-    from ..io.gltf import export_glb
     from ..io.images import save_image
-    from ..material import Material
-    from ..physics.render import Lights, relight
+    from ..materials import Material
+    from ..materials.gltf import export_glb
+    from ..physics.lighting import corner_lights
+    from ..physics.render import relight
 
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
@@ -36,9 +37,8 @@ def run(args: argparse.Namespace) -> int:
     material.save(material_dir, formats=("png", "exr"), overwrite=True)
     export_glb(material, out / "material.glb")
     save_image(out / "basecolor_tiled_3x3.png", material.tiled_preview("basecolor"))
-    # The paper's evaluation lights: four directional lights from the image corners.
-    corners = Lights.from_angles(torch.tensor([45.0, 135.0, 225.0, 315.0]), elevation=45.0)
-    relit = relight(material, corners)  # [4,3,H,W]
+    # The paper's evaluation lights: four directional lights from the image corners, at Chord's elevation.
+    relit = relight(material, corner_lights())  # [4,3,H,W]
     relit_row = torch.cat(list(relit), dim=-1)
     save_image(out / "relit_corners.png", relit_row)
     print(f"Example material written to {material_dir}/ ({args.size}x{args.size}, tileable)")

@@ -182,23 +182,17 @@ def _classic_estimator():
 
 def _chord_estimator(args: argparse.Namespace):
     """The Chord model, loaded as `chord estimate --estimator chord` loads it. Raises its load errors."""
-    from .estimate import EstimatorLoadError, load_estimator
+    from ..loading import load_estimator
 
-    options = argparse.Namespace(
-        estimator="chord",  # never the classic fallback of `chord estimate`: a row named chord must be Chord
+    # Never the classic fallback of `chord estimate`: a row named chord must be Chord.
+    loaded = load_estimator(
+        choice="chord",
         checkpoint=args.checkpoint,
         pretrained=args.pretrained,
-        base_config=None,
-        padding=None,
         device=args.device,
         dtype=args.dtype,
-        resolution=0,
-        tiled=False,
-        grid_search_view=None,
+        processing_resolution=0,
     )
-    loaded = load_estimator(options)
-    if loaded.model.get("name") != "chord":
-        raise EstimatorLoadError(f"expected the Chord model, got {loaded.model.get('name')!r}")
     pipe = loaded.pipe
 
     def estimate(image, **kwargs):
@@ -247,7 +241,7 @@ def write_results(out: Path, markdown: str, report: dict[str, Any]) -> tuple[Pat
 
 
 def _header(mode: str, settings: dict[str, Any]) -> dict[str, Any]:
-    from .. import __version__
+    from ..utils.version import __version__
 
     return {
         "format": RESULTS_FORMAT,
@@ -267,7 +261,7 @@ def _material_folders(folder: Path) -> dict[str, Path]:
 
 def _match(args: argparse.Namespace) -> tuple[dict[str, tuple[Path, Path]], list[str], list[str]]:
     """`{name: (pred, gt)}`, names only in PRED_DIR, names only in GT_DIR."""
-    from ..material import SIDECAR_NAME
+    from ..materials import SIDECAR_NAME
 
     pred_dir, gt_dir = args.pred_dir, args.gt_dir
     if (pred_dir / SIDECAR_NAME).is_file() and (gt_dir / SIDECAR_NAME).is_file():
@@ -279,7 +273,7 @@ def _match(args: argparse.Namespace) -> tuple[dict[str, tuple[Path, Path]], list
 
 def _run_folders(args: argparse.Namespace, note, lpips) -> tuple[int, str, dict[str, Any]] | int:
     from ..evaluation.metrics import aggregate, evaluate, format_table
-    from ..material import Material
+    from ..materials import Material
 
     pairs, predicted_only, truth_only = _match(args)
     for name in predicted_only:
@@ -349,8 +343,8 @@ def _lpips_skipped(lpips) -> dict[str, str]:
 def _run_procedural(args: argparse.Namespace, note, lpips) -> tuple[int, str, dict[str, Any]] | int:
     from ..evaluation.benchmark import TEST_SEEDS, method_label, procedural_test_set, run_benchmark
     from ..evaluation.metrics import format_table
+    from ..loading import EstimatorLoadError
     from ..models.official_checkpoint import ChordCheckpointError, ChordWeightsNotFoundError
-    from .estimate import EstimatorLoadError
 
     if min(args.seeds) < TEST_SEEDS[0]:
         note("note: seeds below 1000 may coincide with training seeds (counted up from 0): not a held-out test")

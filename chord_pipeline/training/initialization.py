@@ -23,6 +23,7 @@ from diffusers import AutoencoderKL, DDIMScheduler, UNet2DConditionModel
 
 from ..models.configs import CHORD_SCHEDULER_CONFIG
 from ..models.lego_unet import INPUT_KINDS, TARGETS, LegoUNet2DConditionModel
+from ..utils.hub import ModelLoadError  # the model to start from could not be loaded
 
 __all__ = [
     "TINY_MODEL_CONFIG",
@@ -61,10 +62,6 @@ TINY_MODEL_CONFIG: dict[str, Any] = {
         "scaling_factor": 0.18215,
     },
 }
-
-
-class ModelLoadError(RuntimeError):
-    """The model to start from could not be loaded (missing files, no network, not the expected layout)."""
 
 
 def chord_scheduler() -> DDIMScheduler:

@@ -1,6 +1,7 @@
 from .control import CONTROL_KINDS, control_image, depth_from_height, edge_map, lineart
 from .editing import composite_materials, edit_material, feather_mask
-from .pipeline_generation import GENERATION_MODES, ChordMaterialGenerator, GenerationOutput
+from .outputs import GeneratedTexture, GenerationOutput
+from .pipeline_generation import GENERATION_MODES, ChordMaterialGenerator
 from .prompts import DEFAULT_NEGATIVE_PROMPT, TEXTURE_PROMPT_TEMPLATE, build_prompt
 
 __all__ = [
@@ -9,6 +10,7 @@ __all__ = [
     "GENERATION_MODES",
     "TEXTURE_PROMPT_TEMPLATE",
     "ChordMaterialGenerator",
+    "GeneratedTexture",
     "GenerationOutput",
     "build_prompt",
     "composite_materials",

@@ -10,20 +10,26 @@ All outputs are float32 `[B, 3, H, W]` in [0, 1], the layout `ChordMaterialGener
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any
 
 import torch
 import torch.nn.functional as F
 
-from ...material import Material
-from ...utils.filters import gaussian_blur
-from ..chord.image_processor import ChordImageProcessor
-from .pipeline_generation import _resize
+from ...materials import Material
+from ...utils.image_ops import gaussian_blur, luminance, resize, to_image_tensor
 
-__all__ = ["CONTROL_KINDS", "control_image", "depth_from_height", "edge_map", "lineart"]
+__all__ = [
+    "CONTROL_KINDS",
+    "CONTROL_SIGNALS",
+    "ControlSignal",
+    "control_image",
+    "depth_from_height",
+    "edge_map",
+    "lineart",
+]
 
-CONTROL_KINDS: tuple[str, ...] = ("edges", "lineart", "depth")
-_LUMA = (0.2126, 0.7152, 0.0722)
 # Hysteresis stops after this many growth steps at the latest (each step grows edges by one pixel).
 _MAX_HYSTERESIS_STEPS = 4096
 
@@ -32,16 +38,7 @@ def _image(name: str, image: Any) -> torch.Tensor:
     """PIL / numpy / tensor image(s) -> float32 `[B, 3, H, W]` in [0, 1], errors naming the argument."""
     if isinstance(image, Material):
         image = image.basecolor
-    try:
-        tensor = ChordImageProcessor.to_tensor(image)
-    except (ValueError, TypeError) as error:
-        raise ValueError(f"`{name}` is not a valid image: {error}") from error
-    return tensor.float()
-
-
-def _gray(image: torch.Tensor) -> torch.Tensor:
-    weights = torch.tensor(_LUMA, dtype=image.dtype, device=image.device).view(1, 3, 1, 1)
-    return (image * weights).sum(dim=1, keepdim=True)  # [B, 1, H, W]
+    return to_image_tensor(image, name)
 
 
 def _pad(image: torch.Tensor, amount: int, periodic: bool) -> torch.Tensor:
@@ -95,7 +92,7 @@ def edge_map(
     if low > high:
         raise ValueError(f"`low` must not exceed `high`, got low={low} and high={high}.")
     sigma = _check_non_negative("sigma", sigma)
-    gray = _gray(_image("image", image)).double()
+    gray = luminance(_image("image", image)).double()
     gray = gaussian_blur(gray, sigma, periodic=periodic)
     magnitude = sobel_magnitude(gray, periodic)
     peak = magnitude.amax(dim=(-2, -1), keepdim=True)
@@ -146,7 +143,7 @@ def lineart(
     threshold = _check_non_negative("threshold", threshold)
     if not isinstance(white_lines, bool):
         raise ValueError(f"`white_lines` must be a bool, got {white_lines!r}.")
-    gray = _gray(_image("image", image)).double()
+    gray = luminance(_image("image", image)).double()
     difference = gaussian_blur(gray, k * sigma, periodic) - gaussian_blur(gray, sigma, periodic)
     lines = torch.tanh(sharpness * (difference - threshold).clamp(min=0))
     return _to_rgb(lines if white_lines else 1 - lines)
@@ -175,13 +172,13 @@ def depth_from_height(height: Any, invert: bool = False) -> torch.Tensor:
         while tensor.ndim < 4:
             tensor = tensor.unsqueeze(0)
         if tensor.shape[1] == 3:  # an RGB image of a height map: its grey value
-            tensor = _gray(tensor)
+            tensor = luminance(tensor)
         if tensor.shape[1] != 1:
             raise ValueError(f"`height` must have one or three channels, got shape {tuple(height.shape)}.")
         if not torch.isfinite(tensor).all():
             raise ValueError("`height` must be finite.")
     else:
-        tensor = _gray(_image("height", height))  # greyscale is repeated to RGB, so this is the grey value
+        tensor = luminance(_image("height", height))  # greyscale is repeated to RGB, so this is the grey value
     low = tensor.amin(dim=(-2, -1), keepdim=True)
     span = tensor.amax(dim=(-2, -1), keepdim=True) - low
     depth = torch.where(span > 1e-12, (tensor - low) / span.clamp(min=1e-12), torch.full_like(tensor, 0.5))
@@ -217,26 +214,66 @@ def control_image(kind: str, image_or_height: Any, size: Any = None, periodic: b
     Returns:
         `torch.Tensor`: `[B, 3, H, W]` float32 in [0, 1].
     """
-    if kind not in CONTROL_KINDS:
+    if kind not in CONTROL_SIGNALS:
         raise ValueError(f"`kind` must be one of {CONTROL_KINDS}, got {kind!r}.")
+    signal = CONTROL_SIGNALS[kind]
     target = _check_size(size)
-    if kind == "depth":
-        depth = depth_from_height(image_or_height, **kwargs)
-        if target is not None and tuple(depth.shape[-2:]) != target:
+    if signal.input_channels == 1:  # a height map: made at its own size, then resampled
+        control = signal.preprocessor(image_or_height, **kwargs)
+        if target is not None and tuple(control.shape[-2:]) != target:
             # Rescaling after normalising keeps [0, 1]; resampling a height map is smooth anyway.
-            depth = _resample(depth[:, :1], target, periodic).expand(-1, 3, -1, -1).contiguous()
-        return depth
+            control = _resample(control[:, :1], target, periodic).expand(-1, 3, -1, -1).contiguous()
+        return control
     image = _image("image_or_height", image_or_height)
     if target is not None:
         image = _resample(image, target, periodic)
-    if kind == "edges":
-        return edge_map(image, periodic=periodic, **kwargs)
-    return lineart(image, periodic=periodic, **kwargs)
+    return signal.preprocessor(image, periodic=periodic, **kwargs)
 
 
 def _resample(tensor: torch.Tensor, size: tuple[int, int], periodic: bool) -> torch.Tensor:
-    if tuple(tensor.shape[-2:]) == size:
-        return tensor
-    if periodic:
-        return _resize(tensor, *size)
-    return F.interpolate(tensor, size=size, mode="bicubic", align_corners=False, antialias=True).clamp(0, 1)
+    return resize(tensor, size, periodic=periodic, resample="bicubic").clamp(0, 1)
+
+
+@dataclass(frozen=True)
+class ControlSignal:
+    """A kind of ControlNet condition: how to make it without weights, and what to follow it with.
+
+    Args:
+        kind (`str`): Its name (`"edges"`, ...).
+        preprocessor (`Callable`): `preprocessor(input, **kwargs)` -> `[B, 3, H, W]` in [0, 1].
+        input_channels (`int`): What the preprocessor reads: 3 (an image) or 1 (a height map).
+        default_controlnet (`str`): Hub id of the SDXL ControlNet trained on this condition.
+        description (`str`): One line for help texts: what the condition is made from.
+    """
+
+    kind: str
+    preprocessor: Callable[..., torch.Tensor]
+    input_channels: int
+    default_controlnet: str
+    description: str
+
+
+# The control signals: a new one is one entry here (and its preprocessor above).
+CONTROL_SIGNALS: dict[str, ControlSignal] = {
+    signal.kind: signal
+    for signal in (
+        ControlSignal(
+            "edges", edge_map, 3, "diffusers/controlnet-canny-sdxl-1.0", "edges of the upload (Canny-like, periodic)"
+        ),
+        ControlSignal(
+            "lineart",
+            lineart,
+            3,
+            "xinsir/controlnet-scribble-sdxl-1.0",
+            "line art drawn from the upload (or upload a drawing: dark lines on white)",
+        ),
+        ControlSignal(
+            "depth",
+            depth_from_height,
+            1,
+            "diffusers/controlnet-depth-sdxl-1.0",
+            "the upload read as a height map (white = high)",
+        ),
+    )
+}
+CONTROL_KINDS: tuple[str, ...] = tuple(CONTROL_SIGNALS)

@@ -16,15 +16,18 @@ of the result is a bit-identical copy of the original.
 from __future__ import annotations
 
 import dataclasses
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import torch
 import torch.nn.functional as F
 
-from ...material import Material
+from ...materials import Material
 from ...physics.height import normal_to_height
-from ...utils.filters import gaussian_blur
-from .pipeline_generation import ChordMaterialGenerator, GenerationOutput, _image_tensor, _mask_tensor, _to_pil
+from ...utils.image_ops import gaussian_blur, to_image_tensor, to_mask_tensor, to_pil
+from .outputs import GenerationOutput
+
+if TYPE_CHECKING:
+    from .pipeline_generation import ChordMaterialGenerator
 
 __all__ = ["WEIGHT_EPSILON", "composite_materials", "edit_material", "feather_mask"]
 
@@ -42,7 +45,7 @@ def _check_feather(feather: object) -> float:
 
 def _binary_mask(mask: object, size: tuple[int, int]) -> torch.Tensor:
     """PIL / numpy / tensor mask `[H, W]` or `[1, H, W]` in [0, 1] -> float32 `{0, 1}` `[1, 1, H, W]`."""
-    tensor = _mask_tensor(mask)  # [1, 1, H, W], errors name `mask`
+    tensor = to_mask_tensor(mask)  # [1, 1, H, W], errors name `mask`
     if tuple(tensor.shape[-2:]) != tuple(size):
         raise ValueError(
             f"`mask` must have the material's size {tuple(size)} (as (height, width)), got {tuple(tensor.shape[-2:])}."
@@ -65,7 +68,7 @@ def feather_mask(mask: object, feather: float = 4.0, periodic: bool = True, size
         exactly 1: where it is 0, `composite_materials` copies the original.
     """
     feather = _check_feather(feather)
-    binary = _binary_mask(mask, size) if size is not None else (_mask_tensor(mask) > 0.5).float()
+    binary = _binary_mask(mask, size) if size is not None else (to_mask_tensor(mask) > 0.5).float()
     if feather == 0:
         return binary
     weight = (2 * gaussian_blur(binary.double(), feather, periodic=periodic)).clamp(0, 1)
@@ -241,7 +244,7 @@ def edit_material(
         `GenerationOutput`: `texture` the composited texture, `material` the composited material (its metadata
         records the edit under `edits`), `seed`, `prompt`, `mode="inpaint"`, `negative_prompt`.
     """
-    if not isinstance(generator, ChordMaterialGenerator):
+    if not callable(getattr(generator, "generate_texture", None)) or not hasattr(generator, "estimator"):
         raise ValueError(f"`generator` must be a ChordMaterialGenerator, got {type(generator).__name__}.")
     if not isinstance(material, Material):
         raise ValueError(f"`material` must be a Material, got {type(material).__name__}.")
@@ -251,7 +254,7 @@ def edit_material(
     if estimator_kwargs is not None and not isinstance(estimator_kwargs, dict):
         raise ValueError(f"`estimator_kwargs` must be a dict, got {type(estimator_kwargs).__name__}.")
     feather = _check_feather(feather)
-    image = _image_tensor("texture", texture)  # [1, 3, H, W]
+    image = to_image_tensor(texture, "texture", single=True)  # [1, 3, H, W]
     if tuple(image.shape[-2:]) != material.size:
         raise ValueError(
             f"`texture` must have the material's size {material.size}, got {tuple(image.shape[-2:])} (height, width)."
@@ -263,8 +266,8 @@ def edit_material(
         if given != expected:
             raise ValueError(f"`{name}` must equal the material's {name} {expected} for an edit, got {given!r}.")
 
-    generation = generator._generate(
-        prompt=prompt, init_image=image, mask=binary[0, 0], output_type="pt", **generate_kwargs
+    generation = generator.generate_texture(
+        prompt, init_image=image, mask=binary[0, 0], output_type="pt", return_dict=True, **generate_kwargs
     )
     repainted = generation.images.float().cpu().clamp(0, 1)  # [1, 3, H, W]
     if tuple(repainted.shape[-2:]) != material.size:  # pragma: no cover - the stock pipeline keeps the size
@@ -290,7 +293,7 @@ def edit_material(
         edit_metadata={"negative_prompt": generation.negative_prompt, **generation.settings},
     )
     return GenerationOutput(
-        texture=_to_pil(composite_texture[0]),
+        texture=to_pil(composite_texture[0]),
         material=composite,
         seed=generation.seed,
         prompt=generation.prompt,

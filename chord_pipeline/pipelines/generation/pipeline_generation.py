@@ -15,13 +15,11 @@ from __future__ import annotations
 
 import random
 from collections.abc import Callable
-from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 import PIL.Image
 import torch
-import torch.nn.functional as F
 from diffusers import (
     DiffusionPipeline,
     StableDiffusionXLControlNetPipeline,
@@ -30,12 +28,14 @@ from diffusers import (
     StableDiffusionXLPipeline,
 )
 
-from ...material import Material
+from ...materials import Material
+from ...utils.image_ops import resize_periodic, to_image_tensor, to_mask_tensor, to_pil
 from ...utils.seamless import make_seamless
-from ..chord.image_processor import ChordImageProcessor
+from .editing import edit_material
+from .outputs import GeneratedTexture, GenerationOutput
 from .prompts import DEFAULT_NEGATIVE_PROMPT, TEXTURE_PROMPT_TEMPLATE, build_prompt
 
-__all__ = ["GENERATION_MODES", "ChordMaterialGenerator", "GenerationOutput"]
+__all__ = ["GENERATION_MODES", "ChordMaterialGenerator", "GeneratedTexture", "GenerationOutput"]
 
 GENERATION_MODES: tuple[str, ...] = ("text", "img2img", "inpaint", "controlnet")
 OUTPUT_TYPES: tuple[str, ...] = ("pil", "pt", "np")
@@ -47,97 +47,10 @@ DEFAULT_INPAINT_STRENGTH = 0.9999
 _MAX_SEED = 2**32 - 1
 
 
-@dataclass
-class GenerationOutput:
-    """What `ChordMaterialGenerator.__call__` returns.
-
-    Args:
-        texture (`PIL.Image.Image`): The generated texture (tileable when generated with `seamless=True`).
-        material (`Material`): Its estimated PBR material; `material.metadata` records how it was made.
-        seed (`int`): The seed of the generation (drawn at random when none was given), enough to reproduce it.
-        prompt (`str`): The full prompt given to SDXL (after the template).
-        mode (`str`): One of `GENERATION_MODES`.
-        negative_prompt (`str`, *optional*): The negative prompt given to SDXL.
-    """
-
-    texture: PIL.Image.Image
-    material: Material
-    seed: int
-    prompt: str
-    mode: str
-    negative_prompt: str | None = None
-    metadata: dict[str, Any] = field(default_factory=dict)
-
-
-@dataclass
-class _Generation:
-    images: Any
-    seed: int
-    prompt: str
-    negative_prompt: str | None
-    mode: str
-    settings: dict[str, Any]
-
-
 def _check_size(name: str, value: object) -> int:
     if isinstance(value, bool) or not isinstance(value, int) or value <= 0 or value % SIZE_MULTIPLE:
         raise ValueError(f"`{name}` must be a positive multiple of {SIZE_MULTIPLE}, got {value!r}.")
     return value
-
-
-def _image_tensor(name: str, image: object) -> torch.Tensor:
-    """PIL / numpy / tensor image -> float32 `[1, 3, H, W]` in [0, 1], errors naming the argument."""
-    try:
-        tensor = ChordImageProcessor.to_tensor(image)
-    except (ValueError, TypeError) as error:
-        raise ValueError(f"`{name}` is not a valid image: {error}") from error
-    if tensor.shape[0] != 1:
-        raise ValueError(f"`{name}` must be a single image, got a batch of {tensor.shape[0]}.")
-    return tensor
-
-
-def _shape(value: object) -> tuple[int, ...]:
-    return tuple(getattr(value, "shape", ()))
-
-
-def _mask_tensor(mask: object) -> torch.Tensor:
-    """PIL / numpy / tensor mask (white = repaint) -> float32 `[1, 1, H, W]` in [0, 1]."""
-    if isinstance(mask, PIL.Image.Image):
-        tensor = torch.from_numpy(np.asarray(mask.convert("L"), dtype=np.float32) / 255.0)
-    elif isinstance(mask, np.ndarray):
-        array = mask.astype(np.float32) / 255.0 if mask.dtype == np.uint8 else mask.astype(np.float32)
-        tensor = torch.from_numpy(np.ascontiguousarray(array))
-        if tensor.ndim == 3:  # [H, W, C]
-            tensor = tensor[..., 0]
-    elif isinstance(mask, torch.Tensor):
-        tensor = mask.float() / 255.0 if mask.dtype == torch.uint8 else mask.float()
-        while tensor.ndim > 2 and tensor.shape[0] == 1:
-            tensor = tensor[0]
-    else:
-        raise ValueError(f"`mask` must be a PIL image, numpy array or torch tensor, got {type(mask).__name__}.")
-    if tensor.ndim != 2:
-        raise ValueError(f"`mask` must be a single-channel [H, W] mask, got shape {_shape(mask)}.")
-    if tensor.numel() and (tensor.min() < 0 or tensor.max() > 1):
-        raise ValueError("`mask` values must lie in [0, 1] (or 0-255 for uint8).")
-    return tensor[None, None].cpu()
-
-
-def _resize(tensor: torch.Tensor, height: int, width: int) -> torch.Tensor:
-    if tuple(tensor.shape[-2:]) == (height, width):
-        return tensor
-    # Periodic resampling keeps a tileable reference tileable: pad circularly, resize, crop.
-    pad_h, pad_w = max(1, tensor.shape[-2] // 8), max(1, tensor.shape[-1] // 8)
-    padded = F.pad(tensor, (pad_w, pad_w, pad_h, pad_h), mode="circular")
-    scale_h, scale_w = height / tensor.shape[-2], width / tensor.shape[-1]
-    size = (round(padded.shape[-2] * scale_h), round(padded.shape[-1] * scale_w))
-    resized = F.interpolate(padded, size=size, mode="bicubic", align_corners=False, antialias=True)
-    top, left = round(pad_h * scale_h), round(pad_w * scale_w)
-    return resized[..., top : top + height, left : left + width].clamp(0, 1)
-
-
-def _to_pil(image: torch.Tensor) -> PIL.Image.Image:
-    array = (image.detach().float().cpu().clamp(0, 1).permute(1, 2, 0).numpy() * 255.0).round().astype(np.uint8)
-    return PIL.Image.fromarray(array)
 
 
 def _describe(estimator: object) -> str:
@@ -293,7 +206,8 @@ class ChordMaterialGenerator:
         output_type: str = "pil",
         callback_on_step_end: Callable[..., Any] | None = None,
         callback_on_step_end_tensor_inputs: list[str] | None = None,
-    ) -> PIL.Image.Image | torch.Tensor | np.ndarray:
+        return_dict: bool = False,
+    ) -> PIL.Image.Image | torch.Tensor | np.ndarray | GeneratedTexture:
         r"""Generates one texture with the stock SDXL pipeline the inputs call for.
 
         The mode follows from the inputs: `"text"` (prompt only), `"img2img"` (`reference_image`, changed by
@@ -323,103 +237,9 @@ class ChordMaterialGenerator:
             output_type (`str`): `"pil"` (a `PIL.Image.Image`), `"pt"` (`[1, 3, H, W]` in [0, 1]) or `"np"`
                 (`[1, H, W, 3]`).
             callback_on_step_end, callback_on_step_end_tensor_inputs: Passed to the stock pipeline.
+            return_dict (`bool`, defaults to `False`): Return a `GeneratedTexture` (the images with their seed,
+                prompt, mode and settings) instead of the texture alone.
         """
-        generation = self._generate(
-            prompt=prompt,
-            negative_prompt=negative_prompt,
-            template=template,
-            seed=seed,
-            num_inference_steps=num_inference_steps,
-            guidance_scale=guidance_scale,
-            height=height,
-            width=width,
-            seamless=seamless,
-            reference_image=reference_image,
-            strength=strength,
-            control_image=control_image,
-            controlnet_conditioning_scale=controlnet_conditioning_scale,
-            mask=mask,
-            init_image=init_image,
-            ip_adapter_image=ip_adapter_image,
-            ip_adapter_scale=ip_adapter_scale,
-            latents=latents,
-            output_type=output_type,
-            callback_on_step_end=callback_on_step_end,
-            callback_on_step_end_tensor_inputs=callback_on_step_end_tensor_inputs,
-        )
-        return generation.images[0] if output_type == "pil" else generation.images
-
-    def __call__(
-        self,
-        prompt: str,
-        *,
-        estimator_kwargs: dict[str, Any] | None = None,
-        **kwargs: Any,
-    ) -> GenerationOutput:
-        """Generates a texture (arguments as `generate_texture`, except `output_type`) and estimates its material.
-
-        Args:
-            estimator_kwargs (`dict`, *optional*): Extra arguments of the estimator's call (e.g.
-                `processing_resolution`).
-
-        Returns:
-            `GenerationOutput`: the texture, its `Material` (metadata: prompt, negative prompt, seed, mode, steps,
-            guidance, size, seamless, model id, estimator) and how it was made.
-        """
-        if "output_type" in kwargs:
-            raise ValueError("`output_type` is not an argument of `__call__` (it returns a texture and a Material).")
-        if estimator_kwargs is not None and not isinstance(estimator_kwargs, dict):
-            raise ValueError(f"`estimator_kwargs` must be a dict, got {type(estimator_kwargs).__name__}.")
-        generation = self._generate(prompt=prompt, output_type="pt", **kwargs)
-        image = generation.images.float().cpu().clamp(0, 1)  # [1, 3, H, W]
-        estimator = self.estimator
-        estimation = estimator(image, output_type="pt", **(estimator_kwargs or {}))
-        metadata = {
-            "prompt": generation.prompt,
-            "negative_prompt": generation.negative_prompt,
-            "seed": generation.seed,
-            "mode": generation.mode,
-            "model": self.model_id,
-            "estimator": _describe(estimator),
-            **generation.settings,
-        }
-        material = estimation.to_materials(tileable=generation.settings["seamless"], metadata=metadata)[0]
-        return GenerationOutput(
-            texture=_to_pil(image[0]),
-            material=material,
-            seed=generation.seed,
-            prompt=generation.prompt,
-            mode=generation.mode,
-            negative_prompt=generation.negative_prompt,
-            metadata=metadata,
-        )
-
-    # --- Internals --------------------------------------------------------------------------------------------------
-
-    def _generate(
-        self,
-        prompt: str,
-        negative_prompt: str | None = None,
-        template: str | None = TEXTURE_PROMPT_TEMPLATE,
-        seed: int | None = None,
-        num_inference_steps: int = 30,
-        guidance_scale: float = 5.0,
-        height: int = 1024,
-        width: int = 1024,
-        seamless: bool = True,
-        reference_image: Any | None = None,
-        strength: float | None = None,
-        control_image: Any | None = None,
-        controlnet_conditioning_scale: float = 1.0,
-        mask: Any | None = None,
-        init_image: Any | None = None,
-        ip_adapter_image: Any | None = None,
-        ip_adapter_scale: float | None = None,
-        latents: torch.Tensor | None = None,
-        output_type: str = "pil",
-        callback_on_step_end: Callable[..., Any] | None = None,
-        callback_on_step_end_tensor_inputs: list[str] | None = None,
-    ) -> _Generation:
         # Prompts.
         if template is None:
             if not isinstance(prompt, str) or not prompt.strip():
@@ -460,13 +280,15 @@ class ChordMaterialGenerator:
 
         kwargs: dict[str, Any] = {}
         if mode == "img2img":
-            kwargs["image"] = _resize(_image_tensor("reference_image", reference_image), height, width)
+            reference = to_image_tensor(reference_image, "reference_image", single=True)
+            # Periodic resampling keeps a tileable reference tileable.
+            kwargs["image"] = resize_periodic(reference, (height, width), "bicubic").clamp(0, 1)
             kwargs["strength"] = float(DEFAULT_IMG2IMG_STRENGTH if strength is None else strength)
             # The stock img2img pipeline takes its size from the image; the original / target size conditioning
             # defaults to it too.
         elif mode == "inpaint":
-            image = _image_tensor("init_image", init_image)
-            mask_tensor = _mask_tensor(mask)
+            image = to_image_tensor(init_image, "init_image", single=True)
+            mask_tensor = to_mask_tensor(mask)
             if tuple(mask_tensor.shape[-2:]) != tuple(image.shape[-2:]):
                 raise ValueError(
                     f"`mask` must have the size of `init_image` {tuple(image.shape[-2:])}, got "
@@ -480,7 +302,7 @@ class ChordMaterialGenerator:
                 width=width,
             )
         elif mode == "controlnet":
-            control = _image_tensor("control_image", control_image)
+            control = to_image_tensor(control_image, "control_image", single=True)
             if tuple(control.shape[-2:]) != (height, width):
                 raise ValueError(
                     f"`control_image` must be of size (height, width) = {(height, width)}, got "
@@ -548,7 +370,66 @@ class ChordMaterialGenerator:
             settings["strength"] = kwargs["strength"]
         if ip_adapter_scale is not None:
             settings["ip_adapter_scale"] = ip_adapter_scale
-        return _Generation(result.images, seed, full_prompt, negative, mode, settings)
+        generation = GeneratedTexture(result.images, seed, full_prompt, negative, mode, settings)
+        if return_dict:
+            return generation
+        return generation.images[0] if output_type == "pil" else generation.images
+
+
+    def __call__(
+        self,
+        prompt: str,
+        *,
+        estimator_kwargs: dict[str, Any] | None = None,
+        **kwargs: Any,
+    ) -> GenerationOutput:
+        """Generates a texture (arguments as `generate_texture`, except `output_type`) and estimates its material.
+
+        Args:
+            estimator_kwargs (`dict`, *optional*): Extra arguments of the estimator's call (e.g.
+                `processing_resolution`).
+
+        Returns:
+            `GenerationOutput`: the texture, its `Material` (metadata: prompt, negative prompt, seed, mode, steps,
+            guidance, size, seamless, model id, estimator) and how it was made.
+        """
+        if "output_type" in kwargs:
+            raise ValueError("`output_type` is not an argument of `__call__` (it returns a texture and a Material).")
+        if estimator_kwargs is not None and not isinstance(estimator_kwargs, dict):
+            raise ValueError(f"`estimator_kwargs` must be a dict, got {type(estimator_kwargs).__name__}.")
+        generation = self.generate_texture(prompt, output_type="pt", return_dict=True, **kwargs)
+        image = generation.images.float().cpu().clamp(0, 1)  # [1, 3, H, W]
+        estimator = self.estimator
+        estimation = estimator(image, output_type="pt", **(estimator_kwargs or {}))
+        metadata = {
+            "prompt": generation.prompt,
+            "negative_prompt": generation.negative_prompt,
+            "seed": generation.seed,
+            "mode": generation.mode,
+            "model": self.model_id,
+            "estimator": _describe(estimator),
+            **generation.settings,
+        }
+        material = estimation.to_materials(tileable=generation.settings["seamless"], metadata=metadata)[0]
+        return GenerationOutput(
+            texture=to_pil(image[0]),
+            material=material,
+            seed=generation.seed,
+            prompt=generation.prompt,
+            mode=generation.mode,
+            negative_prompt=generation.negative_prompt,
+            metadata=metadata,
+        )
+
+    def edit(
+        self, material: Material, texture: Any, mask: Any, prompt: str, **kwargs: Any
+    ) -> GenerationOutput:
+        """Repaints the masked region of `material`'s texture with `prompt` and merges the re-estimated material in;
+        away from the feathered mask every map stays bit-identical. Arguments as `edit_material` (`feather`,
+        `estimator_kwargs`, and `generate_texture`'s `seed`, `num_inference_steps`, `strength`, ...)."""
+        return edit_material(self, material, texture, mask, prompt, **kwargs)
+
+    # --- Internals --------------------------------------------------------------------------------------------------
 
     def _mode(self, reference_image: Any, control_image: Any, mask: Any, init_image: Any) -> str:
         given = [

@@ -1,0 +1,339 @@
+"""Choosing and loading the models: the estimator (Chord or the classic one) and the SDXL material generator.
+
+This is the product's central decision, made in one place for every front end: `chord estimate`, `chord generate`,
+`chord eval` and the app each map their own inputs (options, environment, settings) onto these keyword arguments.
+
+- `load_estimator(choice="auto", ...)` returns a `LoadedEstimator`: the estimator itself (a `MaterialEstimator`),
+  its name, why it was chosen, whether its maps tile and the size multiple it needs. `"auto"` takes Chord when
+  weights are configured or available to this user (local file, hub cache, or a download), else the classic
+  estimator, and says so.
+- `load_generator(model, controlnet=..., loras=..., ip_adapter=..., ...)` returns a `ChordMaterialGenerator`.
+
+Environment: `CHORD_CHECKPOINT` names the Chord checkpoint when `checkpoint` is not given; `CHORD_SDXL_MODEL` the SDXL
+model when `model` is not given. The hub's own settings (`HF_HUB_OFFLINE`, `HF_TOKEN`, `HF_HOME`) apply.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from .materials import Material
+from .models.configs import CHORD_HUB_REPO
+from .models.official_checkpoint import ChordCheckpointError, ChordWeightsNotFoundError, resolve_checkpoint
+from .pipelines.chord import ChordPipeline, MaterialEstimator
+from .pipelines.chord.pipeline_chord import GRID_SEARCH_VIEWS, PADDING_MODES
+from .pipelines.classic import ClassicChordEstimator
+from .pipelines.classic.estimator import MODEL_NAME as CLASSIC_MODEL_NAME
+from .pipelines.generation import ChordMaterialGenerator
+from .pipelines.generation.loaders import load_controlnet, load_ip_adapter
+from .utils.devices import choose_device, resolve_dtype
+from .utils.hub import (
+    CHECKPOINT_ENV,
+    DEFAULT_IP_ADAPTER,
+    DEFAULT_SDXL_MODEL,
+    IP_ADAPTER_SUBFOLDER,
+    IP_ADAPTER_WEIGHTS,
+    SDXL_MODEL_ENV,
+    ModelLoadError,
+    hub_load_errors,
+    missing_weights_message,
+)
+
+__all__ = [
+    "CHECKPOINT_ENV",
+    "DEFAULT_IP_ADAPTER",
+    "DEFAULT_SDXL_MODEL",
+    "ESTIMATOR_CHOICES",
+    "IP_ADAPTER_SUBFOLDER",
+    "IP_ADAPTER_WEIGHTS",
+    "SDXL_MODEL_ENV",
+    "EstimatorLoadError",
+    "LoadedEstimator",
+    "ModelLoadError",
+    "classic_estimator",
+    "load_controlnet",
+    "load_estimator",
+    "load_generator",
+    "load_ip_adapter",
+    "resolve_sdxl_model",
+]
+
+ESTIMATOR_CHOICES: tuple[str, ...] = ("auto", "chord", "classic")
+
+
+class EstimatorLoadError(Exception):
+    """The estimator could not be loaded for a reason other than the Chord checkpoint errors (a bad pretrained
+    folder, an unreadable file, a failed import)."""
+
+
+@dataclass
+class LoadedEstimator:
+    """A loaded estimator and what its outputs record about it.
+
+    Args:
+        pipe (`MaterialEstimator`): The estimator: `ChordPipeline` or `ClassicChordEstimator`.
+        name (`str`): `"chord"` or `"classic"`.
+        why (`str`, *optional*): Why the classic estimator is used (`None` for Chord).
+        model (`dict`): What identifies the model in a material's metadata (name, checkpoint or folder, why).
+        settings (`dict`): The estimation settings recorded with each material (resolution, padding, tiled, dtype,
+            device, grid-search view).
+        size_multiple (`int`): Processing resolutions must be multiples of this.
+        tileable (`bool`): Whether its maps tile (seamless padding / periodic classic steps).
+    """
+
+    pipe: MaterialEstimator
+    name: str
+    why: str | None
+    model: dict[str, Any]
+    settings: dict[str, Any]
+    size_multiple: int
+    tileable: bool
+    call_kwargs: dict[str, Any] = field(default_factory=dict)
+
+    def estimate(self, image: torch.Tensor, metadata: dict[str, Any]) -> Material:
+        """One `[1, 3, H, W]` image in [0, 1] -> its `Material`, with `metadata` (plus the light it was lit by)."""
+        output = self.pipe(image, **self.call_kwargs, output_type="pt")
+        metadata = {**metadata, "light_direction": [float(v) for v in output.light_direction[0].tolist()]}
+        return output.to_materials(tileable=self.tileable, metadata=metadata)[0]
+
+
+def _check_choice(name: str, value: object, choices: Sequence[object]) -> None:
+    if value not in choices:
+        raise ValueError(f"`{name}` must be one of {tuple(choices)}, got {value!r}.")
+
+
+def _settings(
+    processing_resolution: int, padding: str, tiled: bool, dtype: torch.dtype, device: torch.device, view: str
+) -> dict[str, Any]:
+    return {
+        "processing_resolution": processing_resolution,
+        "padding": padding,
+        "tiled": tiled,
+        "dtype": str(dtype).removeprefix("torch."),
+        "device": str(device),
+        "grid_search_view": view,
+    }
+
+
+def classic_estimator(
+    why: str,
+    padding: str | None = None,
+    processing_resolution: int = 1024,
+    grid_search_view: str | None = None,
+) -> LoadedEstimator:
+    """The classic estimator (no weights, CPU), with the reason it is used recorded for the output.
+
+    Args:
+        why: Shown to the user and recorded in each material's metadata (e.g. `"--estimator classic"`).
+        padding: `"seamless"` (default: periodic steps, maps tile) or another of `PADDING_MODES` (mirrored borders).
+        processing_resolution: Longer edge the estimate runs at (0: native size).
+        grid_search_view: Camera of the roughness/metalness grid search (default: perspective).
+    """
+    if padding is not None:
+        _check_choice("padding", padding, PADDING_MODES)
+    view = grid_search_view or "perspective"
+    _check_choice("grid_search_view", view, GRID_SEARCH_VIEWS)
+    tileable = (padding or "seamless") == "seamless"
+    settings = _settings(
+        processing_resolution, "periodic" if tileable else "mirror", False, torch.float32, torch.device("cpu"), view
+    )
+    return LoadedEstimator(
+        pipe=ClassicChordEstimator(tileable=tileable),
+        name="classic",
+        why=why,
+        model={"name": "classic", "description": CLASSIC_MODEL_NAME, "why": why},
+        settings=settings,
+        size_multiple=1,
+        tileable=tileable,
+        call_kwargs={"processing_resolution": processing_resolution, "grid_search_view": view},
+    )
+
+
+def load_estimator(
+    choice: str = "auto",
+    checkpoint: str | os.PathLike | None = None,
+    pretrained: str | os.PathLike | None = None,
+    base_config: str | os.PathLike | None = None,
+    padding: str | None = None,
+    device: str | torch.device = "auto",
+    dtype: str | torch.dtype = "auto",
+    processing_resolution: int = 1024,
+    tiled: bool = False,
+    grid_search_view: str | None = None,
+    choice_label: str = "choice='classic'",
+) -> LoadedEstimator:
+    """Chooses and loads the estimator.
+
+    Args:
+        choice: `"chord"` (the Chord model; its weights are needed), `"classic"` (the analytic estimator) or `"auto"`
+            (Chord when a checkpoint or folder is given, `CHORD_CHECKPOINT` is set, or the official weights are in
+            the hub cache or downloadable for this user; else classic, with the reason).
+        checkpoint: A local `.safetensors` file or a hub reference `owner/repo[/file]` (default: `CHORD_CHECKPOINT`,
+            else the official gated repository).
+        pretrained: A folder written by `ChordPipeline.save_pretrained` (instead of `checkpoint`).
+        base_config: Folder of unet/vae/text_encoder configs for `checkpoint` (default: SD 2.1, shipped).
+        padding: One of `PADDING_MODES` (default: `"seamless"`; a `pretrained` folder's own setting).
+        device, dtype: `"auto"` or a device / dtype (auto: CUDA, MPS, else CPU; bfloat16 where it is native).
+        processing_resolution, tiled, grid_search_view: The estimation settings (as `ChordPipeline.__call__`).
+        choice_label: How the caller names an explicit `choice="classic"` in the recorded reason (the CLI says
+            `"--estimator classic"`, the app `"CHORD_ESTIMATOR=classic"`).
+
+    Raises:
+        ValueError: An argument is invalid (the message names it).
+        ChordWeightsNotFoundError: The checkpoint cannot be found or downloaded (the message says how to get it).
+        ChordCheckpointError: The file is not a Chord checkpoint.
+        EstimatorLoadError: Anything else that prevents loading (a bad `pretrained` folder, an unreadable file).
+    """
+    _check_choice("choice", choice, ESTIMATOR_CHOICES)
+    if padding is not None:
+        _check_choice("padding", padding, PADDING_MODES)
+    if grid_search_view is not None:
+        _check_choice("grid_search_view", grid_search_view, GRID_SEARCH_VIEWS)
+    if checkpoint is not None and pretrained is not None:
+        raise ValueError("`checkpoint` and `pretrained` cannot be combined: give one source of weights.")
+    if pretrained is not None and base_config is not None:
+        raise ValueError("`base_config` applies to `checkpoint`; a `pretrained` folder carries its own configs.")
+    if choice == "classic":
+        return classic_estimator(choice_label, padding, processing_resolution, grid_search_view)
+    reference = checkpoint or os.environ.get(CHECKPOINT_ENV) or None
+    if choice == "auto" and pretrained is None and reference is None:
+        # Nothing named: the official weights if the hub (or its cache) has them for this user, else the classic
+        # estimator, and the output says which and why.
+        try:
+            resolve_checkpoint(None)
+        except ChordWeightsNotFoundError as err:
+            why = f"no Chord weights are configured or available ({err})"
+            return classic_estimator(why, padding, processing_resolution, grid_search_view)
+    device = choose_device(device) if isinstance(device, str) else device
+    dtype = resolve_dtype(dtype, device) if isinstance(dtype, str) else dtype
+    pipe, model = _load_chord(reference, pretrained, base_config, padding, dtype)
+    pipe = pipe.to(device)
+    pipe.set_progress_bar_config(disable=True)
+    view = grid_search_view or pipe.config.grid_search_view
+    call_kwargs: dict[str, Any] = {"processing_resolution": processing_resolution, "grid_search_view": view}
+    if tiled:
+        call_kwargs["tiled"] = True
+    return LoadedEstimator(
+        pipe=pipe,
+        name="chord",
+        why=None,
+        model=model,
+        settings=_settings(processing_resolution, pipe.config.padding, tiled, dtype, device, view),
+        size_multiple=pipe.size_multiple,
+        tileable=pipe.config.padding == "seamless",
+        call_kwargs=call_kwargs,
+    )
+
+
+def _load_chord(
+    reference: str | os.PathLike | None,
+    pretrained: str | os.PathLike | None,
+    base_config: str | os.PathLike | None,
+    padding: str | None,
+    dtype: torch.dtype,
+) -> tuple[ChordPipeline, dict[str, Any]]:
+    """The Chord pipeline from a pretrained folder or a checkpoint, and its metadata record."""
+    try:
+        if pretrained is not None:
+            folder = Path(pretrained).expanduser()
+            if not (folder / "model_index.json").is_file():
+                raise EstimatorLoadError(
+                    f"`pretrained` {str(folder)!r} is not a folder written by ChordPipeline.save_pretrained "
+                    "(it has no model_index.json)."
+                )
+            pipe = ChordPipeline.from_pretrained(str(folder), torch_dtype=dtype)
+            if padding is not None:
+                pipe.set_padding(padding)
+            return pipe, {"name": "chord", "pretrained": str(folder.resolve())}
+        path = resolve_checkpoint(reference)  # before the model is built: a missing file fails fast
+        pipe = ChordPipeline.from_official_checkpoint(
+            path, base_config=base_config, torch_dtype=dtype, padding=padding or "seamless"
+        )
+        local = Path(reference).expanduser() if reference else None
+        shown = str(local.resolve()) if local is not None and local.is_file() else (str(reference or CHORD_HUB_REPO))
+        model = {"name": "chord", "checkpoint": shown}
+        if base_config is not None:
+            model["base_config"] = str(Path(base_config).resolve())
+        return pipe, model
+    except (ChordWeightsNotFoundError, ChordCheckpointError, EstimatorLoadError):
+        raise
+    except Exception as err:  # a folder diffusers cannot read, a corrupt file, a failed import
+        raise EstimatorLoadError(f"Could not load the Chord model: {type(err).__name__}: {err}") from err
+
+
+def resolve_sdxl_model(model: str | None = None) -> str:
+    """The SDXL model to load: `model`, else `CHORD_SDXL_MODEL`, else SDXL base 1.0."""
+    return model or os.environ.get(SDXL_MODEL_ENV) or DEFAULT_SDXL_MODEL
+
+
+def load_generator(
+    model: str | None = None,
+    estimator: MaterialEstimator | None = None,
+    controlnet: str | None = None,
+    loras: Sequence[str] = (),
+    lora_scale: float = 1.0,
+    ip_adapter: str | None = None,
+    variant: str | None = "auto",
+    device: str | torch.device = "auto",
+    dtype: str | torch.dtype = "auto",
+    progress_bar: bool = True,
+) -> ChordMaterialGenerator:
+    """Loads SDXL as a `ChordMaterialGenerator`, with the ControlNet, LoRAs and IP-Adapter asked for.
+
+    Args:
+        model: Hub id or local folder of an SDXL text-to-image model (default: `resolve_sdxl_model()`).
+        estimator: The estimator that turns generated textures into materials (default: the classic one).
+        controlnet: Hub id or folder of an SDXL ControlNet.
+        loras: LoRA weights (hub ids, folders or files), fused into the UNet at `lora_scale` (needs peft).
+        ip_adapter: Hub repository of the SDXL IP-Adapter to load (e.g. `DEFAULT_IP_ADAPTER`), or `None`.
+        variant: Weight variant; `"auto"` takes `"fp16"` for SDXL base and the default for other models.
+        device, dtype: `"auto"` or a device / dtype.
+        progress_bar: Show the diffusers progress bars.
+
+    Raises:
+        ModelLoadError: A model could not be loaded; the message says why and how to get it.
+    """
+    model = resolve_sdxl_model(model)
+    device = choose_device(device) if isinstance(device, str) else device
+    dtype = resolve_dtype(dtype, device) if isinstance(dtype, str) else dtype
+    if variant == "auto":
+        variant = "fp16" if model == DEFAULT_SDXL_MODEL else None
+    elif variant is not None and variant.lower() == "none":
+        variant = None
+    if loras and importlib.util.find_spec("peft") is None:
+        raise ModelLoadError("LoRAs need the peft package (pip install peft).")
+    controlnet_model = load_controlnet(controlnet, dtype=dtype) if controlnet else None
+    errors = hub_load_errors()
+    try:
+        extra = {"variant": variant} if variant else {}
+        generator = ChordMaterialGenerator.from_pretrained(
+            model, estimator=estimator, controlnet=controlnet_model, torch_dtype=dtype, **extra
+        )
+    except errors as err:
+        raise ModelLoadError(missing_weights_message("the SDXL model", model, "sdxl", err)) from err
+    base = generator.base
+    if loras:
+        names = []
+        for index, lora in enumerate(loras):
+            name = f"lora_{index}"
+            try:
+                base.load_lora_weights(lora, adapter_name=name)
+            except errors as err:
+                raise ModelLoadError(missing_weights_message("the LoRA", lora, "lora", err)) from err
+            names.append(name)
+        base.fuse_lora(adapter_names=names, lora_scale=lora_scale)
+        base.unload_lora_weights()  # the fused weights stay; the LoRA layers go
+    if ip_adapter is not None:
+        load_ip_adapter(base, ip_adapter)
+    base.to(device)
+    if controlnet_model is not None:
+        generator.controlnet = controlnet_model.to(device)
+    generator.set_progress_bar_config(disable=not progress_bar, leave=False)
+    return generator

@@ -1,0 +1,125 @@
+"""The Hugging Face hub, as every front end meets it: offline mode, the local cache, download sizes, and the
+messages that say what is missing and how to get it.
+
+One place for these facts, so that `chord estimate`, `chord generate`, the app and the training scripts explain a
+missing model the same way.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+__all__ = [
+    "CHECKPOINT_ENV",
+    "DEFAULT_IP_ADAPTER",
+    "DEFAULT_SDXL_MODEL",
+    "DOWNLOAD_SIZES",
+    "IP_ADAPTER_SUBFOLDER",
+    "IP_ADAPTER_WEIGHTS",
+    "SDXL_MODEL_ENV",
+    "ModelLoadError",
+    "hub_load_errors",
+    "in_hub_cache",
+    "is_local_reference",
+    "is_offline",
+    "missing_weights_message",
+    "unavailable_help",
+]
+
+# The models the front ends load by default, and the variables that name others.
+CHECKPOINT_ENV = "CHORD_CHECKPOINT"  # the Chord checkpoint (file or hub reference)
+SDXL_MODEL_ENV = "CHORD_SDXL_MODEL"
+DEFAULT_SDXL_MODEL = "stabilityai/stable-diffusion-xl-base-1.0"
+DEFAULT_IP_ADAPTER = "h94/IP-Adapter"
+IP_ADAPTER_SUBFOLDER = "sdxl_models"
+IP_ADAPTER_WEIGHTS = "ip-adapter_sdxl.safetensors"
+# Approximate download sizes, said when weights are missing.
+DOWNLOAD_SIZES: dict[str, str] = {
+    "sdxl": "SDXL base: ~6.9 GB of fp16 weights (UNet, VAE, two text encoders)",
+    "controlnet": "an SDXL ControlNet: ~2.5 GB",
+    "ip_adapter": "the SDXL IP-Adapter with its image encoder: ~0.7 GB (weights) plus the encoder",
+    "lora": "a LoRA: usually 10-400 MB",
+}
+_TRUE = ("1", "true", "yes", "on")
+
+
+class ModelLoadError(RuntimeError):
+    """A model (SDXL, a ControlNet, a LoRA, the IP-Adapter, a model to train from) could not be loaded; the
+    message says what is missing and how to get it."""
+
+
+def is_offline() -> bool:
+    """Whether `HF_HUB_OFFLINE` is set to a true value (nothing is downloaded, only the cache is read)."""
+    return os.environ.get("HF_HUB_OFFLINE", "").strip().lower() in _TRUE
+
+
+def is_local_reference(reference: str) -> bool:
+    """Whether a model reference names a local path rather than a hub id (`owner/repo`)."""
+    return Path(reference).expanduser().exists() or reference.startswith((".", "/", "~")) or os.sep in reference[:1]
+
+
+def in_hub_cache(reference: str, filename: str) -> bool:
+    """Whether `reference` is a local path, or a hub repo (or `repo/file`) whose `filename` is in the local cache.
+
+    Reads the cache only: never touches the network.
+    """
+    local = Path(reference).expanduser()
+    if local.exists():
+        return True
+    parts = reference.split("/")
+    if local.is_absolute() or reference.startswith((".", "~")) or len(parts) < 2:
+        return False
+    repo_id, inner = "/".join(parts[:2]), "/".join(parts[2:]) or filename
+    from huggingface_hub import try_to_load_from_cache
+    from huggingface_hub.errors import HFValidationError
+
+    try:
+        return isinstance(try_to_load_from_cache(repo_id, inner), str)
+    except HFValidationError:
+        return False
+
+
+def hub_load_errors() -> tuple[type[BaseException], ...]:
+    """The exceptions a `from_pretrained` raises when weights are missing, unreadable or not downloadable."""
+    errors: list[type[BaseException]] = [OSError, ValueError]
+    from huggingface_hub import errors as hub_errors
+
+    errors.extend(
+        getattr(hub_errors, name)
+        for name in ("HfHubHTTPError", "LocalEntryNotFoundError", "OfflineModeIsEnabled")
+        if isinstance(getattr(hub_errors, name, None), type)
+    )
+    return tuple(errors)
+
+
+def missing_weights_message(what: str, reference: str, size_key: str, error: BaseException) -> str:
+    """A multi-line message for weights that failed to load: why, how big the download is, what to do."""
+    offline = is_offline()
+    if is_local_reference(reference):
+        return f"could not load {what} from the folder {reference!r}: {error}"
+    lines = [
+        f"could not load {what} {reference!r}: it is not in the local Hugging Face cache"
+        + (" and HF_HUB_OFFLINE is set, so nothing is downloaded." if offline else " and could not be downloaded."),
+        f"  it downloads {DOWNLOAD_SIZES[size_key]} (approximate; other models vary) on first use, into the hub cache"
+        " (HF_HOME, default ~/.cache/huggingface).",
+    ]
+    if offline:
+        lines.append("  unset HF_HUB_OFFLINE (or run once online) to download it, or pass a local folder.")
+    else:
+        lines.append(
+            "  check the network and the id; for a gated model accept its licence on huggingface.co and log in "
+            "(`hf auth login` or HF_TOKEN); or pass a local folder."
+        )
+    lines.append(f"  (cause: {type(error).__name__}: {str(error).splitlines()[0] if str(error) else ''})")
+    return "\n".join(lines)
+
+
+def unavailable_help(what: str, reference: str, size_key: str | None, setting: str) -> str:
+    """One paragraph for a server (the app): `what` is not available, how big it is, and how to enable it."""
+    size = f" ({DOWNLOAD_SIZES[size_key]})" if size_key else ""
+    return (
+        f"{what} `{reference}` is not available on this server{size}. To enable it: run once with downloads allowed "
+        f"(unset `HF_HUB_OFFLINE`, `CHORD_ALLOW_DOWNLOADS=1`; gated models also need their licence accepted on the "
+        f"Hugging Face hub and `HF_TOKEN` set), or point `{setting}` at a local copy, then restart the app."
+    )

@@ -1,0 +1,157 @@
+"""The package's layers, read from its imports: a module imports only from its own layer or the layers below it, no
+module imports another module's private names, and the app never goes through the command line.
+
+Layers, bottom to top (README, "Architecture"):
+
+    physics, utils, models, maps  <  io  <  materials, procedural, examples  <  pipelines, loading
+    <  data, evaluation  <  training  <  cli  <  demo, app.py
+
+Every import counts, function-local ones included (a lazy import still makes the dependency).
+"""
+
+from __future__ import annotations
+
+import ast
+from dataclasses import dataclass
+from pathlib import Path
+
+import pytest
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+PACKAGE = "chord_pipeline"
+
+LAYERS: tuple[tuple[str, ...], ...] = (
+    ("physics", "utils", "models", "maps"),
+    ("io",),
+    ("materials", "material", "procedural", "examples"),
+    ("pipelines", "loading"),
+    ("data", "evaluation"),
+    ("training",),
+    ("cli", "__main__"),
+)
+APP_LAYER = len(LAYERS)  # demo/ and app.py
+# Deprecated aliases kept at their old paths for users; each re-exports from its new, higher home and warns.
+DEPRECATED_ALIASES = frozenset({"chord_pipeline.io.export", "chord_pipeline.io.gltf", "chord_pipeline.io.preview"})
+
+
+@dataclass(frozen=True)
+class Import:
+    module: str  # the importing module
+    target: str  # the imported module (for `from x import y`: x, or x.y when y is a module)
+    names: tuple[str, ...]
+    line: int
+
+
+def module_name(path: Path) -> str:
+    parts = list(path.relative_to(REPO_ROOT).with_suffix("").parts)
+    if parts[-1] == "__init__":
+        parts = parts[:-1]
+    return ".".join(parts)
+
+
+def source_files() -> list[Path]:
+    files = sorted((REPO_ROOT / PACKAGE).rglob("*.py")) + sorted((REPO_ROOT / "demo").rglob("*.py"))
+    return [*files, REPO_ROOT / "app.py"]
+
+
+def is_module(dotted: str) -> bool:
+    """Whether a dotted name is a module or package of this repository (`from x import y` may import module y)."""
+    path = REPO_ROOT.joinpath(*dotted.split("."))
+    return path.with_suffix(".py").is_file() or (path / "__init__.py").is_file()
+
+
+def imports_of(path: Path, module: str | None = None) -> list[Import]:
+    """The package's and demo's imports in one file (`module`: its dotted name, by default from its path)."""
+    module = module or module_name(path)
+    package = module if path.name == "__init__.py" else module.rpartition(".")[0]
+    found = []
+    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"), filename=str(path))):
+        if isinstance(node, ast.Import):
+            found.extend(Import(module, alias.name, (), node.lineno) for alias in node.names)
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package.split(".")[: len(package.split(".")) - (node.level - 1)]
+                target = ".".join(base + ([node.module] if node.module else []))
+            else:
+                target = node.module or ""
+            names = tuple(alias.name for alias in node.names)
+            submodules = [name for name in names if is_module(f"{target}.{name}")]
+            found.extend(Import(module, f"{target}.{name}", (), node.lineno) for name in submodules)
+            rest = tuple(name for name in names if name not in submodules)
+            if rest:
+                found.append(Import(module, target, rest, node.lineno))
+    return [item for item in found if item.target.split(".")[0] in (PACKAGE, "demo")]
+
+
+def layer_of(module: str) -> int | None:
+    """The layer of a module of the package, demo/ or app.py; `None` for the package root (the public facade)."""
+    parts = module.split(".")
+    if parts[0] in ("demo", "app"):
+        return APP_LAYER
+    if len(parts) == 1:
+        return None
+    for index, names in enumerate(LAYERS):
+        if parts[1] in names:
+            return index
+    raise AssertionError(f"{module} is in no layer: add its folder to LAYERS (and to the README's Architecture)")
+
+
+ALL_IMPORTS = [item for path in source_files() for item in imports_of(path)]
+
+
+def test_every_module_has_a_layer() -> None:
+    for path in source_files():
+        layer_of(module_name(path))
+
+
+def test_imports_point_down() -> None:
+    upward = []
+    for item in ALL_IMPORTS:
+        source, target = layer_of(item.module), layer_of(item.target)
+        if source is None or item.module in DEPRECATED_ALIASES:
+            continue
+        if target is None:
+            upward.append(f"{item.module}:{item.line} imports the package root ({item.names}); import the module")
+        elif target > source:
+            upward.append(f"{item.module}:{item.line} imports {item.target} (layer {target} > {source})")
+    assert not upward, "imports from a higher layer:\n" + "\n".join(upward)
+
+
+def test_no_private_names_cross_modules() -> None:
+    crossing = [
+        f"{item.module}:{item.line} imports {name} from {item.target}"
+        for item in ALL_IMPORTS
+        for name in item.names
+        if name.startswith("_") and not name.startswith("__") and item.target != item.module
+    ]
+    assert not crossing, "private names imported from another module:\n" + "\n".join(crossing)
+
+
+def test_the_app_never_imports_the_command_line() -> None:
+    through_cli = [
+        f"{item.module}:{item.line} imports {item.target}"
+        for item in ALL_IMPORTS
+        if layer_of(item.module) == APP_LAYER and item.target.startswith(f"{PACKAGE}.cli")
+    ]
+    assert not through_cli, "demo/ must use the library (chord_pipeline.loading), not the CLI:\n" + "\n".join(
+        through_cli
+    )
+
+
+@pytest.mark.parametrize("alias", sorted(DEPRECATED_ALIASES))
+def test_deprecated_aliases_warn(alias: str) -> None:
+    import importlib
+    import sys
+
+    sys.modules.pop(alias, None)
+    with pytest.warns(DeprecationWarning, match=alias.rpartition(".")[2]):
+        importlib.import_module(alias)
+
+
+def test_the_checker_sees_an_upward_and_a_private_import(tmp_path: Path) -> None:
+    """The rules above can fail: a module written to break both is caught by the same reading."""
+    probe = tmp_path / "probe.py"
+    probe.write_text("from ..cli.common import UsageError\nfrom .render import _private\n", encoding="utf-8")
+    items = imports_of(probe, f"{PACKAGE}.physics.probe")
+    assert [(layer_of(i.module), layer_of(i.target)) for i in items] == [(0, 6), (0, 0)]
+    assert items[1].names == ("_private",) and items[1].target == f"{PACKAGE}.physics.render"
