@@ -4,13 +4,8 @@ The physics of the chain (renderer, approximate irradiance, light search, roughn
 integration) and materials on disk are importable from here.
 """
 
-__version__ = "0.1.0.dev0"
-
-from .io.export import export_material, zip_material
-from .io.gltf import export_glb, load_glb
 from .io.images import load_image, save_image
-from .io.preview import seam_score, tile_preview
-from .material import MAP_NAMES, Material
+from .materials import MAP_NAMES, Material, export_glb, export_material, load_glb, zip_material
 from .physics.color import linear_to_srgb, srgb_to_linear
 from .physics.grid_search import METALNESS_CANDIDATES, ROUGHNESS_CANDIDATES, search_roughness_metalness
 from .physics.height import height_to_normal, normal_to_height
@@ -18,6 +13,8 @@ from .physics.irradiance import approximate_irradiance
 from .physics.lighting import estimate_light_direction
 from .physics.normals import convert_normal_convention, decode_normal, encode_normal, renormalize_normal
 from .physics.render import Lights, relight, render
+from .utils.preview import seam_score, tile_preview
+from .utils.version import __version__
 
 # The diffusion parts import diffusers (slow); they load on first access. diffusers' `from_pretrained` also finds
 # the classes here by name when it reads a saved pipeline's model_index.json.

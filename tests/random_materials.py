@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import torch
 
-from chord_pipeline.material import Material
+from chord_pipeline.materials import Material
 
 
 def random_material(

@@ -13,7 +13,7 @@ gr = pytest.importorskip("gradio")
 from app_support import classic_context, editor_value, texture, tiny_context, upload  # noqa: E402
 
 from chord_pipeline.io.images import load_image  # noqa: E402
-from chord_pipeline.material import MAP_NAMES, Material  # noqa: E402
+from chord_pipeline.materials import MAP_NAMES, Material  # noqa: E402
 from chord_pipeline.utils.tiny_models import SIZE  # noqa: E402
 from demo import edit, estimate, image_to_material, structure, text_to_material  # noqa: E402
 from demo.context import Cancelled, CancelToken  # noqa: E402

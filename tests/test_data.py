@@ -27,7 +27,7 @@ from chord_pipeline.data import (
     rot90_lights,
 )
 from chord_pipeline.evaluation.lights import chord_light, corner_lights
-from chord_pipeline.material import Material
+from chord_pipeline.materials import Material
 from chord_pipeline.physics.color import linear_to_srgb
 from chord_pipeline.physics.height import height_to_normal
 from chord_pipeline.physics.render import Lights, render

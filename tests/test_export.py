@@ -11,11 +11,11 @@ import pytest
 import torch
 from random_materials import random_material
 
-from chord_pipeline.io import export as export_module
-from chord_pipeline.io.export import EXPORT_PROFILES, export_material, zip_material
-from chord_pipeline.io.gltf import load_glb
 from chord_pipeline.io.images import load_image
-from chord_pipeline.material import Material
+from chord_pipeline.materials import Material
+from chord_pipeline.materials import export as export_module
+from chord_pipeline.materials.export import EXPORT_PROFILES, export_material, zip_material
+from chord_pipeline.materials.gltf import load_glb
 
 H, W = 16, 20
 TOLERANCE_8BIT = 0.5 / 255 + 1e-6

@@ -20,7 +20,7 @@ from diffusers import (
 )
 from sdxl_tiny import LATENT, SIZE, VAE_SCALE, tiny_sdxl, write_tiny_tokenizer
 
-from chord_pipeline.material import Material
+from chord_pipeline.materials import Material
 from chord_pipeline.pipelines.generation import (
     DEFAULT_NEGATIVE_PROMPT,
     TEXTURE_PROMPT_TEMPLATE,

@@ -10,10 +10,10 @@ import pytest
 import torch
 from random_materials import random_material
 
-from chord_pipeline.io import gltf as gltf_module
-from chord_pipeline.io.gltf import export_glb, load_glb
 from chord_pipeline.io.images import load_image
-from chord_pipeline.material import MAP_NAMES, Material
+from chord_pipeline.materials import MAP_NAMES, Material
+from chord_pipeline.materials import gltf as gltf_module
+from chord_pipeline.materials.gltf import export_glb, load_glb
 
 H, W = 16, 24
 TOLERANCE_8BIT = 0.5 / 255 + 1e-6

@@ -12,9 +12,9 @@ import torch
 from random_materials import random_material
 
 import chord_pipeline
-from chord_pipeline import material as material_module
 from chord_pipeline.io.images import load_image, save_image
-from chord_pipeline.material import MAP_NAMES, Material
+from chord_pipeline.materials import MAP_NAMES, Material
+from chord_pipeline.materials import folder as material_module
 
 H, W = 16, 24
 

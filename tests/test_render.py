@@ -178,7 +178,7 @@ def test_green_above_half_faces_down_the_rows():
 
 def _material(basecolor, normal, roughness, metalness, normal_convention="directx"):
     try:
-        from chord_pipeline.material import Material
+        from chord_pipeline.materials import Material
     except ImportError:  # pragma: no cover - the container is built elsewhere
         return types.SimpleNamespace(
             basecolor=basecolor,

@@ -748,7 +748,7 @@ def test_bf16_autocast_run_keeps_the_vae_as_loaded(tmp_path, monkeypatch, fresh_
 def test_training_and_validation_on_a_folder_of_materials(tmp_path):
     """`--train_data` and `--validation_data` take MatSynth-style folders (`<category>/<material>/` maps): crops at
     the training resolution, validation on the folder's materials resized and centre-cropped."""
-    from chord_pipeline.material import Material
+    from chord_pipeline.materials import Material
 
     generator = torch.Generator().manual_seed(0)
     for category, name in (("wood", "oak"), ("stone", "slate"), ("stone", "granite")):

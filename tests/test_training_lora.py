@@ -19,7 +19,7 @@ from safetensors.torch import load_file
 from chord_pipeline.cli import main as cli_main
 from chord_pipeline.data import ProceduralMaterialDataset, render_training_image
 from chord_pipeline.evaluation.lights import chord_light
-from chord_pipeline.material import Material
+from chord_pipeline.materials import Material
 from chord_pipeline.pipelines.generation import ChordMaterialGenerator
 from chord_pipeline.pipelines.generation.prompts import TEXTURE_PROMPT_TEMPLATE
 from chord_pipeline.training.data import LIBRARY_METADATA, TextureCaptionDataset, render_texture_library

@@ -34,7 +34,7 @@ import numpy as np
 import torch
 from PIL import Image
 
-from ..material import MAP_NAMES, REQUIRED_MAPS, SIDECAR_NAME, Material, find_map_files
+from ..materials import MAP_NAMES, REQUIRED_MAPS, SIDECAR_NAME, Material, find_map_files
 from ..physics.normals import NORMAL_CONVENTIONS
 from ..procedural import FAMILIES, generate_material, sample_params
 from .augment import random_crop, random_dihedral, resize

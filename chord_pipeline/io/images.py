@@ -6,15 +6,15 @@ OpenEXR files with the OpenEXR bindings. Broken input fails loudly with a `Value
 PNG or JPEG is never returned half grey.
 
 `save_image` writes PNG (8 or 16 bits), TIFF (8 or 16 bits), JPEG (8 bits) or EXR (half or float), chosen by the
-file extension. Every write is atomic: the encoded bytes go to a temporary file in the destination directory, which
-is then renamed over the destination, so a crash never leaves a half-written image behind.
+file extension. Every write is atomic (`chord_pipeline.utils.files.atomic_write_bytes`): the encoded bytes go to a
+temporary file in the destination directory, which is then renamed over the destination, so a crash never leaves a
+half-written image behind.
 """
 
 from __future__ import annotations
 
 import io
 import os
-import secrets
 import warnings
 from pathlib import Path
 
@@ -22,9 +22,11 @@ import numpy as np
 import torch
 from PIL import Image, ImageFile, UnidentifiedImageError
 
+from ..utils import image_ops
+from ..utils.files import atomic_write_bytes
 from ..utils.validation import check_image_tensor
 
-__all__ = ["IMAGE_EXTENSIONS", "atomic_write_bytes", "encode_image", "load_image", "save_image", "to_pil"]
+__all__ = ["IMAGE_EXTENSIONS", "encode_image", "load_image", "save_image", "to_pil"]
 
 # Extensions `save_image` can write (and `load_image` can read; it reads anything Pillow can identify, too).
 IMAGE_EXTENSIONS: tuple[str, ...] = (".png", ".exr", ".tif", ".tiff", ".jpg", ".jpeg")
@@ -34,48 +36,6 @@ _EXIF_ORIENTATION = 0x0112
 # Pillow modes that carry more than 8 bits per channel. Pillow opens 48/64-bit RGB(A) PNG and TIFF as plain
 # "RGB"/"RGBA" and silently drops the low byte on load, so the raw mode of the first tile is checked as well.
 _HIGH_PRECISION_MODES = ("I", "F", "I;16", "I;16B", "I;16L", "I;16N")
-# Rec. 709 luma, used when a colour image is read as a one-channel map. The weights sum to one, so an RGB file
-# holding a grey map (R = G = B) comes back unchanged.
-_LUMA_WEIGHTS = np.array([0.2126, 0.7152, 0.0722], dtype=np.float32)
-
-
-def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
-    """Writes `data` to `path` atomically: to a temporary file in the same directory, then `os.replace`.
-
-    Readers see either the old file or the complete new one, never a partial write. Missing parent directories are
-    created.
-
-    Args:
-        path: Destination file.
-        data: The complete file content.
-
-    Returns:
-        The destination as a `Path`.
-    """
-    if not isinstance(path, (str, os.PathLike)):
-        raise ValueError(f"`path` must be a str or os.PathLike, got {type(path).__name__}.")
-    if not isinstance(data, (bytes, bytearray, memoryview)):
-        raise ValueError(f"`data` must be bytes, got {type(data).__name__}.")
-    path = Path(path)
-    if path.is_dir():
-        raise ValueError(f"`path` {str(path)!r} is a directory, expected a file path.")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    # The temporary name starts with a dot so file browsers and globbing for `*.png` skip it, and lives in the
-    # destination directory because `os.replace` is only atomic within one file system.
-    tmp = path.with_name(f".{path.name}.{secrets.token_hex(6)}.tmp")
-    # `os.open` with mode 0o666 lets the umask decide the final permissions, as a plain `open` would; `mkstemp`
-    # would leave the published file readable by its owner only.
-    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_BINARY", 0), 0o666)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-    return path
 
 
 def _orient(array: np.ndarray, orientation: int) -> np.ndarray:
@@ -328,10 +288,11 @@ def load_image(
         array = array[:, :, :-1]
     if channels == 3 and array.shape[2] == 1:
         array = np.repeat(array, 3, axis=2)
-    elif channels == 1 and array.shape[2] == 3:
-        array = (array @ _LUMA_WEIGHTS)[:, :, None]
-    tensor = torch.from_numpy(np.ascontiguousarray(array.transpose(2, 0, 1), dtype=np.float32))
-    return tensor.unsqueeze(0)
+    tensor = torch.from_numpy(np.ascontiguousarray(array.transpose(2, 0, 1), dtype=np.float32)).unsqueeze(0)
+    if channels == 1 and tensor.shape[1] == 3:
+        # Rec. 709 luma; the weights sum to one, so an RGB file holding a grey map (R = G = B) comes back unchanged.
+        tensor = image_ops.luminance(tensor)
+    return tensor
 
 
 def _as_chw(name: str, tensor: object, value_range: tuple[float, float] | None) -> torch.Tensor:
@@ -342,14 +303,6 @@ def _as_chw(name: str, tensor: object, value_range: tuple[float, float] | None) 
         raise ValueError(f"`{name}` must have shape [C, H, W] or [1, C, H, W], got shape {tuple(tensor.shape)}.")
     check_image_tensor(name, tensor, channels=(1, 3, 4), value_range=value_range)
     return tensor[0].detach().to(device="cpu", dtype=torch.float32)
-
-
-def _quantize(chw: torch.Tensor, bit_depth: int) -> np.ndarray:
-    """`[C, H, W]` in [0, 1] -> `[H, W, C]` uint8/uint16, rounding to nearest (so load -> save is lossless)."""
-    scale = 255.0 if bit_depth == 8 else 65535.0
-    dtype = np.uint8 if bit_depth == 8 else np.uint16
-    array = torch.round(chw.clamp(0.0, 1.0) * scale).permute(1, 2, 0).numpy()
-    return np.ascontiguousarray(array.astype(dtype))
 
 
 def _encode_opencv(array: np.ndarray, extension: str) -> bytes:
@@ -414,7 +367,7 @@ def encode_image(tensor: torch.Tensor, file_format: str = "png", bit_depth: int 
         to_pil(chw).save(buffer, format="PNG")
         return buffer.getvalue()
     # Pillow cannot write 48/64-bit RGB(A) PNG or 16-bit colour TIFF; OpenCV can, and writes 8-bit TIFF too.
-    return _encode_opencv(_quantize(chw, bit_depth), extension)
+    return _encode_opencv(image_ops.quantize(chw, bit_depth), extension)
 
 
 def save_image(path: str | os.PathLike, tensor: torch.Tensor, bit_depth: int | None = None) -> Path:
@@ -451,6 +404,4 @@ def to_pil(tensor: torch.Tensor) -> Image.Image:
     Returns:
         A `PIL.Image.Image`.
     """
-    array = _quantize(_as_chw("tensor", tensor, value_range=(0.0, 1.0)), 8)
-    # `fromarray` infers "L", "RGB" or "RGBA" from the shape of a uint8 array.
-    return Image.fromarray(array[:, :, 0] if array.shape[2] == 1 else array)
+    return image_ops.to_pil(_as_chw("tensor", tensor, value_range=(0.0, 1.0)))

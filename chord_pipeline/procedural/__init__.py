@@ -14,7 +14,7 @@ from typing import Any
 
 import torch
 
-from ..material import Material
+from ..materials import Material
 from .families import FAMILIES, METALLIC_FAMILIES, relief_strength, sample_params
 from .noise import check_size
 

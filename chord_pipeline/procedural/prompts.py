@@ -12,7 +12,7 @@ import dataclasses
 import re
 from typing import Any
 
-from ..material import Material
+from ..materials import Material
 from . import families as _families
 
 __all__ = ["FAMILY_KEYWORDS", "PromptMatch", "match_prompt", "material_from_prompt"]

@@ -1,0 +1,49 @@
+"""Materials: the `Material` container, its folder format on disk, and exports for engines and glTF viewers.
+
+- `schema`: the maps a material holds (names, channels, colour spaces).
+- `container`: the `Material` dataclass and its tensor conversions.
+- `folder`: the material folder (`material.json` sidecar, atomic save, load, the file-name importer).
+- `export`: engine profiles (`EXPORT_PROFILES`), `export_material` and `zip_material`.
+- `gltf`: `export_glb` and `load_glb`.
+
+This layer sits above the file codecs of `chord_pipeline.io` and below the pipelines.
+"""
+
+from .container import Material
+from .export import EXPORT_PROFILES, TEXTURE_BUILDERS, export_material, zip_material
+from .folder import (
+    HEIGHT_MEANING,
+    MATERIAL_FILE_FORMATS,
+    SIDECAR_FORMAT,
+    SIDECAR_NAME,
+    SIDECAR_VERSION,
+    MaterialFolderContent,
+    find_map_files,
+    read_material_folder,
+    write_material_folder,
+)
+from .gltf import export_glb, load_glb
+from .schema import MAP_CHANNELS, MAP_COLOR_SPACES, MAP_NAMES, REQUIRED_MAPS
+
+__all__ = [
+    "EXPORT_PROFILES",
+    "HEIGHT_MEANING",
+    "MAP_CHANNELS",
+    "MAP_COLOR_SPACES",
+    "MAP_NAMES",
+    "MATERIAL_FILE_FORMATS",
+    "REQUIRED_MAPS",
+    "SIDECAR_FORMAT",
+    "SIDECAR_NAME",
+    "SIDECAR_VERSION",
+    "TEXTURE_BUILDERS",
+    "Material",
+    "MaterialFolderContent",
+    "export_glb",
+    "export_material",
+    "find_map_files",
+    "load_glb",
+    "read_material_folder",
+    "write_material_folder",
+    "zip_material",
+]

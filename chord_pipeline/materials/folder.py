@@ -1,0 +1,397 @@
+"""A material on disk: a folder of image files plus a `material.json` sidecar, and folders of maps without one.
+
+The sidecar records, per map, the file name, colour space and bit depth, and for the whole material the
+normal-map convention, whether it tiles, its size and the user's metadata. Writing is atomic for the whole folder:
+the maps are written to a hidden sibling folder (`chord_pipeline.utils.files.staged_folder`) that replaces the
+destination only once everything has been written.
+
+A folder without a sidecar (a download from a texture site, a dataset) is read by file names: `find_map_files`
+matches each map's usual names (`albedo`, `normal_gl`, `Bricks_1K_Roughness`, ...).
+
+This module works on plain tensors; `chord_pipeline.materials.Material.save` and `Material.load` are its front end.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from ..io.images import load_image, save_image
+from ..physics.color import linear_to_srgb, srgb_to_linear
+from ..physics.normals import NORMAL_CONVENTIONS
+from ..utils.files import atomic_write_bytes, staged_folder
+from ..utils.version import __version__
+from .schema import MAP_CHANNELS, MAP_COLOR_SPACES, MAP_NAMES, REQUIRED_MAPS
+
+__all__ = [
+    "HEIGHT_MEANING",
+    "MATERIAL_FILE_FORMATS",
+    "SIDECAR_FORMAT",
+    "SIDECAR_NAME",
+    "SIDECAR_VERSION",
+    "MaterialFolderContent",
+    "find_map_files",
+    "read_material_folder",
+    "write_material_folder",
+]
+
+MATERIAL_FILE_FORMATS: tuple[str, ...] = ("png", "exr")
+SIDECAR_NAME = "material.json"
+SIDECAR_FORMAT = "chord_pipeline.material"
+SIDECAR_VERSION = 1
+HEIGHT_MEANING = (
+    "relative surface height, unitless: 0 is the lowest and 1 the highest point of the material; multiply by "
+    "`scale` (when known) for a displacement distance"
+)
+
+# File stems accepted by `Material.load` when there is no material.json, in order of preference. A stem matches if
+# it is the alias itself or ends with "_<alias>" ("Bricks_1K_Roughness" matches "roughness"). The second item of a
+# normal alias is the convention its name states (None: the `normal_convention` argument decides).
+_ALIASES: dict[str, tuple[tuple[str, str | None], ...]] = {
+    "basecolor": tuple((a, None) for a in ("basecolor", "base_color", "albedo", "diffuse", "color", "colour")),
+    "normal": (
+        ("normal", None),
+        ("normal_dx", "directx"),
+        ("normaldx", "directx"),
+        ("normal_directx", "directx"),
+        ("normal_gl", "opengl"),
+        ("normalgl", "opengl"),
+        ("normal_opengl", "opengl"),
+    ),
+    "height": tuple((a, None) for a in ("height", "displacement", "disp")),
+    "roughness": tuple((a, None) for a in ("roughness", "rough")),
+    "metalness": tuple((a, None) for a in ("metalness", "metallic", "metal")),
+    "ambient_occlusion": tuple((a, None) for a in ("ambient_occlusion", "ambientocclusion", "ao", "occlusion")),
+}
+_FALLBACK_EXTENSIONS: tuple[str, ...] = (".png", ".tif", ".tiff", ".exr", ".jpg", ".jpeg")
+
+
+@dataclasses.dataclass(frozen=True)
+class MaterialFolderContent:
+    """What a material folder holds, ready for the `Material` constructor.
+
+    Args:
+        maps: `[C, H, W]` float32 tensors by map name, in the colour spaces of `MAP_COLOR_SPACES`.
+        normal_convention: The normal map's convention.
+        metadata: The material's metadata.
+        tileable: Whether the maps are meant to tile.
+    """
+
+    maps: dict[str, torch.Tensor]
+    normal_convention: str
+    metadata: dict[str, Any]
+    tileable: bool
+
+
+# ------------------------------------------------------------------------------------------------ importer
+
+
+def _normalized_stem(path: Path) -> str:
+    stem = path.stem.lower()
+    for separator in ("-", " ", "."):
+        stem = stem.replace(separator, "_")
+    return stem
+
+
+def find_map_files(directory: str | os.PathLike, names: Sequence[str] = MAP_NAMES) -> dict[str, list[Path]]:
+    """Files named like each map in a folder without `material.json`, by the rules of `Material.load`.
+
+    A file matches a map if its stem (lower-cased, with `-`, spaces and dots read as `_`) is one of the map's
+    names (`basecolor`, `albedo`, `normal_gl`, `metallic`, ...) or ends with `_<name>` (`Bricks_1K_Roughness`). The
+    first name in the order of preference that has matches wins; its matches come best first: exact names before
+    prefixed ones, then lossless formats first (png, tif, exr, then jpg). Maps without a match are left out.
+    """
+    return {name: match.files for name, match in _match_map_files(Path(directory), names).items()}
+
+
+@dataclasses.dataclass
+class _MapMatch:
+    files: list[Path]  # best first
+    preference: list[tuple[bool, int]]  # (not an exact name, extension rank), per file
+    convention: str | None  # the normal convention the matched name states
+
+
+def _match_map_files(directory: Path, names: Sequence[str]) -> dict[str, _MapMatch]:
+    candidates = [
+        path
+        for path in sorted(directory.iterdir())
+        if path.is_file() and not path.name.startswith(".") and path.suffix.lower() in _FALLBACK_EXTENSIONS
+    ]
+    rank = {ext: i for i, ext in enumerate(_FALLBACK_EXTENSIONS)}
+    found: dict[str, _MapMatch] = {}
+    for name in names:
+        for alias, convention in _ALIASES[name]:
+            scored = sorted(
+                ((_normalized_stem(p) != alias, rank[p.suffix.lower()]), p)
+                for p in candidates
+                if _normalized_stem(p) == alias or _normalized_stem(p).endswith(f"_{alias}")
+            )
+            if scored:
+                found[name] = _MapMatch([p for _, p in scored], [key for key, _ in scored], convention)
+                break
+    return found
+
+
+# ------------------------------------------------------------------------------------------------- writing
+
+
+def _check_bit_depth(name: str, value: object) -> int:
+    if value not in (8, 16) or isinstance(value, bool):
+        raise ValueError(f"`{name}` must be 8 or 16, got {value!r}.")
+    return value  # type: ignore[return-value]
+
+
+def _sidecar(
+    maps: Mapping[str, torch.Tensor],
+    normal_convention: str,
+    tileable: bool,
+    metadata: dict[str, Any],
+    formats: Sequence[str],
+    height_bit_depth: int,
+    normal_bit_depth: int,
+) -> tuple[dict[str, Any], list[tuple[str, str, str, int]]]:
+    """The material.json content, and the files to write as (map name, file name, format, bit depth)."""
+    png_depths = {name: 8 for name in MAP_NAMES}
+    png_depths.update(height=height_bit_depth, normal=normal_bit_depth)
+    files = []
+    maps_entry: dict[str, Any] = {}
+    for name in maps:
+        entry: dict[str, Any] = {"channels": MAP_CHANNELS[name], "files": {}}
+        if name == "normal":
+            entry["encoding"] = "(n + 1) / 2"
+            entry["normal_convention"] = normal_convention
+        for fmt in formats:
+            bit_depth = png_depths[name] if fmt == "png" else 32
+            # EXR is linear by convention, so the base colour is stored linearised there.
+            color_space = MAP_COLOR_SPACES[name]
+            if fmt == "exr" and color_space == "srgb":
+                color_space = "linear"
+            file_name = f"{name}.{fmt}"
+            entry["files"][fmt] = {"file": file_name, "bit_depth": bit_depth, "color_space": color_space}
+            files.append((name, file_name, fmt, bit_depth))
+        entry["color_space"] = MAP_COLOR_SPACES[name]
+        maps_entry[name] = entry
+    height, width = maps["basecolor"].shape[-2:]
+    sidecar = {
+        "format": SIDECAR_FORMAT,
+        "format_version": SIDECAR_VERSION,
+        "library_version": __version__,
+        "size": {"width": width, "height": height},
+        "tileable": tileable,
+        "normal_convention": normal_convention,
+        "height_map": {"range": [0.0, 1.0], "meaning": HEIGHT_MEANING, "scale": metadata.get("height_scale")},
+        "formats": list(formats),
+        "maps": maps_entry,
+        "metadata": metadata,
+    }
+    return sidecar, files
+
+
+def write_material_folder(
+    directory: str | os.PathLike,
+    maps: Mapping[str, torch.Tensor],
+    normal_convention: str,
+    tileable: bool,
+    metadata: dict[str, Any],
+    formats: Sequence[str] = ("png",),
+    height_bit_depth: int = 16,
+    normal_bit_depth: int = 16,
+    overwrite: bool = False,
+) -> Path:
+    """Writes a material folder atomically; the implementation of `Material.save` (which documents the files).
+
+    Args:
+        directory: The material folder to create. Missing parent folders are created.
+        maps: A valid material's `[C, H, W]` maps by name (`Material.maps`), in `MAP_NAMES` order.
+        normal_convention: The normal map's convention, recorded in the sidecar.
+        tileable: Whether the maps tile, recorded in the sidecar.
+        metadata: JSON-serialisable metadata, recorded in the sidecar (`"height_scale"` also as the height's scale).
+        formats: File formats to write, from `("png", "exr")`; the first is what `Material.load` reads.
+        height_bit_depth: 8 or 16 bits for `height.png`.
+        normal_bit_depth: 8 or 16 bits for `normal.png`.
+        overwrite: Replace an existing material folder (one that holds a `material.json`, or an empty one).
+
+    Returns:
+        The material folder as a `Path`.
+
+    Raises:
+        FileExistsError: If `directory` exists and `overwrite` is False.
+    """
+    if not isinstance(directory, (str, os.PathLike)):
+        raise ValueError(f"`directory` must be a str or os.PathLike, got {type(directory).__name__}.")
+    if isinstance(formats, str) or not isinstance(formats, Sequence) or not formats:
+        raise ValueError(f"`formats` must be a non-empty sequence from {MATERIAL_FILE_FORMATS}, got {formats!r}.")
+    if any(fmt not in MATERIAL_FILE_FORMATS for fmt in formats) or len(set(formats)) != len(formats):
+        raise ValueError(f"`formats` must hold distinct values from {MATERIAL_FILE_FORMATS}, got {formats!r}.")
+    _check_bit_depth("height_bit_depth", height_bit_depth)
+    _check_bit_depth("normal_bit_depth", normal_bit_depth)
+    if not isinstance(overwrite, bool):
+        raise ValueError(f"`overwrite` must be a bool, got {overwrite!r}.")
+
+    directory = Path(directory)
+    if directory.name in ("", ".", ".."):
+        raise ValueError(f"`directory` must name a folder, got {str(directory)!r}.")
+    if directory.exists() or directory.is_symlink():
+        if not directory.is_dir() or directory.is_symlink():
+            raise ValueError(f"`directory` {str(directory)!r} exists and is not a folder.")
+        if not overwrite:
+            raise FileExistsError(f"`directory` {str(directory)!r} already exists; pass `overwrite=True`.")
+        # A safety net against `save("~/Documents", overwrite=True)`: only replace what looks like ours.
+        if not (directory / SIDECAR_NAME).is_file() and any(directory.iterdir()):
+            raise ValueError(
+                f"`directory` {str(directory)!r} is not empty and has no {SIDECAR_NAME}; refusing to replace a "
+                "folder that is not a saved material."
+            )
+
+    sidecar, files = _sidecar(
+        maps, normal_convention, tileable, metadata, tuple(formats), height_bit_depth, normal_bit_depth
+    )
+    try:
+        sidecar_bytes = json.dumps(sidecar, indent=2, ensure_ascii=False, allow_nan=False).encode("utf-8")
+    except (TypeError, ValueError) as err:
+        raise ValueError(f"`metadata` must be JSON-serialisable: {err}") from err
+
+    with staged_folder(directory) as staging:
+        for name, file_name, fmt, bit_depth in files:
+            tensor = maps[name]
+            if fmt == "exr" and MAP_COLOR_SPACES[name] == "srgb":
+                tensor = srgb_to_linear(tensor)
+            save_image(staging / file_name, tensor, bit_depth=bit_depth)
+        atomic_write_bytes(staging / SIDECAR_NAME, sidecar_bytes)
+    return directory
+
+
+# ------------------------------------------------------------------------------------------------- reading
+
+
+def _convert_color_space(tensor: torch.Tensor, source: str, target: str) -> torch.Tensor:
+    if source == "linear" and target == "srgb":
+        return linear_to_srgb(tensor)
+    if source == "srgb" and target == "linear":
+        return srgb_to_linear(tensor).clamp(0.0, 1.0)
+    return tensor
+
+
+def read_material_folder(
+    directory: str | os.PathLike,
+    file_format: str | None = None,
+    normal_convention: str = "directx",
+    defaults: Mapping[str, float] | None = None,
+) -> MaterialFolderContent:
+    """Reads a material folder, with or without a `material.json`; the implementation of `Material.load`.
+
+    Args:
+        directory: The material folder.
+        file_format: Which saved format to read (`"png"` or `"exr"`); defaults to the first one saved.
+        normal_convention: Convention of a normal map whose name does not state it (folders without
+            material.json only).
+        defaults: Constant values in [0, 1] for maps missing from a folder without material.json.
+
+    Returns:
+        The maps, conventions and metadata, for `Material(**content.maps, ...)`.
+    """
+    if not isinstance(directory, (str, os.PathLike)):
+        raise ValueError(f"`directory` must be a str or os.PathLike, got {type(directory).__name__}.")
+    directory = Path(directory)
+    if not directory.is_dir():
+        raise ValueError(f"`directory` {str(directory)!r} is not an existing folder.")
+    if file_format is not None and file_format not in MATERIAL_FILE_FORMATS:
+        raise ValueError(f"`file_format` must be None or one of {MATERIAL_FILE_FORMATS}, got {file_format!r}.")
+    if normal_convention not in NORMAL_CONVENTIONS:
+        raise ValueError(f"`normal_convention` must be one of {NORMAL_CONVENTIONS}, got {normal_convention!r}.")
+    defaults = dict(defaults or {})
+    for name, value in defaults.items():
+        if name not in MAP_NAMES or not isinstance(value, (int, float)) or not 0.0 <= value <= 1.0:
+            raise ValueError(
+                f"`defaults` must map names from {MAP_NAMES} to numbers in [0, 1], got {name!r}: {value!r}."
+            )
+    if (directory / SIDECAR_NAME).is_file():
+        return _read_with_sidecar(directory, file_format)
+    return _read_by_names(directory, normal_convention, defaults)
+
+
+def _read_with_sidecar(directory: Path, file_format: str | None) -> MaterialFolderContent:
+    sidecar_path = directory / SIDECAR_NAME
+    try:
+        sidecar = json.loads(sidecar_path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
+        raise ValueError(f"`directory` {str(directory)!r} has an unreadable {SIDECAR_NAME}: {err}") from err
+    # Parse everything first, so a malformed sidecar is reported as such and an unreadable image as itself.
+    try:
+        if sidecar.get("format") != SIDECAR_FORMAT:
+            raise ValueError(f'its "format" is {sidecar.get("format")!r}, expected {SIDECAR_FORMAT!r}')
+        if int(sidecar.get("format_version", 0)) > SIDECAR_VERSION:
+            raise ValueError(
+                f"format_version {sidecar['format_version']} is newer than this library reads ({SIDECAR_VERSION})"
+            )
+        fmt = file_format or sidecar["formats"][0]
+        if fmt not in sidecar["formats"]:
+            raise ValueError(f"`file_format` {fmt!r} was not saved (saved: {sidecar['formats']})")
+        entries = {}
+        for name, entry in sidecar["maps"].items():
+            if name not in MAP_NAMES:
+                continue  # a map kind from a newer version: not representable here
+            file_name, color_space = entry["files"][fmt]["file"], entry["files"][fmt]["color_space"]
+            # The sidecar is data from disk: never let it point outside the material folder.
+            if not isinstance(file_name, str) or Path(file_name).name != file_name or file_name in ("", ".", ".."):
+                raise ValueError(f"map {name!r} has an invalid file name {file_name!r}")
+            entries[name] = (file_name, color_space)
+        expected = (int(sidecar["size"]["height"]), int(sidecar["size"]["width"]))
+        normal_convention = sidecar["normal_convention"]
+        tileable = bool(sidecar.get("tileable", False))
+        metadata = sidecar.get("metadata") or {}
+    except (AttributeError, KeyError, TypeError, IndexError, ValueError) as err:
+        raise ValueError(f"`directory` {str(directory)!r}: {SIDECAR_NAME} is invalid: {err}") from err
+
+    maps = {}
+    for name, (file_name, color_space) in entries.items():
+        tensor = load_image(directory / file_name, channels=MAP_CHANNELS[name], min_size=1)[0]
+        if tuple(tensor.shape[-2:]) != expected:
+            raise ValueError(
+                f"`directory` {str(directory)!r}: {file_name} is {tuple(tensor.shape[-2:])} pixels, but "
+                f"{SIDECAR_NAME} records {expected}."
+            )
+        maps[name] = _convert_color_space(tensor, color_space, MAP_COLOR_SPACES[name])
+    return MaterialFolderContent(maps, normal_convention, metadata, tileable)
+
+
+def _read_by_names(directory: Path, normal_convention: str, defaults: dict[str, float]) -> MaterialFolderContent:
+    found: dict[str, tuple[Path, str | None]] = {}
+    for name, match in _match_map_files(directory, MAP_NAMES).items():
+        # An exact name beats a prefixed one, then the extension order decides (lossless formats first).
+        tied = [p for p, key in zip(match.files, match.preference, strict=True) if key == match.preference[0]]
+        if len(tied) > 1:
+            raise ValueError(
+                f"`directory` {str(directory)!r} has several candidate {name} maps: "
+                f"{[p.name for p in tied]}; keep one, or add a {SIDECAR_NAME}."
+            )
+        found[name] = (match.files[0], match.convention)
+
+    maps: dict[str, torch.Tensor] = {}
+    for name, (path, _) in found.items():
+        tensor = load_image(path, channels=MAP_CHANNELS[name], min_size=1)[0]
+        if path.suffix.lower() == ".exr":
+            tensor = _convert_color_space(tensor, "linear", MAP_COLOR_SPACES[name])
+        maps[name] = tensor
+    missing = [name for name in REQUIRED_MAPS if name not in maps and name not in defaults]
+    if missing:
+        raise ValueError(
+            f"`directory` {str(directory)!r} has no {SIDECAR_NAME} and no file for the maps {missing} "
+            f"(found: {[p.name for p, _ in found.values()]}); pass `defaults` for maps that are absent."
+        )
+    if not maps:
+        raise ValueError(f"`directory` {str(directory)!r} holds no map file to take the material's size from.")
+    size = next(iter(maps.values())).shape[-2:]
+    for name, value in defaults.items():
+        if name not in maps:
+            maps[name] = torch.full((MAP_CHANNELS[name], *size), float(value))
+    if "normal" in found and found["normal"][1] is not None:
+        normal_convention = found["normal"][1]
+    metadata = {"loaded_from": {name: path.name for name, (path, _) in found.items()}}
+    return MaterialFolderContent(maps, normal_convention, metadata, tileable=False)
