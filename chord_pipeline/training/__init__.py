@@ -2,6 +2,7 @@
 
 - `train_chord`: the estimator's training script (`parse_args` + `main`, accelerate), also `chord train`.
 - `train_text_to_texture_lora_sdxl`: the SDXL texture LoRA script, also `chord train-lora`.
+- `common`: what both scripts share (their common options, accelerator set-up, schedule, checkpoints, the loop).
 - `chain`: the networks of one training step per phase (`SingleStepChain`, `DiffusionPretraining`).
 - `losses`: the objectives (v-prediction loss; paper eq. 9 with every term switchable).
 - `perceptual`: VGG-16 features in plain torch, weights from safetensors.

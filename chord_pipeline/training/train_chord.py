@@ -33,9 +33,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import math
-import os
-import shutil
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -45,20 +42,36 @@ from typing import Any
 import numpy as np
 import torch
 
+from .common import (
+    CHECKPOINT_PREFIX,
+    LR_SCHEDULERS,
+    TRACKERS,
+    TrainingSchedule,
+    TrainingStep,
+    add_training_options,
+    available_trackers,
+    check_at_least,
+    check_training_args,
+    checkpoint_folders,
+    derived_seed,
+    parse_checked,
+    prepare_training,
+    prune_checkpoints,
+    resume_checkpoint,
+    resume_state,
+    run_training_loop,
+    setup_accelerator,
+    training_parser,
+    training_schedule,
+)
+
 __all__ = ["TrainingResult", "main", "parse_args"]
+# Shared with the texture LoRA script since issue 11: defined in `common`, still importable from here.
+__all__ += ["CHECKPOINT_PREFIX", "LR_SCHEDULERS", "TRACKERS", "TrainingSchedule", "available_trackers", "derived_seed"]
+__all__ += ["checkpoint_folders", "prune_checkpoints", "resume_checkpoint", "setup_accelerator", "training_schedule"]
 
 PHASES: tuple[str, ...] = ("single_step", "pretrain")
-TRACKERS: dict[str, str] = {"tensorboard": "tensorboard", "wandb": "wandb"}
-CHECKPOINT_PREFIX = "checkpoint-"
 METRICS_FILE = "metrics.jsonl"
-LR_SCHEDULERS: tuple[str, ...] = (
-    "linear",
-    "cosine",
-    "cosine_with_restarts",
-    "polynomial",
-    "constant",
-    "constant_with_warmup",
-)
 # The maps whose validation PSNR is averaged into `val/mean_psnr` (height follows from the normal).
 VALIDATION_MAPS: tuple[str, ...] = ("basecolor", "normal", "roughness", "metalness")
 
@@ -68,10 +81,8 @@ def build_parser() -> argparse.ArgumentParser:
     from ..pipelines.chord.pipeline_chord import GRID_SEARCH_VIEWS, PADDING_MODES
     from .losses import PAPER_PERCEPTUAL_WEIGHT, PAPER_RENDER_LIGHTS
 
-    parser = argparse.ArgumentParser(
-        prog="chord train",
-        description="Train the Chord estimator (pre-training or single-step phase) with accelerate.",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    parser = training_parser(
+        "chord train", "Train the Chord estimator (pre-training or single-step phase) with accelerate."
     )
     init = parser.add_argument_group("initialisation (exactly one)")
     init.add_argument(
@@ -130,7 +141,6 @@ def build_parser() -> argparse.ArgumentParser:
     data.add_argument("--material_scale", type=float, default=None, help="Resize factor for folder materials.")
     data.add_argument("--wrap_crops", action="store_true", help="Wrap-around crops (tileable folder materials).")
     data.add_argument("--no_augment", action="store_true", help="Centre crops, no rotations or mirror images.")
-    data.add_argument("--dataloader_num_workers", type=int, default=0)
 
     val = parser.add_argument_group("validation (the real ChordPipeline, paper metrics)")
     val.add_argument("--validation_data", default="procedural", help="'procedural' (held-out seeds) or a folder.")
@@ -142,42 +152,19 @@ def build_parser() -> argparse.ArgumentParser:
     val.add_argument("--validation_steps", type=int, default=500, help="Validate every N steps (0: start/end only).")
     val.add_argument("--skip_initial_validation", action="store_true", help="No validation before the first step.")
 
-    train = parser.add_argument_group("optimisation")
-    train.add_argument("--output_dir", default="chord-estimator")
-    train.add_argument("--seed", type=int, default=0)
-    train.add_argument("--train_batch_size", type=int, default=4, help="Per device.")
-    train.add_argument("--num_train_epochs", type=int, default=20, help="Paper: 20 single-step, 5 pre-training.")
-    train.add_argument("--max_train_steps", type=int, default=None, help="Overrides --num_train_epochs.")
-    train.add_argument("--gradient_accumulation_steps", type=int, default=1)
-    train.add_argument("--gradient_checkpointing", action="store_true", help="Trade compute for memory.")
-    train.add_argument("--learning_rate", type=float, default=3e-5)
-    train.add_argument("--scale_lr", action="store_true", help="Scale the lr by batch size, processes, accumulation.")
-    train.add_argument("--lr_scheduler", choices=LR_SCHEDULERS, default="constant_with_warmup")
-    train.add_argument("--lr_warmup_steps", type=int, default=500)
-    train.add_argument("--adam_beta1", type=float, default=0.9)
-    train.add_argument("--adam_beta2", type=float, default=0.999)
-    train.add_argument("--adam_weight_decay", type=float, default=1e-2)
-    train.add_argument("--adam_epsilon", type=float, default=1e-8)
-    train.add_argument("--max_grad_norm", type=float, default=1.0)
-    train.add_argument(
-        "--mixed_precision", choices=("no", "fp16", "bf16"), default=None, help="Default: accelerate's."
+    add_training_options(
+        parser,
+        output_dir="chord-estimator",
+        tracker_project_name="chord-estimator",
+        train_batch_size=4,
+        num_train_epochs=20,
+        learning_rate=3e-5,
+        lr_scheduler="constant_with_warmup",
+        lr_warmup_steps=500,
+        checkpointing_steps=1000,
+        epochs_help="Paper: 20 single-step, 5 pre-training.",
+        report_to_note="metrics.jsonl is always written",
     )
-    train.add_argument("--allow_tf32", action="store_true", help="TF32 matmuls on Ampere+ GPUs.")
-
-    logs = parser.add_argument_group("logging and checkpoints")
-    logs.add_argument(
-        "--report_to",
-        default="none",
-        help="'tensorboard', 'wandb', 'all' or 'none' (metrics.jsonl is always written).",
-    )
-    logs.add_argument("--logging_dir", default="logs", help="Tracker folder, relative to --output_dir.")
-    logs.add_argument(
-        "--disable_progress_bar", action="store_true", help="No step progress bar (log files, notebooks)."
-    )
-    logs.add_argument("--tracker_project_name", default="chord-estimator")
-    logs.add_argument("--checkpointing_steps", type=int, default=1000)
-    logs.add_argument("--checkpoints_total_limit", type=int, default=None, help="Keep at most this many checkpoints.")
-    logs.add_argument("--resume_from_checkpoint", default=None, help="A checkpoint-N folder, or 'latest'.")
     return parser
 
 
@@ -196,43 +183,22 @@ def check_args(args: argparse.Namespace) -> argparse.Namespace:
         "num_procedural_materials",
         "validation_resolution",
         "num_validation_materials",
-        "train_batch_size",
-        "num_train_epochs",
-        "gradient_accumulation_steps",
-        "checkpointing_steps",
         "num_render_lights",
     )
-    for name in positive:
-        if getattr(args, name) < 1:
-            raise ValueError(f"`--{name}` must be at least 1, got {getattr(args, name)}.")
-    for name in ("validation_steps", "lr_warmup_steps", "dataloader_num_workers"):
-        if getattr(args, name) < 0:
-            raise ValueError(f"`--{name}` must be at least 0, got {getattr(args, name)}.")
-    if args.max_train_steps is not None and args.max_train_steps < 1:
-        raise ValueError(f"`--max_train_steps` must be at least 1, got {args.max_train_steps}.")
-    if args.checkpoints_total_limit is not None and args.checkpoints_total_limit < 1:
-        raise ValueError(f"`--checkpoints_total_limit` must be at least 1, got {args.checkpoints_total_limit}.")
-    if not args.learning_rate > 0:
-        raise ValueError(f"`--learning_rate` must be positive, got {args.learning_rate}.")
+    check_at_least(args, positive, 1)
+    check_at_least(args, ("validation_steps",), 0)
+    check_training_args(args)
     for name in ("train_data", "validation_data"):
         value = getattr(args, name)
         if value != "procedural" and not Path(value).is_dir():
             raise ValueError(f"`--{name}` must be 'procedural' or an existing folder, got {value!r}.")
-    unknown = sorted(set(_tracker_names(args.report_to)) - set(TRACKERS))
-    if unknown:
-        raise ValueError(f"`--report_to` must name trackers from {tuple(TRACKERS)}, 'all' or 'none', got {unknown}.")
     loss_weights(args)  # checks the weights
     return args
 
 
 def parse_args(input_args: Sequence[str] | None = None) -> argparse.Namespace:
     """The training options (`chord train --help`); `input_args` defaults to the command line."""
-    parser = build_parser()
-    args = parser.parse_args(input_args)
-    try:
-        return check_args(args)
-    except ValueError as error:
-        parser.error(str(error))
+    return parse_checked(build_parser(), check_args, input_args)
 
 
 def loss_weights(args: argparse.Namespace):
@@ -249,69 +215,6 @@ def loss_weights(args: argparse.Namespace):
 
 
 # ---------------------------------------------------------------------------------------------------------- helpers
-
-
-def _tracker_names(report_to: str) -> list[str]:
-    names = [name.strip() for name in str(report_to).split(",") if name.strip()]
-    if names in ([], ["none"]):
-        return []
-    if names == ["all"]:
-        return list(TRACKERS)
-    return names
-
-
-def available_trackers(report_to: str) -> tuple[list[str], list[str]]:
-    """The requested trackers split into (installed, missing): logging degrades to metrics.jsonl without them."""
-    import importlib.util
-
-    installed, missing = [], []
-    for name in _tracker_names(report_to):
-        (installed if importlib.util.find_spec(TRACKERS[name]) is not None else missing).append(name)
-    return installed, missing
-
-
-def derived_seed(*numbers: int) -> int:
-    """A seed determined by the integers alone (hashed, so neighbouring inputs give unrelated streams)."""
-    return int(np.random.SeedSequence([int(n) for n in numbers]).generate_state(1, dtype=np.uint64)[0] >> 2)
-
-
-def checkpoint_folders(output_dir: str | os.PathLike) -> list[Path]:
-    """The `checkpoint-N` folders of `output_dir`, oldest (smallest N) first."""
-    folder = Path(output_dir)
-    if not folder.is_dir():
-        return []
-    found = [
-        path
-        for path in folder.iterdir()
-        if path.is_dir() and path.name.startswith(CHECKPOINT_PREFIX) and path.name[len(CHECKPOINT_PREFIX) :].isdigit()
-    ]
-    return sorted(found, key=lambda path: int(path.name[len(CHECKPOINT_PREFIX) :]))
-
-
-def prune_checkpoints(output_dir: str | os.PathLike, limit: int | None) -> list[Path]:
-    """Removes the oldest checkpoints so that one more can be saved within `limit`; returns the removed ones."""
-    if limit is None:
-        return []
-    existing = checkpoint_folders(output_dir)
-    removed = existing[: max(0, len(existing) - limit + 1)]
-    for path in removed:
-        shutil.rmtree(path)
-    return removed
-
-
-def resume_checkpoint(resume_from_checkpoint: str | None, output_dir: str | os.PathLike) -> Path | None:
-    """The checkpoint `--resume_from_checkpoint` names: `"latest"` (the newest in `output_dir`, None if there is
-    none: a new run), a folder, or a folder name inside `output_dir`."""
-    if not resume_from_checkpoint:
-        return None
-    if resume_from_checkpoint == "latest":
-        found = checkpoint_folders(output_dir)
-        return found[-1] if found else None
-    path = Path(resume_from_checkpoint)
-    path = path if path.is_dir() else Path(output_dir) / resume_from_checkpoint
-    if not path.is_dir() or not path.name.startswith(CHECKPOINT_PREFIX):
-        raise ValueError(f"`--resume_from_checkpoint` {resume_from_checkpoint!r} is not a checkpoint-N folder.")
-    return path
 
 
 def build_components(args: argparse.Namespace):
@@ -453,109 +356,8 @@ class _MetricsLog:
 # ------------------------------------------------------------------------------------------------------------- main
 
 
-def setup_accelerator(args: argparse.Namespace, logger_name: str) -> tuple[Any, Any, list[str]]:
-    """The `Accelerator` of a training run, its logger and the trackers in use, after the checks every run makes.
-
-    Trackers asked for but not installed are skipped with a warning; the data order depends on (seed, epoch) only, so
-    a resumed run sees the same batches; a multi-process launch that set up no distributed training is refused (each
-    process would train alone and all would write the same output folder); TF32 and the seed are set.
-    """
-    from accelerate import Accelerator
-    from accelerate.logging import get_logger
-    from accelerate.utils import DataLoaderConfiguration, ProjectConfiguration, set_seed
-
-    output_dir = Path(args.output_dir)
-    trackers, missing_trackers = available_trackers(args.report_to)
-    accelerator = Accelerator(
-        gradient_accumulation_steps=args.gradient_accumulation_steps,
-        mixed_precision=args.mixed_precision,
-        log_with=trackers or None,
-        project_config=ProjectConfiguration(
-            project_dir=str(output_dir), logging_dir=str(output_dir / args.logging_dir)
-        ),
-        dataloader_config=DataLoaderConfiguration(use_seedable_sampler=True, data_seed=args.seed),
-    )
-    logger = get_logger(logger_name, log_level="INFO")
-    world_size = int(os.environ.get("WORLD_SIZE", "1"))
-    if world_size > 1 and accelerator.num_processes == 1:
-        raise ValueError(
-            f"Launched as {world_size} processes, but accelerate set up no distributed training: on CPUs, launch with "
-            "`ACCELERATE_USE_CPU=1 accelerate launch --multi_gpu --num_processes N ...`."
-        )
-    if missing_trackers:
-        logger.warning(f"Not installed, so not logging to: {missing_trackers}.")
-    if args.allow_tf32 and torch.cuda.is_available():
-        torch.backends.cuda.matmul.allow_tf32 = True
-    set_seed(args.seed)
-    return accelerator, logger, trackers
-
-
-@dataclass
-class TrainingSchedule:
-    """The trainable parameters, optimizer, data loader and learning-rate schedule of a run, with its length."""
-
-    parameters: list[torch.nn.Parameter]
-    optimizer: torch.optim.Optimizer
-    dataloader: torch.utils.data.DataLoader
-    lr_scheduler: Any
-    updates_per_epoch: int
-    max_train_steps: int
-    num_epochs: int
-
-
-def training_schedule(
-    args: argparse.Namespace, accelerator: Any, parameters: Any, dataset: Any, what: str
-) -> TrainingSchedule:
-    """AdamW over the trainable `parameters` (the learning rate scaled by the total batch with `--scale_lr`), a
-    shuffled loader of full batches, and the `--lr_scheduler` schedule, as diffusers' training examples set them up.
-
-    Raises:
-        ValueError: `dataset` (named `what` in the message) gives no full batch per process.
-    """
-    from diffusers.optimization import get_scheduler
-
-    learning_rate = args.learning_rate
-    if args.scale_lr:
-        learning_rate *= args.gradient_accumulation_steps * args.train_batch_size * accelerator.num_processes
-    trainable = [parameter for parameter in parameters if parameter.requires_grad]
-    optimizer = torch.optim.AdamW(
-        trainable,
-        lr=learning_rate,
-        betas=(args.adam_beta1, args.adam_beta2),
-        weight_decay=args.adam_weight_decay,
-        eps=args.adam_epsilon,
-    )
-    dataloader = torch.utils.data.DataLoader(
-        dataset,
-        batch_size=args.train_batch_size,
-        shuffle=True,
-        num_workers=args.dataloader_num_workers,
-        drop_last=True,
-    )
-    batches_per_process = math.ceil(len(dataloader) / accelerator.num_processes)
-    updates_per_epoch = math.ceil(batches_per_process / args.gradient_accumulation_steps)
-    if updates_per_epoch < 1:
-        raise ValueError(
-            f"The {what} ({len(dataset)} items) give no full batch of `--train_batch_size` "
-            f"{args.train_batch_size} per process."
-        )
-    max_train_steps = args.max_train_steps or args.num_train_epochs * updates_per_epoch
-    lr_scheduler = get_scheduler(
-        args.lr_scheduler,
-        optimizer=optimizer,
-        num_warmup_steps=args.lr_warmup_steps * accelerator.num_processes,
-        num_training_steps=max_train_steps * accelerator.num_processes,
-    )
-    num_epochs = math.ceil(max_train_steps / updates_per_epoch)
-    return TrainingSchedule(
-        trainable, optimizer, dataloader, lr_scheduler, updates_per_epoch, max_train_steps, num_epochs
-    )
-
-
 def main(args: argparse.Namespace) -> TrainingResult:
     """Trains the estimator as `args` say (see `parse_args`)."""
-    from tqdm.auto import tqdm
-
     from ..models.lego_unet import LegoUNet2DConditionModel
     from ..pipelines.chord.pipeline_chord import ChordPipeline
     from .chain import NOISE_INPUT, DiffusionPretraining, SingleStepChain, chain_maps
@@ -611,42 +413,23 @@ def main(args: argparse.Namespace) -> TrainingResult:
     # 4. Optimizer, data, schedule.
     train_dataset = build_train_dataset(args)
     schedule = training_schedule(args, accelerator, unet.parameters(), train_dataset, "training data")
-    optimizer, train_dataloader, lr_scheduler = schedule.optimizer, schedule.dataloader, schedule.lr_scheduler
-    updates_per_epoch, max_train_steps = schedule.updates_per_epoch, schedule.max_train_steps
-    num_epochs, trainable = schedule.num_epochs, schedule.parameters
-    model, optimizer, train_dataloader, lr_scheduler = accelerator.prepare(
-        model, optimizer, train_dataloader, lr_scheduler
-    )
+    model, schedule = prepare_training(args, accelerator, model, schedule, trackers)
     # The frozen VAE keeps its float32 weights (84 M parameters): under mixed precision accelerate's autocast runs its
     # convolutions in the low precision anyway, and checkpoints then hold the VAE exactly as it was loaded.
     validation_materials = build_validation_materials(args) if accelerator.is_main_process else []
 
-    if accelerator.is_main_process and trackers:
-        config = {key: value for key, value in vars(args).items() if isinstance(value, (int, float, str, bool))}
-        accelerator.init_trackers(args.tracker_project_name, config=config)
-
     total_batch_size = args.train_batch_size * accelerator.num_processes * args.gradient_accumulation_steps
     logger.info("***** Running training *****")
-    logger.info(f"  Phase = {args.phase}, training items = {len(train_dataset)}, epochs = {num_epochs}")
+    logger.info(f"  Phase = {args.phase}, training items = {len(train_dataset)}, epochs = {schedule.num_epochs}")
     logger.info(
         f"  Batch size per device = {args.train_batch_size}, total (parallel, accumulated) = {total_batch_size}"
     )
-    logger.info(f"  Optimization steps = {max_train_steps}, loss weights = {dataclasses.asdict(weights)}")
+    logger.info(f"  Optimization steps = {schedule.max_train_steps}, loss weights = {dataclasses.asdict(weights)}")
 
     # 5. Resume.
-    global_step, first_epoch, resume_batches = 0, 0, 0
-    path = resume_checkpoint(args.resume_from_checkpoint, output_dir)
-    if args.resume_from_checkpoint and path is None:
-        logger.info(f"No checkpoint in {output_dir}: starting a new run.")
-    if path is not None:
-        logger.info(f"Resuming from {path}")
-        accelerator.load_state(str(path))
-        global_step = int(path.name[len(CHECKPOINT_PREFIX) :])
-        first_epoch = global_step // updates_per_epoch
-        resume_batches = (global_step % updates_per_epoch) * args.gradient_accumulation_steps
-
+    start = resume_state(args, accelerator, logger, schedule.updates_per_epoch)
     result = TrainingResult(
-        global_step=global_step, output_dir=str(output_dir), process_index=accelerator.process_index
+        global_step=start.global_step, output_dir=str(output_dir), process_index=accelerator.process_index
     )
 
     def run_validation(step: int) -> None:
@@ -657,81 +440,43 @@ def main(args: argparse.Namespace) -> TrainingResult:
             metrics_log.write({"step": step, **metrics})
             logger.info(f"Validation at step {step}: mean map PSNR {metrics['val/mean_psnr']:.2f} dB")
 
-    if global_step == 0 and not args.skip_initial_validation:
+    if start.global_step == 0 and not args.skip_initial_validation:
         run_validation(0)
 
-    # 6. The loop.
-    progress = tqdm(
-        range(max_train_steps),
-        initial=global_step,
-        desc="Steps",
-        disable=args.disable_progress_bar or not accelerator.is_local_main_process,
-    )
+    # 6. The loop: the image-space loss of the chain (single step) or the v-prediction loss of every step (pretrain).
     latent_scale = 2 ** (len(vae.config.block_out_channels) - 1)
+
+    def compute_loss(batch: dict[str, torch.Tensor], generator: torch.Generator):
+        image = batch["image"]
+        truth = {name: batch[name] for name in LOSS_MAPS}
+        if args.phase == "single_step":
+            prediction = chain_maps(model(image))
+            lights = random_loss_lights(weights.num_render_lights, generator) if weights.needs_render else None
+            return single_step_loss(prediction, truth, weights, lights, perceptual)
+        latent_shape = (image.shape[0], 4, image.shape[2] // latent_scale, image.shape[3] // latent_scale)
+        noise, timesteps = pretraining_noise(latent_shape, scheduler.config.num_train_timesteps, generator)
+        outputs = model(image, truth, noise, timesteps)
+        terms = {f"v_{target}": v_prediction_loss(*pair) for target, pair in outputs.items()}
+        return sum(terms.values()), {name: value.detach() for name, value in terms.items()}
+
+    def on_step(step: TrainingStep) -> None:
+        result.losses.append((step.global_step, step.loss))
+        result.local_losses.append((step.global_step, step.local_loss))
+        metrics_log.write({"step": step.global_step, **step.record})
+
     started = time.perf_counter()
-    micro_step = global_step * args.gradient_accumulation_steps
-    for epoch in range(first_epoch, num_epochs):
-        # Fresh crops, rotations and lights (and procedural materials) every epoch, determined by (seed, epoch).
-        train_dataset.seed = derived_seed(args.seed, epoch)
-        train_dataloader.set_epoch(epoch)
-        batches = train_dataloader
-        if epoch == first_epoch and resume_batches:
-            batches = accelerator.skip_first_batches(train_dataloader, resume_batches)
-        for batch in batches:
-            generator = torch.Generator().manual_seed(derived_seed(args.seed, micro_step, accelerator.process_index))
-            micro_step += 1
-            with accelerator.accumulate(model):
-                image = batch["image"]
-                truth = {name: batch[name] for name in LOSS_MAPS}
-                if args.phase == "single_step":
-                    prediction = chain_maps(model(image))
-                    lights = random_loss_lights(weights.num_render_lights, generator) if weights.needs_render else None
-                    loss, terms = single_step_loss(prediction, truth, weights, lights, perceptual)
-                else:
-                    latent_shape = (image.shape[0], 4, image.shape[2] // latent_scale, image.shape[3] // latent_scale)
-                    noise, timesteps = pretraining_noise(latent_shape, scheduler.config.num_train_timesteps, generator)
-                    outputs = model(image, truth, noise, timesteps)
-                    terms = {f"v_{target}": v_prediction_loss(*pair) for target, pair in outputs.items()}
-                    loss = sum(terms.values())
-                    terms = {name: value.detach() for name, value in terms.items()}
-                accelerator.backward(loss)
-                if accelerator.sync_gradients and args.max_grad_norm > 0:
-                    accelerator.clip_grad_norm_(trainable, args.max_grad_norm)
-                optimizer.step()
-                lr_scheduler.step()
-                optimizer.zero_grad(set_to_none=True)
-
-            if accelerator.sync_gradients:
-                global_step += 1
-                progress.update(1)
-                mean_loss = accelerator.gather(loss.detach().reshape(1)).mean().item()
-                result.losses.append((global_step, mean_loss))
-                result.local_losses.append((global_step, loss.item()))
-                record = {"loss": mean_loss, "lr": lr_scheduler.get_last_lr()[0]}
-                record.update({f"loss/{name}": value.item() for name, value in terms.items()})
-                accelerator.log(record, step=global_step)
-                metrics_log.write({"step": global_step, **record})
-                progress.set_postfix(loss=f"{mean_loss:.4f}")
-
-                if global_step % args.checkpointing_steps == 0:
-                    if accelerator.is_main_process:
-                        for removed in prune_checkpoints(output_dir, args.checkpoints_total_limit):
-                            logger.info(f"Removed the old checkpoint {removed}")
-                    accelerator.wait_for_everyone()
-                    save_path = output_dir / f"{CHECKPOINT_PREFIX}{global_step}"
-                    accelerator.save_state(str(save_path))
-                    logger.info(f"Saved {save_path}")
-                if (
-                    args.validation_steps
-                    and global_step % args.validation_steps == 0
-                    and global_step < max_train_steps
-                ):
-                    run_validation(global_step)
-            if global_step >= max_train_steps:
-                break
-        if global_step >= max_train_steps:
-            break
-    progress.close()
+    global_step = run_training_loop(
+        args,
+        accelerator,
+        logger,
+        model,
+        schedule,
+        train_dataset,
+        start,
+        compute_loss=compute_loss,
+        on_step=on_step,
+        validate=run_validation,
+    )
     elapsed = time.perf_counter() - started
 
     # 7. The final pipeline and its validation.

@@ -22,12 +22,27 @@ pipeline: `chord generate --lora OUTPUT_DIR ...` or `ChordMaterialGenerator.base
 from __future__ import annotations
 
 import argparse
+import functools
 import shutil
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import torch
+
+from .common import (
+    TrainingStep,
+    add_training_options,
+    check_at_least,
+    check_training_args,
+    parse_checked,
+    prepare_training,
+    resume_state,
+    run_training_loop,
+    setup_accelerator,
+    training_parser,
+    training_schedule,
+)
 
 __all__ = ["LoraTrainingResult", "main", "parse_args"]
 
@@ -37,12 +52,9 @@ VALIDATION_FOLDER = "validation"
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from .train_chord import LR_SCHEDULERS
-
-    parser = argparse.ArgumentParser(
-        prog="chord train-lora",
-        description="Train an SDXL texture LoRA (the generation stage) on materials rendered under Chord's light.",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    parser = training_parser(
+        "chord train-lora",
+        "Train an SDXL texture LoRA (the generation stage) on materials rendered under Chord's light.",
     )
     model = parser.add_argument_group("model")
     model.add_argument("--pretrained_model_name_or_path", required=True, help="SDXL (hub id or diffusers folder).")
@@ -54,7 +66,6 @@ def build_parser() -> argparse.ArgumentParser:
     data = parser.add_argument_group("data")
     data.add_argument(
         "--train_data",
-        default=None,
         help="Render a library first: 'procedural' or a folder of materials (written to OUTPUT_DIR/texture_library).",
     )
     data.add_argument("--train_data_dir", default=None, help="An already rendered library (metadata.jsonl).")
@@ -70,7 +81,6 @@ def build_parser() -> argparse.ArgumentParser:
     data.add_argument("--proportion_empty_prompts", type=float, default=0.0, help="Caption dropout (for CFG).")
     data.add_argument("--no_random_transpose", action="store_true", help="No transposes (the only light-safe flip).")
     data.add_argument("--no_seamless", action="store_true", help="Zero padding instead of circular during training.")
-    data.add_argument("--dataloader_num_workers", type=int, default=0)
 
     val = parser.add_argument_group("validation")
     val.add_argument("--validation_prompt", default=None, help="A texture subject, e.g. 'weathered oak planks'.")
@@ -78,45 +88,14 @@ def build_parser() -> argparse.ArgumentParser:
     val.add_argument("--validation_steps", type=int, default=500, help="Validate every N steps (and at the end).")
     val.add_argument("--validation_inference_steps", type=int, default=30)
 
-    train = parser.add_argument_group("optimisation")
-    train.add_argument("--output_dir", default="chord-texture-lora")
-    train.add_argument("--seed", type=int, default=0)
-    train.add_argument("--train_batch_size", type=int, default=1, help="Per device.")
-    train.add_argument("--num_train_epochs", type=int, default=100)
-    train.add_argument("--max_train_steps", type=int, default=None, help="Overrides --num_train_epochs.")
-    train.add_argument("--gradient_accumulation_steps", type=int, default=1)
-    train.add_argument("--gradient_checkpointing", action="store_true")
-    train.add_argument("--learning_rate", type=float, default=1e-4)
-    train.add_argument("--scale_lr", action="store_true")
-    train.add_argument("--lr_scheduler", choices=LR_SCHEDULERS, default="constant")
-    train.add_argument("--lr_warmup_steps", type=int, default=0)
+    train = add_training_options(parser, output_dir="chord-texture-lora", tracker_project_name="chord-texture-lora")
     train.add_argument("--snr_gamma", type=float, default=None, help="Min-SNR weighting (5.0 is common).")
     train.add_argument("--noise_offset", type=float, default=0.0)
-    train.add_argument("--adam_beta1", type=float, default=0.9)
-    train.add_argument("--adam_beta2", type=float, default=0.999)
-    train.add_argument("--adam_weight_decay", type=float, default=1e-2)
-    train.add_argument("--adam_epsilon", type=float, default=1e-8)
-    train.add_argument("--max_grad_norm", type=float, default=1.0)
-    train.add_argument("--mixed_precision", choices=("no", "fp16", "bf16"), default=None)
-    train.add_argument("--allow_tf32", action="store_true")
-
-    logs = parser.add_argument_group("logging and checkpoints")
-    logs.add_argument("--report_to", default="none", help="'tensorboard', 'wandb', 'all' or 'none'.")
-    logs.add_argument("--logging_dir", default="logs")
-    logs.add_argument(
-        "--disable_progress_bar", action="store_true", help="No step progress bar (log files, notebooks)."
-    )
-    logs.add_argument("--tracker_project_name", default="chord-texture-lora")
-    logs.add_argument("--checkpointing_steps", type=int, default=500)
-    logs.add_argument("--checkpoints_total_limit", type=int, default=None)
-    logs.add_argument("--resume_from_checkpoint", default=None, help="A checkpoint-N folder, or 'latest'.")
     return parser
 
 
 def check_args(args: argparse.Namespace) -> argparse.Namespace:
     """Validates the arguments together; raises `ValueError` naming the argument."""
-    from .train_chord import TRACKERS, _tracker_names
-
     if (args.train_data is None) == (args.train_data_dir is None):
         raise ValueError("Give exactly one of `--train_data` (render a library) or `--train_data_dir` (a library).")
     if args.train_data is not None and args.train_data != "procedural" and not Path(args.train_data).is_dir():
@@ -125,47 +104,21 @@ def check_args(args: argparse.Namespace) -> argparse.Namespace:
         raise ValueError(f"`--train_data_dir` {args.train_data_dir!r} is not a folder.")
     if args.resolution < 8 or args.resolution % 8:
         raise ValueError(f"`--resolution` must be a positive multiple of 8, got {args.resolution}.")
-    for name in (
-        "rank",
-        "num_materials",
-        "num_validation_images",
-        "validation_inference_steps",
-        "train_batch_size",
-        "num_train_epochs",
-        "gradient_accumulation_steps",
-        "checkpointing_steps",
-    ):
-        if getattr(args, name) < 1:
-            raise ValueError(f"`--{name}` must be at least 1, got {getattr(args, name)}.")
-    for name in ("validation_steps", "lr_warmup_steps", "dataloader_num_workers"):
-        if getattr(args, name) < 0:
-            raise ValueError(f"`--{name}` must be at least 0, got {getattr(args, name)}.")
-    if args.max_train_steps is not None and args.max_train_steps < 1:
-        raise ValueError(f"`--max_train_steps` must be at least 1, got {args.max_train_steps}.")
-    if args.checkpoints_total_limit is not None and args.checkpoints_total_limit < 1:
-        raise ValueError(f"`--checkpoints_total_limit` must be at least 1, got {args.checkpoints_total_limit}.")
+    check_at_least(args, ("rank", "num_materials", "num_validation_images", "validation_inference_steps"), 1)
+    check_at_least(args, ("validation_steps",), 0)
+    check_training_args(args)
     if not 0.0 <= args.proportion_empty_prompts <= 1.0:
         raise ValueError(f"`--proportion_empty_prompts` must be in [0, 1], got {args.proportion_empty_prompts}.")
     if args.caption_template not in (None, "none") and "{subject}" not in args.caption_template:
         raise ValueError(
             f"`--caption_template` must contain {{subject}} (or be 'none'), got {args.caption_template!r}."
         )
-    if not args.learning_rate > 0:
-        raise ValueError(f"`--learning_rate` must be positive, got {args.learning_rate}.")
-    unknown = sorted(set(_tracker_names(args.report_to)) - set(TRACKERS))
-    if unknown:
-        raise ValueError(f"`--report_to` must name trackers from {tuple(TRACKERS)}, 'all' or 'none', got {unknown}.")
     return args
 
 
 def parse_args(input_args: Sequence[str] | None = None) -> argparse.Namespace:
     """The LoRA training options (`chord train-lora --help`); `input_args` defaults to the command line."""
-    parser = build_parser()
-    args = parser.parse_args(input_args)
-    try:
-        return check_args(args)
-    except ValueError as error:
-        parser.error(str(error))
+    return parse_checked(build_parser(), check_args, input_args)
 
 
 def prompt_for(caption: str, template: str | None) -> str:
@@ -209,6 +162,61 @@ def min_snr_weights(snr: torch.Tensor, gamma: float, prediction_type: str) -> to
     return clipped
 
 
+def denoising_loss(
+    args: argparse.Namespace,
+    batch: dict,
+    generator: torch.Generator,
+    *,
+    pipeline,
+    unet: torch.nn.Module,
+    noise_scheduler,
+    weight_dtype: torch.dtype,
+    device: torch.device,
+) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+    """The standard denoising loss of one batch (Min-SNR weighted with `--snr_gamma`), with no separate terms:
+    the images encoded by the pipeline's (frozen) VAE, noised at uniform timesteps (plus `--noise_offset`), captions
+    dropped with `--proportion_empty_prompts`, and the noise (or velocity) predicted by `unet`, the prepared LoRA
+    UNet, from the captions' prompts. Every random number comes from `generator`."""
+    from diffusers.training_utils import compute_snr
+
+    pixels = batch["pixel_values"].to(device, dtype=pipeline.vae.dtype) * 2.0 - 1.0
+    with torch.no_grad():
+        latents = pipeline.vae.encode(pixels).latent_dist.sample(generator=generator)
+        latents = latents * pipeline.vae.config.scaling_factor
+    latents = latents.to(weight_dtype)
+    noise = torch.randn(latents.shape, generator=generator).to(latents)
+    if args.noise_offset:
+        noise = noise + args.noise_offset * torch.randn(
+            (latents.shape[0], latents.shape[1], 1, 1), generator=generator
+        ).to(latents)
+    batch_size = latents.shape[0]
+    steps = noise_scheduler.config.num_train_timesteps
+    timesteps = torch.randint(0, steps, (batch_size,), generator=generator).to(latents.device)
+    noisy = noise_scheduler.add_noise(latents, noise, timesteps)
+    captions = [
+        "" if float(torch.rand((), generator=generator)) < args.proportion_empty_prompts else caption
+        for caption in batch["caption"]
+    ]
+    prompt_embeds, pooled = encode_captions(pipeline, captions, args.caption_template, device)
+    added = {
+        "text_embeds": pooled.to(weight_dtype),
+        "time_ids": sdxl_time_ids(args.resolution, batch_size, device, weight_dtype),
+    }
+    prediction = unet(noisy, timesteps, prompt_embeds.to(weight_dtype), added_cond_kwargs=added, return_dict=False)[0]
+    if noise_scheduler.config.prediction_type == "v_prediction":
+        target = noise_scheduler.get_velocity(latents, noise, timesteps)
+    else:
+        target = noise
+    if args.snr_gamma is None:
+        loss = torch.nn.functional.mse_loss(prediction.float(), target.float())
+    else:
+        snr = compute_snr(noise_scheduler, timesteps)
+        weights = min_snr_weights(snr, args.snr_gamma, noise_scheduler.config.prediction_type)
+        per_item = torch.nn.functional.mse_loss(prediction.float(), target.float(), reduction="none")
+        loss = (per_item.mean(dim=(1, 2, 3)) * weights).mean()
+    return loss, {}
+
+
 @dataclass
 class LoraTrainingResult:
     """What `main` returns: the steps done, `(step, loss)` per step (averaged over processes), the output folder,
@@ -224,24 +232,15 @@ class LoraTrainingResult:
 def main(args: argparse.Namespace) -> LoraTrainingResult:
     """Trains the texture LoRA as `args` say (see `parse_args`)."""
     from diffusers import AutoencoderKL, DDPMScheduler, StableDiffusionXLPipeline
-    from diffusers.training_utils import cast_training_params, compute_snr
+    from diffusers.training_utils import cast_training_params
     from diffusers.utils import convert_state_dict_to_diffusers, convert_unet_state_dict_to_peft
     from peft import LoraConfig
     from peft.utils import get_peft_model_state_dict, set_peft_model_state_dict
-    from tqdm.auto import tqdm
 
     from ..pipelines.generation.pipeline_generation import ChordMaterialGenerator
     from ..utils.seamless import set_conv_padding
     from .data import LIBRARY_METADATA, TextureCaptionDataset, render_texture_library
     from .initialization import ModelLoadError
-    from .train_chord import (
-        CHECKPOINT_PREFIX,
-        derived_seed,
-        prune_checkpoints,
-        resume_checkpoint,
-        setup_accelerator,
-        training_schedule,
-    )
 
     check_args(args)
     output_dir = Path(args.output_dir)
@@ -326,25 +325,13 @@ def main(args: argparse.Namespace) -> LoraTrainingResult:
 
     # 3. Optimizer, data, schedule.
     schedule = training_schedule(args, accelerator, unet.parameters(), dataset, "texture library")
-    optimizer, dataloader, lr_scheduler = schedule.optimizer, schedule.dataloader, schedule.lr_scheduler
-    updates_per_epoch, max_train_steps = schedule.updates_per_epoch, schedule.max_train_steps
-    num_epochs, trainable = schedule.num_epochs, schedule.parameters
-    unet, optimizer, dataloader, lr_scheduler = accelerator.prepare(unet, optimizer, dataloader, lr_scheduler)
-    if accelerator.is_main_process and trackers:
-        config = {key: value for key, value in vars(args).items() if isinstance(value, (int, float, str, bool))}
-        accelerator.init_trackers(args.tracker_project_name, config=config)
-    logger.info(f"***** LoRA training: {len(dataset)} textures, {num_epochs} epochs, {max_train_steps} steps *****")
-
-    global_step, first_epoch, resume_batches = 0, 0, 0
-    path = resume_checkpoint(args.resume_from_checkpoint, output_dir)
-    if path is not None:
-        logger.info(f"Resuming from {path}")
-        accelerator.load_state(str(path))
-        global_step = int(path.name[len(CHECKPOINT_PREFIX) :])
-        first_epoch = global_step // updates_per_epoch
-        resume_batches = (global_step % updates_per_epoch) * args.gradient_accumulation_steps
-
-    result = LoraTrainingResult(global_step=global_step, output_dir=str(output_dir))
+    unet, schedule = prepare_training(args, accelerator, unet, schedule, trackers)
+    logger.info(
+        f"***** LoRA training: {len(dataset)} textures, {schedule.num_epochs} epochs, "
+        f"{schedule.max_train_steps} steps *****"
+    )
+    start = resume_state(args, accelerator, logger, schedule.updates_per_epoch)
+    result = LoraTrainingResult(global_step=start.global_step, output_dir=str(output_dir))
     validation_dir = output_dir / VALIDATION_FOLDER
 
     def run_validation(generator_pipeline, step: int) -> None:
@@ -369,96 +356,36 @@ def main(args: argparse.Namespace) -> LoraTrainingResult:
             texture.save(path)
             result.validation_images.append(str(path))
 
-    progress = tqdm(
-        range(max_train_steps),
-        initial=global_step,
-        desc="Steps",
-        disable=args.disable_progress_bar or not accelerator.is_local_main_process,
-    )
-    micro_step = global_step * args.gradient_accumulation_steps
-    for epoch in range(first_epoch, num_epochs):
-        dataset.seed = derived_seed(args.seed, epoch)
-        dataloader.set_epoch(epoch)
-        batches = dataloader
-        if epoch == first_epoch and resume_batches:
-            batches = accelerator.skip_first_batches(dataloader, resume_batches)
-        for batch in batches:
-            generator = torch.Generator().manual_seed(derived_seed(args.seed, micro_step, accelerator.process_index))
-            micro_step += 1
-            with accelerator.accumulate(unet):
-                pixels = batch["pixel_values"].to(accelerator.device, dtype=vae.dtype) * 2.0 - 1.0
-                with torch.no_grad():
-                    latents = vae.encode(pixels).latent_dist.sample(generator=generator) * vae.config.scaling_factor
-                latents = latents.to(weight_dtype)
-                noise = torch.randn(latents.shape, generator=generator).to(latents)
-                if args.noise_offset:
-                    noise = noise + args.noise_offset * torch.randn(
-                        (latents.shape[0], latents.shape[1], 1, 1), generator=generator
-                    ).to(latents)
-                batch_size = latents.shape[0]
-                steps = noise_scheduler.config.num_train_timesteps
-                timesteps = torch.randint(0, steps, (batch_size,), generator=generator).to(latents.device)
-                noisy = noise_scheduler.add_noise(latents, noise, timesteps)
-                captions = [
-                    "" if float(torch.rand((), generator=generator)) < args.proportion_empty_prompts else caption
-                    for caption in batch["caption"]
-                ]
-                prompt_embeds, pooled = encode_captions(pipeline, captions, args.caption_template, accelerator.device)
-                added = {
-                    "text_embeds": pooled.to(weight_dtype),
-                    "time_ids": sdxl_time_ids(args.resolution, batch_size, accelerator.device, weight_dtype),
-                }
-                prediction = unet(
-                    noisy, timesteps, prompt_embeds.to(weight_dtype), added_cond_kwargs=added, return_dict=False
-                )[0]
-                if noise_scheduler.config.prediction_type == "v_prediction":
-                    target = noise_scheduler.get_velocity(latents, noise, timesteps)
-                else:
-                    target = noise
-                if args.snr_gamma is None:
-                    loss = torch.nn.functional.mse_loss(prediction.float(), target.float())
-                else:
-                    snr = compute_snr(noise_scheduler, timesteps)
-                    weights = min_snr_weights(snr, args.snr_gamma, noise_scheduler.config.prediction_type)
-                    per_item = torch.nn.functional.mse_loss(prediction.float(), target.float(), reduction="none")
-                    loss = (per_item.mean(dim=(1, 2, 3)) * weights).mean()
-                accelerator.backward(loss)
-                if accelerator.sync_gradients and args.max_grad_norm > 0:
-                    accelerator.clip_grad_norm_(trainable, args.max_grad_norm)
-                optimizer.step()
-                lr_scheduler.step()
-                optimizer.zero_grad(set_to_none=True)
+    def on_step(step: TrainingStep) -> None:
+        result.losses.append((step.global_step, step.loss))
 
-            if accelerator.sync_gradients:
-                global_step += 1
-                progress.update(1)
-                mean_loss = accelerator.gather(loss.detach().reshape(1)).mean().item()
-                result.losses.append((global_step, mean_loss))
-                accelerator.log({"loss": mean_loss, "lr": lr_scheduler.get_last_lr()[0]}, step=global_step)
-                progress.set_postfix(loss=f"{mean_loss:.4f}")
-                if global_step % args.checkpointing_steps == 0:
-                    if accelerator.is_main_process:
-                        prune_checkpoints(output_dir, args.checkpoints_total_limit)
-                    accelerator.wait_for_everyone()
-                    accelerator.save_state(str(output_dir / f"{CHECKPOINT_PREFIX}{global_step}"))
-                if (
-                    args.validation_steps
-                    and global_step % args.validation_steps == 0
-                    and global_step < max_train_steps
-                ):
-                    run_validation(pipeline, global_step)
-            if global_step >= max_train_steps:
-                break
-        if global_step >= max_train_steps:
-            break
-    progress.close()
+    global_step = run_training_loop(
+        args,
+        accelerator,
+        logger,
+        unet,
+        schedule,
+        dataset,
+        start,
+        compute_loss=functools.partial(
+            denoising_loss,
+            args,
+            pipeline=pipeline,
+            unet=unet,
+            noise_scheduler=noise_scheduler,
+            weight_dtype=weight_dtype,
+            device=accelerator.device,
+        ),
+        on_step=on_step,
+        validate=functools.partial(run_validation, pipeline),
+    )
 
     # 4. Save the LoRA the diffusers way; validate by loading it into a fresh generation pipeline.
     accelerator.wait_for_everyone()
     if accelerator.is_main_process:
         StableDiffusionXLPipeline.save_lora_weights(output_dir, unet_lora_layers=lora_layers(unet))
         result.lora_file = str(output_dir / "pytorch_lora_weights.safetensors")
-    del unet, vae, text_encoders, pipeline, optimizer
+    del unet, vae, text_encoders, pipeline, schedule
     accelerator.free_memory()
     if accelerator.is_main_process:
         if args.validation_prompt:
