@@ -21,7 +21,7 @@ from typing import Any
 import gradio as gr
 import torch
 
-from chord_pipeline.material import Material
+from chord_pipeline.materials import Material
 
 from .files import InputError, Workspace
 from .material_view import MaterialView, publish_material

@@ -10,7 +10,7 @@ import numpy as np
 import torch
 
 from chord_pipeline.data.rendering import render_training_image
-from chord_pipeline.material import Material
+from chord_pipeline.materials import Material
 from chord_pipeline.physics.render import Lights
 from chord_pipeline.pipelines.generation.editing import composite_materials, edit_material, feather_mask
 from chord_pipeline.procedural import generate_material

@@ -6,7 +6,7 @@ from pathlib import Path
 import gradio as gr
 import torch
 
-from chord_pipeline.material import Material
+from chord_pipeline.materials import Material
 
 from .context import AppContext, CancelToken, connect_job, progress_step
 from .examples import example_textures

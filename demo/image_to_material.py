@@ -6,7 +6,7 @@ import gradio as gr
 import torch
 
 from chord_pipeline.io.images import load_image
-from chord_pipeline.material import Material
+from chord_pipeline.materials import Material
 
 from .context import AppContext, CancelToken, connect_job, progress_step
 from .files import InputError, image_upload

@@ -9,7 +9,7 @@ import torch
 
 from chord_pipeline.data.rendering import render_training_image
 from chord_pipeline.io.images import load_image
-from chord_pipeline.material import Material
+from chord_pipeline.materials import Material
 from chord_pipeline.physics.render import Lights
 from chord_pipeline.pipelines.generation.prompts import DEFAULT_NEGATIVE_PROMPT
 from chord_pipeline.procedural.prompts import match_prompt
