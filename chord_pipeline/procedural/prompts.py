@@ -14,6 +14,7 @@ from typing import Any
 
 from ..materials import Material
 from . import families as _families
+from . import generate_material
 
 __all__ = ["FAMILY_KEYWORDS", "PromptMatch", "match_prompt", "material_from_prompt"]
 
@@ -142,8 +143,6 @@ def material_from_prompt(prompt: str, size: int = 512, seed: int = 0, fallback: 
         seed: Variation seed.
         fallback: Family used when the prompt names none.
     """
-    from . import generate_material
-
     match = match_prompt(prompt, fallback=fallback)
     material = generate_material(match.family, size, seed=seed, **match.params)
     material.metadata.update(
