@@ -1,4 +1,4 @@
-"""Shared fixtures: the reference vectors of the official Chord v1 implementation, read in place.
+"""Shared fixtures: the reference vectors of the official Chord v1 implementation, read in place; one intra-op thread.
 
 The vectors ship with the project's shared folder (`<repo>/../shared/golden`), not with the package, so a user's
 clone skips the tests that need them. On CI (`CI` set) a missing folder is a failure, never a silent skip.
@@ -50,3 +50,14 @@ def golden_cases(golden_dir: Path) -> dict[str, torch.Tensor]:
     if not path.is_file():
         _missing(path)
     return {key: value.float() for key, value in load_file(str(path)).items()}
+
+
+@pytest.fixture(scope="module")
+def one_thread():
+    """One intra-op thread for a module (`pytestmark = pytest.mark.usefixtures("one_thread")`): tiny networks gain
+    nothing from more, and on a busy machine several threads per process are many times slower (measured on two
+    shared cores: a 32x32 `ChordPipeline` call of the tiny model 1.4 s with one thread, 10-13 s with two)."""
+    previous = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(previous)

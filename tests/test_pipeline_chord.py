@@ -1,16 +1,28 @@
-"""Tests of `ChordPipeline` with the tiny golden weights (official key layout, random values, float32).
+"""Tests of `ChordPipeline`.
 
-- Fidelity to the official implementation, stage by stage, each stage fed the stored upstream tensors, with the
-  tolerances of `golden/README.md`, and end to end.
-- The call's API: output types, sizes, input formats, batching, a caller-given light, save/load.
-- Seamlessness: with `padding="seamless"` the chain is equivariant to circular shifts (by multiples of the
-  networks' total stride), so its maps tile; the reference paddings are not.
-- Tiled mode and argument checks.
+- Fidelity to the official implementation, with the tiny golden weights (official key layout, random values,
+  float32) read from `../shared/golden`: stage by stage, each stage fed the stored upstream tensors, with the
+  tolerances of `golden/README.md`, and end to end. A clone without that folder skips these (CI fails instead).
+- Everything else runs in any clone, offline, on a tiny pipeline built in code with seeded random weights
+  (`get_dummy_components`) and on inputs made in code: the call's API (output types, sizes, input formats, batching,
+  a caller-given light, save/load, argument checks); seamlessness (with `padding="seamless"` the chain is
+  equivariant to circular shifts by multiples of the networks' total stride, so its maps tile; the reference
+  paddings are not); tiled mode.
+
+Two runs that should agree are compared with the weights in float64 (`tiny64`) wherever roughness and metalness
+take part. Their grid search picks one of 82 candidates per pixel, and at a few pixels the best two are so close
+that float32 rounding (other kernels for a batch, another memory alignment after loading, a shifted input) flips
+the pick: a roughness step of 5/255 or a metalness step of 1, which the rou_met step spreads over its
+neighbourhood. So a float32 bound on them passes or fails with the machine. With float64 weights the networks of two
+such runs agree to ~1e-16; the chain hands its maps between stages in float32, so they round to the same bits (a
+last-place difference needs a float64 result within ~1e-16 of a float32 rounding boundary; measured: none), and
+the grid search, run on the same bits, picks the same candidates.
 """
 
 from __future__ import annotations
 
 import contextlib
+import inspect
 import math
 from pathlib import Path
 
@@ -26,7 +38,10 @@ from chord_pipeline.physics.irradiance import approximate_irradiance
 from chord_pipeline.physics.lighting import estimate_light_direction
 from chord_pipeline.physics.normals import renormalize_normal
 from chord_pipeline.pipelines.chord import ChordPipeline, ChordPipelineOutput
+from chord_pipeline.training.initialization import random_components
 from chord_pipeline.utils.seamless import get_conv_padding
+
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 CASES = (0, 1, 2)
 CASE_PADDING = {0: "zeros", 1: "zeros", 2: "circular"}
@@ -36,11 +51,9 @@ MAP_CHANNELS = {"basecolor": 3, "normal": 3, "roughness": 1, "metalness": 1, "he
 FIXED_LIGHT = torch.tensor([0.6, -0.5, math.sqrt(0.5)])
 # Shifts by multiples of the tiny networks' total stride (4), different per axis.
 SHIFT = (12, 20)
-# Two runs that should agree to float rounding agree to ~1e-5 on every map but the normal (and the height integrated
-# from it): renormalising a decoded normal divides by |2n - 1|, which the tiny random nets bring down to ~0.013 at
-# some pixels, so ~7e-6 of rounding upstream becomes ~6e-5 there (measured: batch 6.4e-5, save/load 4.6e-5).
-SAME_TOL = 1e-5
-NORMAL_TOL = 2e-4
+# Two runs with float64 weights that should agree (module docstring): measured 0 on every map but the height (up to
+# 1.2e-7: its float32 FFT runs batched); a flipped grid-search pick moves roughness or metalness by ~1e-2.
+FLOAT64_TOL = 1e-5
 
 
 def _max(a: torch.Tensor, b: torch.Tensor) -> float:
@@ -49,16 +62,6 @@ def _max(a: torch.Tensor, b: torch.Tensor) -> float:
 
 def _mean(a: torch.Tensor, b: torch.Tensor) -> float:
     return (a - b).abs().mean().item()
-
-
-@pytest.fixture(scope="module")
-def pipe(golden_dir: Path) -> ChordPipeline:
-    pipe = ChordPipeline.from_official_checkpoint(
-        golden_dir / "official_tiny_weights.safetensors", base_config=golden_dir / "official_tiny", padding="zeros"
-    )
-    pipe.set_progress_bar_config(disable=True)
-    assert pipe.size_multiple == 4
-    return pipe
 
 
 @contextlib.contextmanager
@@ -78,30 +81,18 @@ def run(pipe: ChordPipeline, image, **kwargs) -> ChordPipelineOutput:
     return pipe(image, **kwargs)
 
 
-@pytest.fixture(scope="module")
-def stone(golden_cases) -> torch.Tensor:
-    """`stone.jpg` at 64x64 (golden case 0's input), [1,3,64,64]."""
-    return golden_cases["case0.input"]
-
-
-@pytest.fixture(scope="module")
-def small(golden_cases) -> torch.Tensor:
-    """A 32x32 crop of golden case 1's input (`metal.jpg`), [1,3,32,32]."""
-    return golden_cases["case1.input"][..., 16:48, 24:56].contiguous()
-
-
-def _periodic_noise(size: int, seed: int, cutoff: float = 6.0) -> torch.Tensor:
-    """Smooth random noise that tiles exactly (low-pass filtered in Fourier space), [1,3,size,size] in [0.1, 0.9]."""
-    noise = torch.randn(1, 3, size, size, generator=torch.Generator().manual_seed(seed), dtype=torch.float64)
-    frequency = torch.fft.fftfreq(size, d=1.0 / size, dtype=torch.float64)
-    radius2 = frequency[:, None] ** 2 + frequency[None, :] ** 2
-    smooth = torch.fft.ifft2(torch.fft.fft2(noise) * torch.exp(-radius2 / cutoff**2)).real
-    low, high = smooth.amin(dim=(-2, -1), keepdim=True), smooth.amax(dim=(-2, -1), keepdim=True)
-    return (0.1 + 0.8 * (smooth - low) / (high - low)).float()
-
-
 # ---------------------------------------------------------------------------------------------------------------------
 # Fidelity to the official implementation (golden/README.md, "How close is close enough")
+
+
+@pytest.fixture(scope="module")
+def pipe(golden_dir: Path) -> ChordPipeline:
+    pipe = ChordPipeline.from_official_checkpoint(
+        golden_dir / "official_tiny_weights.safetensors", base_config=golden_dir / "official_tiny", padding="zeros"
+    )
+    pipe.set_progress_bar_config(disable=True)
+    assert pipe.size_multiple == 4
+    return pipe
 
 
 @pytest.mark.parametrize("case", CASES)
@@ -181,11 +172,69 @@ def test_end_to_end_fidelity(pipe, golden_cases, case):
 
 
 # ---------------------------------------------------------------------------------------------------------------------
+# The tiny pipeline built in code, and inputs made in code
+
+
+def get_dummy_components() -> dict:
+    """The components of a tiny `ChordPipeline` with seeded random weights (diffusers' `get_dummy_components`): the
+    training's tiny model, a two-level LEGO UNet (32/64 channels, distinct random prompt embeddings per target, no
+    text encoder or tokenizer needed) and a two-level VAE, total stride 4; the reference demo's padding."""
+    unet, vae, scheduler = random_components("tiny", seed=0)
+    return {"unet": unet.eval(), "vae": vae.eval(), "scheduler": scheduler, "padding": "zeros"}
+
+
+@pytest.fixture(scope="module")
+def tiny() -> ChordPipeline:
+    pipe = ChordPipeline(**get_dummy_components())
+    pipe.set_progress_bar_config(disable=True)
+    assert pipe.size_multiple == 4 and pipe.dtype == torch.float32
+    return pipe
+
+
+@pytest.fixture(scope="module")
+def tiny64() -> ChordPipeline:
+    """The same pipeline with float64 weights, for runs that must agree (see the module docstring)."""
+    pipe = ChordPipeline(**get_dummy_components()).to(torch.float64)
+    pipe.set_progress_bar_config(disable=True)
+    return pipe
+
+
+def _periodic_noise(size: int, seed: int, cutoff: float = 6.0) -> torch.Tensor:
+    """Smooth random noise that tiles exactly (low-pass filtered in Fourier space), [1,3,size,size] in [0.1, 0.9]."""
+    noise = torch.randn(1, 3, size, size, generator=torch.Generator().manual_seed(seed), dtype=torch.float64)
+    frequency = torch.fft.fftfreq(size, d=1.0 / size, dtype=torch.float64)
+    radius2 = frequency[:, None] ** 2 + frequency[None, :] ** 2
+    smooth = torch.fft.ifft2(torch.fft.fft2(noise) * torch.exp(-radius2 / cutoff**2)).real
+    low, high = smooth.amin(dim=(-2, -1), keepdim=True), smooth.amax(dim=(-2, -1), keepdim=True)
+    return (0.1 + 0.8 * (smooth - low) / (high - low)).float()
+
+
+@pytest.fixture(scope="module")
+def small() -> torch.Tensor:
+    """A 32x32 texture, [1,3,32,32]."""
+    return _periodic_noise(32, seed=1, cutoff=8.0)
+
+
+@pytest.fixture(scope="module")
+def texture() -> torch.Tensor:
+    """A 64x64 tileable texture, [1,3,64,64]."""
+    return _periodic_noise(64, seed=2, cutoff=12.0)
+
+
+@pytest.fixture(scope="module")
+def pair() -> torch.Tensor:
+    """Two different 32x32 textures, [2,3,32,32]: 32x32 planes fill whole vector registers, so the grid search's
+    element-wise operations take the same code path for one image as for the batch (see
+    `test_grid_search_is_batch_independent`)."""
+    return torch.cat([_periodic_noise(32, seed=3, cutoff=8.0), _periodic_noise(32, seed=4, cutoff=8.0)])
+
+
+# ---------------------------------------------------------------------------------------------------------------------
 # Output types
 
 
-def test_output_types(pipe, small):
-    pt = run(pipe, small, output_type="pt")
+def test_output_types(tiny, small):
+    pt = run(tiny, small, output_type="pt")
     assert isinstance(pt, ChordPipelineOutput)
     for name in MAP_NAMES:
         value = getattr(pt, name)
@@ -197,13 +246,13 @@ def test_output_types(pipe, small):
     length = (pt.normal * 2 - 1).norm(dim=1)
     assert (length - 1).abs().max() <= 1e-3
 
-    np_out = run(pipe, small, output_type="np")
+    np_out = run(tiny, small, output_type="np")
     for name in MAP_NAMES:
         value = getattr(np_out, name)
         assert isinstance(value, np.ndarray) and value.shape == (1, 32, 32, MAP_CHANNELS[name]), name
         np.testing.assert_allclose(value, getattr(pt, name).permute(0, 2, 3, 1).numpy(), atol=1e-6)
 
-    pil = run(pipe, small, output_type="pil")
+    pil = run(tiny, small, output_type="pil")
     for name in MAP_NAMES:
         images = getattr(pil, name)
         assert isinstance(images, list) and len(images) == 1
@@ -213,7 +262,7 @@ def test_output_types(pipe, small):
         actual = np.asarray(images[0]).astype(np.int16).reshape(expected.shape)
         assert np.abs(actual - expected).max() <= 1, name
 
-    as_tuple = run(pipe, small, return_dict=False)
+    as_tuple = run(tiny, small, return_dict=False)
     assert isinstance(as_tuple, tuple) and len(as_tuple) == 6
     for value, name in zip(as_tuple, (*MAP_NAMES[:4], "height", "light_direction"), strict=True):
         assert torch.allclose(value, getattr(pt, name), atol=1e-6), name
@@ -228,16 +277,17 @@ def test_output_types(pipe, small):
 
 
 @pytest.mark.parametrize("processing_resolution", [0, 64])
-def test_outputs_at_input_size_for_a_non_multiple_size(pipe, golden_cases, processing_resolution):
-    image = golden_cases["case1.input"][..., :30, :45]
-    out = run(pipe, image, processing_resolution=processing_resolution)
+def test_outputs_at_input_size_for_a_non_multiple_size(tiny, processing_resolution):
+    image = _periodic_noise(48, seed=5)[..., :30, :45]
+    out = run(tiny, image, processing_resolution=processing_resolution)
     for name in MAP_NAMES:
         assert getattr(out, name).shape == (1, MAP_CHANNELS[name], 30, 45), name
     assert (((out.normal * 2 - 1).norm(dim=1)) - 1).abs().max() <= 1e-3
 
 
-def test_input_formats(pipe, small):
-    """PIL, numpy uint8/uint16/float, greyscale and RGBA inputs, at a size that is not a multiple of 4."""
+def test_input_formats(tiny, small):
+    """PIL, numpy uint8/uint16/float, greyscale and RGBA inputs, at a size that is not a multiple of 4. The same
+    pixels reach the chain as the same float32 bits whatever the format, so their maps agree exactly (measured 0)."""
     rgb = (small[0, :, :22, :26].permute(1, 2, 0).numpy() * 255).round().astype(np.uint8)  # [22,26,3]
     grey = rgb[..., 0]
     rgba = np.concatenate([rgb, np.full_like(rgb[..., :1], 77)], axis=-1)
@@ -252,7 +302,7 @@ def test_input_formats(pipe, small):
         "uint8-grey": grey,
         "grey-as-rgb": np.repeat(grey[..., None], 3, axis=-1),
     }
-    outputs = {name: run(pipe, value) for name, value in inputs.items()}
+    outputs = {name: run(tiny, value) for name, value in inputs.items()}
     for name, out in outputs.items():
         for map_name in MAP_NAMES:
             assert getattr(out, map_name).shape == (1, MAP_CHANNELS[map_name], 22, 26), (name, map_name)
@@ -275,57 +325,57 @@ def test_input_formats(pipe, small):
 # Batching and the light
 
 
-@pytest.fixture(scope="module")
-def pair(golden_cases) -> torch.Tensor:
-    """Two different 32x32 textures (stone and wood crops), [2,3,32,32]."""
-    return torch.cat([golden_cases["case0.input"][..., 8:40, 8:40], golden_cases["case2.input"][..., 20:52, 4:36]])
+def test_batch_equals_single_calls(tiny64, pair):
+    """Batched calls (batch_size 2 or 1, a tensor or a list) equal single calls on every map and the light.
 
-
-def _same_tolerance(name: str) -> float:
-    return NORMAL_TOL if name in ("normal", "height") else SAME_TOL
-
-
-def test_batch_equals_single_calls(pipe, pair):
-    """Batched calls (batch_size 2 or 1) equal single calls: 1e-5 on basecolor and light (measured ~4e-6), 2e-4 on
-    normal/height (measured 6.4e-5, see NORMAL_TOL).
-
-    Roughness/metalness inherit the grid search's near-ties (golden/README.md): the ~7e-6 of rounding in the raw
-    normal flips one pick of 2,048 pixels here (measured), and the rou_met step spreads that change (max abs ~0.01).
-    So they are compared by their mean, and the grid search itself is checked to be batch-independent."""
-    singles = [run(pipe, pair[index : index + 1]) for index in range(2)]
+    Compared with float64 weights (module docstring): measured 0 on every map but the height (1.2e-7, its float32
+    FFT runs batched). In float32 batched networks round differently (~4e-6 on basecolor, 6e-5 on normal on the
+    golden weights), and on one machine that flipped a grid-search pick: roughness mean abs 1.03e-3, max 0.019."""
+    singles = [run(tiny64, pair[index : index + 1]) for index in range(2)]
     for batch_size in (2, 1):
-        batched = run(pipe, pair, batch_size=batch_size)
+        batched = run(tiny64, pair, batch_size=batch_size)
         for name in (*MAP_NAMES, "light_direction"):
             expected = torch.cat([getattr(single, name) for single in singles])
             difference = _max(getattr(batched, name), expected)
-            mean = _mean(getattr(batched, name), expected)
-            print(f"\nbatch_size={batch_size} vs single calls, {name}: max abs {difference:.3g}, mean abs {mean:.3g}")
-            if name in ("roughness", "metalness"):
-                assert mean <= 1e-3, f"batch_size={batch_size}, {name}: mean abs {mean:.3g}"
-            else:
-                assert difference <= _same_tolerance(name), f"batch_size={batch_size}, {name}: {difference:.3g}"
+            print(f"\nbatch_size={batch_size} vs single calls (float64 weights), {name}: max abs {difference:.3g}")
+            assert difference <= FLOAT64_TOL, f"batch_size={batch_size}, {name}: max abs {difference:.3g}"
     # One light per image, estimated from each image (the reference would share one across the batch).
     lights = torch.cat([single.light_direction for single in singles])
     assert batched.light_direction.shape == (2, 3)
     assert not torch.allclose(lights[0], lights[1], atol=1e-3), f"degenerate test: equal lights {lights}"
-    # With identical inputs the grid search gives identical picks batched or not.
-    basecolor, normal = batched.basecolor, batched.normal
-    together = search_roughness_metalness(pair, basecolor, normal, lights)
+    # List input: the same batch.
+    listed = run(tiny64, [pair[0], pair[1]], batch_size=2)
+    for name in MAP_NAMES:
+        assert _max(getattr(listed, name), getattr(batched, name)) <= FLOAT64_TOL, name
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+def test_grid_search_is_batch_independent(tiny, pair, dtype):
+    """The roughness/metalness search on a batch (one light per image) gives exactly the per-image picks, on the
+    maps the pipeline hands it.
+
+    Exact because every operation of the search is element-wise per pixel or a fixed-order sum over 3 channels, and
+    at 32x32 each plane fills whole vector registers: PyTorch computes the last elements of an element-wise
+    operation that do not fill one with the scalar function, whose `pow` can round differently, so at other sizes a
+    batch and a single image could differ in the last bit of a candidate's error."""
+    with torch.no_grad():
+        raw = tiny.run_chain(pair)
+    image, basecolor, normal = (value.to(dtype) for value in (pair, raw["basecolor"], raw["normal"]))
+    lights = raw["light_direction"].to(dtype)
+    assert not torch.allclose(lights[0], lights[1], atol=1e-3), f"degenerate test: equal lights {lights}"
+    together = search_roughness_metalness(image, basecolor, normal, lights)
     apart = [
-        search_roughness_metalness(pair[i : i + 1], basecolor[i : i + 1], normal[i : i + 1], lights[i])
+        search_roughness_metalness(image[i : i + 1], basecolor[i : i + 1], normal[i : i + 1], lights[i])
         for i in range(2)
     ]
     assert torch.equal(together, torch.cat(apart))
-    # List input: the same batch.
-    listed = run(pipe, [pair[0], pair[1]], batch_size=2)
-    assert _max(listed.basecolor, batched.basecolor) <= SAME_TOL
 
 
-def test_given_light_direction_is_used(pipe, small):
-    estimated = run(pipe, small)
+def test_given_light_direction_is_used(tiny, small):
+    estimated = run(tiny, small)
     light = torch.tensor([-0.8, 0.3, 0.7])
     assert not torch.allclose(estimated.light_direction[0], light, atol=1e-2)
-    given = run(pipe, small, light_direction=light)
+    given = run(tiny, small, light_direction=light)
     assert torch.equal(given.light_direction, light[None])
     # The light enters only at the grid search: basecolor and normal are unchanged, roughness/metalness move.
     assert _max(given.basecolor, estimated.basecolor) == 0
@@ -333,7 +383,7 @@ def test_given_light_direction_is_used(pipe, small):
     moved = _mean(given.roughness, estimated.roughness) + _mean(given.metalness, estimated.metalness)
     assert moved > 1e-3, f"roughness/metalness did not react to the light ({moved:.3g})"
     # [B, 3] form.
-    again = run(pipe, small, light_direction=light[None])
+    again = run(tiny, small, light_direction=light[None])
     assert torch.equal(again.roughness, given.roughness)
 
 
@@ -341,30 +391,36 @@ def test_given_light_direction_is_used(pipe, small):
 # Save / load
 
 
-def test_save_and_load(pipe, small, tmp_path, monkeypatch):
-    """`save_pretrained` / `from_pretrained` offline keep the config (the padding is re-applied from it) and the
-    outputs. Outputs agree to float rounding, not bit for bit (the weights do): loaded tensors sit at other
-    alignments, and the CPU BLAS kernels round differently for them. Measured: ~3e-6 on basecolor, roughness,
-    metalness; 4.6e-5 on normal, 2.5e-5 on height (see NORMAL_TOL)."""
+def test_save_and_load(tiny, tiny64, small, tmp_path, monkeypatch):
+    """`save_pretrained` / `from_pretrained` offline keep the config (the padding is re-applied from it), the
+    weights bit for bit, and the outputs. The outputs are compared with float64 weights (module docstring): in
+    float32, loaded tensors may sit at other alignments, for which the CPU kernels round differently (measured on
+    the golden weights: 3e-6 on basecolor, 4.6e-5 on normal), enough to flip a grid-search pick. Measured: 0."""
     monkeypatch.setenv("HF_HUB_OFFLINE", "1")
     monkeypatch.setattr(huggingface_hub.constants, "HF_HUB_OFFLINE", True)
-    with padding(pipe, "circular"):
-        pipe.save_pretrained(tmp_path)
-        expected = run(pipe, small)
-        expected_counts = get_conv_padding(pipe.unet), get_conv_padding(pipe.vae)
-    loaded = ChordPipeline.from_pretrained(tmp_path)
+    tiny.save_pretrained(tmp_path / "float32")
+    loaded = ChordPipeline.from_pretrained(tmp_path / "float32")
+    for name in ("unet", "vae"):
+        saved, restored = getattr(tiny, name).state_dict(), getattr(loaded, name).state_dict()
+        assert saved.keys() == restored.keys(), name
+        assert all(torch.equal(saved[key], restored[key]) for key in saved), name
+
+    with padding(tiny64, "circular"):
+        tiny64.save_pretrained(tmp_path / "float64")
+        expected = run(tiny64, small)
+        expected_counts = get_conv_padding(tiny64.unet), get_conv_padding(tiny64.vae)
+    loaded = ChordPipeline.from_pretrained(tmp_path / "float64", torch_dtype=torch.float64)
     loaded.set_progress_bar_config(disable=True)
     assert isinstance(loaded, ChordPipeline)
     assert loaded.config.padding == "circular"
-    assert loaded.config.grid_search_view == pipe.config.grid_search_view
+    assert loaded.config.grid_search_view == tiny64.config.grid_search_view
     assert (get_conv_padding(loaded.unet), get_conv_padding(loaded.vae)) == expected_counts
     assert get_conv_padding(loaded.unet)["zeros"] == 0
-    assert torch.equal(loaded.unet.prompt_embeds, pipe.unet.prompt_embeds)
+    assert torch.equal(loaded.unet.prompt_embeds, tiny64.unet.prompt_embeds)
     actual = run(loaded, small)
     differences = {name: _max(getattr(actual, name), getattr(expected, name)) for name in MAP_NAMES}
-    print(f"\nsave/load max abs differences: {differences}")
-    for name, difference in differences.items():
-        assert difference <= _same_tolerance(name), differences
+    print(f"\nsave/load max abs differences (float64 weights): {differences}")
+    assert max(differences.values()) <= FLOAT64_TOL, differences
 
 
 # ---------------------------------------------------------------------------------------------------------------------
@@ -387,28 +443,29 @@ def _shift_errors(pipe, image, grid_search_view="perspective"):
     return out, shifted, errors
 
 
-def test_seamless_chain_is_shift_equivariant(pipe, stone):
+def test_seamless_chain_is_shift_equivariant(tiny64, texture):
     """With `padding="seamless"` (every convolution and the VAE encoder's hand pad periodic) and a fixed light, a
-    circular shift of the input by a multiple of `pipe.size_multiple` shifts basecolor, normal and height.
+    circular shift of the input by a multiple of `pipe.size_multiple` shifts every map, compared in float64 (module
+    docstring: in float32 a shifted input is rounded differently, which can flip an orthographic pick).
 
     Roughness/metalness under the default perspective grid-search view are not exactly equivariant: the camera sits
     above the image centre, so the view direction differs per pixel and moves with the content. Measured on the
-    64x64 stone texture, shift (12, 20), light (0.6, -0.5, 0.71): 5.2% of the pixels change their grid-search pick
-    (0 with the orthographic view), and after the rou_met step roughness moves by a mean abs of 0.062 (max 0.36),
-    metalness by 0.056 (the random tiny nets spread every changed pick over its neighbourhood). With
-    `grid_search_view="orthographic"` they are equivariant too (measured 5e-6). Basecolor: 4e-6; normal: 1.4e-4
-    (renormalisation, see NORMAL_TOL); standardised height: 3.5e-4.
+    64x64 texture, shift (12, 20), light (0.6, -0.5, 0.71): 14% of the pixels change their grid-search pick, and
+    after the rou_met step roughness moves by a mean abs of 0.079 (max 0.46), metalness by 0.085 (the random tiny
+    nets spread every changed pick over its neighbourhood). With `grid_search_view="orthographic"` they are
+    equivariant too. Every other error measured 0 but the standardised height's, 1.4e-6 (its float32 FFT); in
+    float32: basecolor 5.5e-6, normal 2.5e-4, standardised height 3.2e-4.
     """
-    assert all(s % pipe.size_multiple == 0 for s in SHIFT)
-    with padding(pipe, "seamless"):
-        out, shifted, errors = _shift_errors(pipe, stone)
-        ortho_out, ortho_shifted, ortho_errors = _shift_errors(pipe, stone, "orthographic")
+    assert all(s % tiny64.size_multiple == 0 for s in SHIFT)
+    with padding(tiny64, "seamless"):
+        out, shifted, errors = _shift_errors(tiny64, texture)
+        ortho_out, ortho_shifted, ortho_errors = _shift_errors(tiny64, texture, "orthographic")
 
     def picks(image, result, view):
         return search_roughness_metalness(image, result.basecolor, result.normal, FIXED_LIGHT, view=view)
 
     changed = {
-        view: (_roll(picks(stone, a, view)) != picks(_roll(stone), b, view)).any(dim=1).float().mean().item()
+        view: (_roll(picks(texture, a, view)) != picks(_roll(texture), b, view)).any(dim=1).float().mean().item()
         for view, (a, b) in (("perspective", (out, shifted)), ("orthographic", (ortho_out, ortho_shifted)))
     }
     perspective = {
@@ -431,11 +488,12 @@ def test_seamless_chain_is_shift_equivariant(pipe, stone):
 
 
 @pytest.mark.parametrize("mode", ["zeros", "circular"])
-def test_reference_paddings_are_not_shift_equivariant(pipe, stone, mode):
+def test_reference_paddings_are_not_shift_equivariant(tiny, texture, mode):
     """`"zeros"` (the reference demo) pads the UNet with zeros; `"circular"` (the reference ComfyUI node) pads every
-    convolution circularly but keeps the VAE encoder's constant hand pad, which alone breaks the equivariance."""
-    with padding(pipe, mode):
-        _, _, errors = _shift_errors(pipe, stone)
+    convolution circularly but keeps the VAE encoder's constant hand pad, which alone breaks the equivariance.
+    Measured max abs: basecolor 0.75 and 0.56, normal 0.99 and 0.96 (zeros, circular)."""
+    with padding(tiny, mode):
+        _, _, errors = _shift_errors(tiny, texture)
     print(f"\n{mode} shift errors: {errors}")
     assert max(errors["basecolor"], errors["normal"]) > 1e-3, errors
 
@@ -444,13 +502,14 @@ def test_reference_paddings_are_not_shift_equivariant(pipe, stone, mode):
 # Tiled mode
 
 
-def test_tiled_mode(pipe):
+def test_tiled_mode(tiny):
     """A 128x128 periodic texture in 64x64 tiles (the tiny nets' multiple is 4) with seamless padding: outputs at the
-    input's size that tile as well as the whole-image result."""
+    input's size that tile as well as the whole-image result (measured basecolor seam scores: tiled 0.96, whole
+    1.08)."""
     image = _periodic_noise(128, seed=5)
-    with padding(pipe, "seamless"):
-        tiled = run(pipe, image, processing_resolution=64, tiled=True)
-        whole = run(pipe, image, processing_resolution=0, light_direction=tiled.light_direction)
+    with padding(tiny, "seamless"):
+        tiled = run(tiny, image, processing_resolution=64, tiled=True)
+        whole = run(tiny, image, processing_resolution=0, light_direction=tiled.light_direction)
     for name in MAP_NAMES:
         assert getattr(tiled, name).shape == (1, MAP_CHANNELS[name], 128, 128), name
     scores = {
@@ -464,10 +523,10 @@ def test_tiled_mode(pipe):
     assert torch.isfinite(tiled.basecolor).all() and tiled.basecolor.std() > 1e-2
 
 
-def test_single_tile_equals_whole_image(pipe, stone):
-    with padding(pipe, "seamless"):
-        tiled = run(pipe, stone, processing_resolution=64, tiled=True)
-        whole = run(pipe, stone, processing_resolution=64, tiled=False)
+def test_single_tile_equals_whole_image(tiny, texture):
+    with padding(tiny, "seamless"):
+        tiled = run(tiny, texture, processing_resolution=64, tiled=True)
+        whole = run(tiny, texture, processing_resolution=64, tiled=False)
     for name in (*MAP_NAMES, "light_direction"):
         assert torch.equal(getattr(tiled, name), getattr(whole, name)), name
 
@@ -493,9 +552,9 @@ def test_single_tile_equals_whole_image(pipe, stone):
     ],
     ids=lambda value: str(value) if isinstance(value, str) else None,
 )
-def test_check_inputs(pipe, small, kwargs, argument):
+def test_check_inputs(tiny, small, kwargs, argument):
     with pytest.raises(ValueError, match=f"`{argument}`"):
-        pipe(small, **kwargs)
+        tiny(small, **kwargs)
 
 
 @pytest.mark.parametrize(
@@ -511,25 +570,23 @@ def test_check_inputs(pipe, small, kwargs, argument):
     ],
     ids=["str", "above-1", "below-0", "mixed-sizes", "1x1", "int32-array", "2-channels"],
 )
-def test_bad_images(pipe, image):
+def test_bad_images(tiny, image):
     with pytest.raises(ValueError, match="`image`"):
-        pipe(image)
+        tiny(image)
 
 
-def test_set_padding_rejects_unknown_modes(pipe):
-    before = pipe.config.padding
+def test_set_padding_rejects_unknown_modes(tiny):
+    before = tiny.config.padding
     with pytest.raises(ValueError, match="`padding`"):
-        pipe.set_padding("reflect")
-    assert pipe.config.padding == before
+        tiny.set_padding("reflect")
+    assert tiny.config.padding == before
 
 
-def test_none_and_zero_processing_resolution_mean_native(pipe, small):
-    import inspect
-
+def test_none_and_zero_processing_resolution_mean_native(tiny, small):
     assert inspect.signature(ChordPipeline.__call__).parameters["processing_resolution"].default == 1024
-    native = pipe(small, processing_resolution=0, output_type="pt")
-    none = pipe(small, processing_resolution=None, output_type="pt")
-    upscaled = pipe(small, processing_resolution=64, output_type="pt")  # run at 64x64, the maps scaled back
+    native = tiny(small, processing_resolution=0, output_type="pt")
+    none = tiny(small, processing_resolution=None, output_type="pt")
+    upscaled = tiny(small, processing_resolution=64, output_type="pt")  # run at 64x64, the maps scaled back
     assert torch.equal(native.basecolor, none.basecolor)
     assert upscaled.basecolor.shape == native.basecolor.shape
     assert _max(upscaled.basecolor, native.basecolor) > 1e-3
