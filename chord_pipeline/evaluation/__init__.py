@@ -1,4 +1,4 @@
-from .lights import chord_light, corner_lights, random_training_light, relit_lights
+from ..physics.lighting import chord_light, corner_lights, random_training_light, relit_lights
 from .metrics import LPIPS, aggregate, evaluate, format_table, normal_angular_error, psnr
 
 __all__ = [

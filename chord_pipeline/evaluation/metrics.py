@@ -12,11 +12,12 @@ from pathlib import Path
 
 import torch
 
+from ..maps import MAP_PROPERTIES
 from ..physics.color import linear_to_srgb
+from ..physics.lighting import relit_lights
 from ..physics.normals import convert_normal_convention, decode_normal
 from ..physics.render import render
 from ..utils.validation import check_image_tensor, check_same_size
-from .lights import relit_lights
 
 EVALUATED_MAPS: tuple[str, ...] = ("basecolor", "normal", "roughness", "metalness", "height")
 # PSNR of identical maps is infinite; report it capped (MSE floored at 1e-10), as a finite number JSON can hold.
@@ -92,7 +93,7 @@ class LPIPS:
         return self.model(expand(prediction) * 2 - 1, expand(target) * 2 - 1).flatten()
 
 
-MAP_CHANNELS: dict[str, int] = {"basecolor": 3, "normal": 3, "roughness": 1, "metalness": 1, "height": 1}
+MAP_CHANNELS: dict[str, int] = {name: MAP_PROPERTIES[name].channels for name in EVALUATED_MAPS}
 
 
 def _as_maps(material, name: str) -> dict[str, torch.Tensor]:

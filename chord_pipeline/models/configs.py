@@ -9,6 +9,22 @@ rescaled betas, scaled-linear betas 0.00085..0.012.
 
 from __future__ import annotations
 
+from ..maps import CHAIN_STEPS, SD2_PROMPT_TOKEN_IDS, TARGET_PROMPTS
+
+__all__ = [
+    "CHAIN_STEPS",
+    "CHORD_CHECKPOINT_FILENAME",
+    "CHORD_HUB_REPO",
+    "CHORD_SCHEDULER_CONFIG",
+    "PROMPT_LENGTH",
+    "SD21_BASE_TEXT_ENCODER_CONFIG",
+    "SD21_BASE_UNET_CONFIG",
+    "SD21_BASE_VAE_CONFIG",
+    "SD2_PAD_TOKEN_ID",
+    "SD2_PROMPT_TOKEN_IDS",
+    "TARGET_PROMPTS",
+]
+
 SD21_BASE_UNET_CONFIG: dict = {
     "act_fn": "silu",
     "attention_head_dim": [5, 10, 20, 20],
@@ -80,27 +96,10 @@ CHORD_SCHEDULER_CONFIG: dict = {
     "steps_offset": 0,
 }
 
-# The three prompts, one per target, and their ids under SD 2's CLIP tokenizer (reference section 1); padded to
-# 77 tokens with id 0.
-TARGET_PROMPTS: dict[str, str] = {
-    "basecolor": "Basecolor",
-    "normal": "Normal",
-    "rou_met": "Roughness and Metallic",
-}
-SD2_PROMPT_TOKEN_IDS: dict[str, tuple[int, ...]] = {
-    "basecolor": (49406, 2776, 3140, 49407),
-    "normal": (49406, 5967, 49407),
-    "rou_met": (49406, 11699, 1294, 537, 17257, 49407),
-}
+# The target prompts, their SD 2 token ids and the chain's steps are stated once, in `chord_pipeline.maps`
+# (`TARGET_PROPERTIES`); the tokenizer's padding is stated here: 77 tokens, padded with id 0 (reference section 1).
 SD2_PAD_TOKEN_ID = 0
 PROMPT_LENGTH = 77
-
-# Chain steps: target, input kinds (reference section 3).
-CHAIN_STEPS: tuple[tuple[str, tuple[str, ...]], ...] = (
-    ("basecolor", ("render",)),
-    ("normal", ("render", "approxIrr")),
-    ("rou_met", ("render", "approxRM")),
-)
 
 CHORD_HUB_REPO = "Ubisoft/ubisoft-laforge-chord"
 CHORD_CHECKPOINT_FILENAME = "chord_v1.safetensors"

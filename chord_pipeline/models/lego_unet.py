@@ -6,6 +6,8 @@ One Stable Diffusion 2.x `UNet2DConditionModel` body is shared by every chain st
   pre-training), whose outputs are averaged (eq. 2: "the features are averaged to maintain consistent magnitude");
 - per *target* (`basecolor`, `normal`, `rou_met`): its own first down block, last up block and output convolution.
 
+The default input kinds and targets are Chord's (`chord_pipeline.maps`).
+
 The body's own `conv_in`/`conv_out` are unused (identity) and its first down / last up block slots are never run:
 the target's blocks are called in their place, so selecting a target copies no weights and mutates nothing.
 """
@@ -23,9 +25,11 @@ from diffusers.models.modeling_utils import ModelMixin
 from diffusers.utils import BaseOutput
 from torch import nn
 
-INPUT_KINDS: tuple[str, ...] = ("render", "approxIrr", "approxRM", "noise")
-TARGETS: tuple[str, ...] = ("basecolor", "normal", "rou_met")
-PROMPT_LENGTH = 77
+from ..maps import INPUT_KINDS, TARGETS
+from .configs import PROMPT_LENGTH
+
+__all__ = ["INPUT_KINDS", "TARGETS", "LegoUNet2DConditionModel", "LegoUNetOutput"]
+
 # Features of the SD 2.x body this module runs; anything else in the UNet config would be silently ignored.
 _UNSUPPORTED_UNET_OPTIONS = (
     "class_embed_type",

@@ -19,12 +19,11 @@ import torch
 
 from ..utils.validation import check_image_tensor, check_light_direction, check_same_size
 from .color import srgb_to_linear
+from .lighting import CHORD_DISTANT_POWER, CHORD_LIGHT_COLOR
 from .render import (
-    CHORD_DISTANT_POWER,
-    CHORD_LIGHT_COLOR,
     REFERENCE_AMBIENT,
     ViewMode,
-    _dot,
+    clamped_dot,
     ggx_distribution,
     normal_map_to_frame,
     schlick_fresnel,
@@ -115,7 +114,7 @@ def _search_chunk(
     half = torch.nn.functional.normalize(light + view, dim=-1)  # [B,n,3]
 
     def cosine(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-        return _dot(a, b).transpose(1, 2)  # [B,1,n]
+        return clamped_dot(a, b).transpose(1, 2)  # [B,1,n]
 
     cos_nl, cos_nv, cos_nh, cos_hv = (
         cosine(normal, light),

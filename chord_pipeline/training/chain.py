@@ -21,7 +21,7 @@ import torch
 from diffusers import AutoencoderKL, DDIMScheduler
 from torch import nn
 
-from ..models.configs import CHAIN_STEPS
+from ..maps import CHAIN_STEPS, NOISE_INPUT, pack_rou_met, split_rou_met
 from ..models.lego_unet import LegoUNet2DConditionModel
 from ..physics.grid_search import search_roughness_metalness
 from ..physics.irradiance import approximate_irradiance
@@ -29,30 +29,28 @@ from ..physics.lighting import estimate_light_direction
 from ..physics.normals import renormalize_normal
 from ..pipelines.chord.pipeline_chord import decode_latent, encode_image, run_chord_chain, single_step_latent
 
-__all__ = ["DiffusionPretraining", "SingleStepChain", "chain_maps", "target_images"]
-
-NOISE_INPUT = "noise"
+__all__ = ["NOISE_INPUT", "DiffusionPretraining", "SingleStepChain", "chain_maps", "target_images"]
 
 
 def chain_maps(raw: Mapping[str, torch.Tensor]) -> dict[str, torch.Tensor]:
     """The chain's raw decoded outputs -> the predicted maps, post-processed as at inference (reference section 8):
-    `basecolor`, `normal` (renormalised), `roughness` and `metalness` (channels 0 and 1 of the last step)."""
+    `basecolor`, `normal` (renormalised), `roughness` and `metalness` (split from the last step, `split_rou_met`)."""
+    roughness, metalness = split_rou_met(raw["rou_met"])
     return {
         "basecolor": raw["basecolor"],
         "normal": renormalize_normal(raw["normal"]),
-        "roughness": raw["rou_met"][:, 0:1],
-        "metalness": raw["rou_met"][:, 1:2],
+        "roughness": roughness,
+        "metalness": metalness,
     }
 
 
 def target_images(maps: Mapping[str, torch.Tensor]) -> dict[str, torch.Tensor]:
     """Ground-truth maps -> the image each chain target decodes to: `basecolor`, `normal`, and `rou_met`
-    `[roughness, metalness, 0]` (reference sections 3 and 8), each `[B, 3, H, W]`."""
-    roughness = maps["roughness"]
+    (`pack_rou_met`; reference sections 3 and 8), each `[B, 3, H, W]`."""
     return {
         "basecolor": maps["basecolor"],
         "normal": maps["normal"],
-        "rou_met": torch.cat([roughness, maps["metalness"], torch.zeros_like(roughness)], dim=1),
+        "rou_met": pack_rou_met(maps["roughness"], maps["metalness"]),
     }
 
 
@@ -144,7 +142,7 @@ class DiffusionPretraining(_ChainModule):
         irradiance = approximate_irradiance(image, maps["basecolor"])  # [B,3,H,W]
         light = estimate_light_direction(irradiance)  # [B,3]
         rm = search_roughness_metalness(image, maps["basecolor"], maps["normal"], light, view=self.grid_search_view)
-        approx_rm = torch.cat([rm, torch.zeros_like(rm[:, :1])], dim=1)  # [B,3,H,W]
+        approx_rm = pack_rou_met(rm[:, 0:1], rm[:, 1:2])  # [B,3,H,W]
         return {
             "render": encode_image(self.vae, image),
             "approxIrr": encode_image(self.vae, irradiance),

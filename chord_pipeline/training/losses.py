@@ -22,8 +22,8 @@ from dataclasses import asdict, dataclass
 
 import torch
 
-from ..evaluation.lights import random_training_light
 from ..physics.color import linear_to_srgb
+from ..physics.lighting import random_training_light
 from ..physics.normals import decode_normal
 from ..physics.render import Lights, render
 from .perceptual import PerceptualLoss
