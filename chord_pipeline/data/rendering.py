@@ -16,18 +16,18 @@ from typing import NamedTuple
 
 import torch
 
-from ..evaluation.lights import corner_lights, random_training_light
-from ..material import Material
+from ..maps import MAP_CHANNELS
+from ..materials import Material
 from ..physics.color import linear_to_srgb
+from ..physics.lighting import Lights, corner_lights, random_training_light
 from ..physics.normals import convert_normal_convention
-from ..physics.render import Lights, RenderMode, render
+from ..physics.render import RenderMode, render
 from ..utils.validation import check_image_tensor, check_same_size
 
 __all__ = ["RENDERED_MAPS", "TrainingImage", "render_evaluation_images", "render_training_image"]
 
 # The maps the renderer reads; the others (height, ambient occlusion) do not change a rendering.
 RENDERED_MAPS: tuple[str, ...] = ("basecolor", "normal", "roughness", "metalness")
-_CHANNELS = {"basecolor": 3, "normal": 3, "roughness": 1, "metalness": 1}
 
 
 class TrainingImage(NamedTuple):
@@ -72,7 +72,7 @@ def _renderable_maps(maps_or_material: object, name: str = "maps_or_material") -
     if not batched:
         tensors = {key: tensor[None] for key, tensor in tensors.items()}
     for key, tensor in tensors.items():
-        check_image_tensor(f"{name}[{key!r}]", tensor, channels=_CHANNELS[key])
+        check_image_tensor(f"{name}[{key!r}]", tensor, channels=MAP_CHANNELS[key])
     check_same_size(**tensors)
     return tensors, batched
 

@@ -27,7 +27,7 @@ from ..physics.color import linear_to_srgb, srgb_to_linear
 from ..physics.normals import NORMAL_CONVENTIONS
 from ..utils.files import atomic_write_bytes, staged_folder
 from ..utils.version import __version__
-from .schema import MAP_CHANNELS, MAP_COLOR_SPACES, MAP_NAMES, REQUIRED_MAPS
+from .schema import MAP_CHANNELS, MAP_COLOR_SPACES, MAP_NAMES, MAP_PROPERTIES, REQUIRED_MAPS
 
 __all__ = [
     "HEIGHT_MEANING",
@@ -157,7 +157,7 @@ def _sidecar(
     normal_bit_depth: int,
 ) -> tuple[dict[str, Any], list[tuple[str, str, str, int]]]:
     """The material.json content, and the files to write as (map name, file name, format, bit depth)."""
-    png_depths = {name: 8 for name in MAP_NAMES}
+    png_depths = {name: spec.png_bit_depth for name, spec in MAP_PROPERTIES.items()}
     png_depths.update(height=height_bit_depth, normal=normal_bit_depth)
     files = []
     maps_entry: dict[str, Any] = {}

@@ -1,28 +1,14 @@
-"""The maps a material holds: their names, which are required, their channels and how their values are read."""
+"""The maps a material holds: their names, which are required, their channels and how their values are read.
+
+The facts per map are stated once, in `chord_pipeline.maps.MAP_PROPERTIES`; this module names them for the
+material layer and adds which maps a material requires.
+"""
 
 from __future__ import annotations
 
-__all__ = ["MAP_CHANNELS", "MAP_COLOR_SPACES", "MAP_NAMES", "REQUIRED_MAPS"]
+from ..maps import MAP_CHANNELS, MAP_COLOR_SPACES, MAP_NAMES, MAP_PROPERTIES
 
-MAP_NAMES: tuple[str, ...] = ("basecolor", "normal", "height", "roughness", "metalness", "ambient_occlusion")
+__all__ = ["MAP_CHANNELS", "MAP_COLOR_SPACES", "MAP_NAMES", "MAP_PROPERTIES", "REQUIRED_MAPS"]
+
+# Every map but ambient occlusion.
 REQUIRED_MAPS: tuple[str, ...] = MAP_NAMES[:5]
-
-MAP_CHANNELS: dict[str, int] = {
-    "basecolor": 3,
-    "normal": 3,
-    "height": 1,
-    "roughness": 1,
-    "metalness": 1,
-    "ambient_occlusion": 1,
-}
-# How the values of each map are to be interpreted by a renderer: only the base colour is a colour (sRGB
-# encoded); roughness, metalness and occlusion are linear scalars, and normal and height are data ("Non-Color" in
-# Blender's terms).
-MAP_COLOR_SPACES: dict[str, str] = {
-    "basecolor": "srgb",
-    "normal": "non-color",
-    "height": "non-color",
-    "roughness": "linear",
-    "metalness": "linear",
-    "ambient_occlusion": "linear",
-}

@@ -2,7 +2,7 @@
 
 The paper fine-tunes SDXL on "~1,000 high-quality texture rendering images rendered by R with descriptive
 captions": materials rendered top-down under Chord's light (the directional light from the top-left that the
-estimator assumes and the generation prompt asks for, `chord_light(135)`), with the reference renderer.
+estimator assumes and the generation prompt asks for, `chord_light()`), with the reference renderer.
 
 - `render_texture_library` renders such a library into a folder in the image-folder layout (one PNG per material and
   a `metadata.jsonl` of `{"file_name", "text", ...}` lines), from procedural materials (their captions come with
@@ -26,13 +26,12 @@ from PIL import Image
 
 from ..data.datasets import item_generator
 from ..data.rendering import render_training_image
-from ..evaluation.lights import chord_light
-from ..pipelines.chord.image_processor import ChordImageProcessor
+from ..physics.lighting import CHORD_LIGHT_AZIMUTH, chord_light
+from ..utils.image_ops import resize_periodic
 
 __all__ = ["CHORD_LIGHT_AZIMUTH", "LIBRARY_METADATA", "TextureCaptionDataset", "render_texture_library"]
 
 LIBRARY_METADATA = "metadata.jsonl"
-CHORD_LIGHT_AZIMUTH = 135.0  # degrees on screen: the light from the top-left
 
 
 def _check_positive(name: str, value: object) -> int:
@@ -78,7 +77,7 @@ def render_texture_library(
         raise ValueError(f"`source` must be 'procedural' or an existing folder of materials, got {str(source)!r}.")
     folder = Path(output_dir)
     folder.mkdir(parents=True, exist_ok=True)
-    light = chord_light(CHORD_LIGHT_AZIMUTH)
+    light = chord_light()
     lines = []
     for index in range(min(num_materials, len(dataset))):
         item = dataset[index]
@@ -153,7 +152,7 @@ class TextureCaptionDataset(torch.utils.data.Dataset):
         if (height, width) != (size, size):
             scale = size / min(height, width)
             target = (max(size, round(height * scale)), max(size, round(width * scale)))
-            image = ChordImageProcessor.resize(image[None], target, True)[0].clamp(0.0, 1.0)
+            image = resize_periodic(image, target).clamp(0.0, 1.0)
         top = int(torch.randint(image.shape[-2], (), generator=generator))
         left = int(torch.randint(image.shape[-1], (), generator=generator))
         image = torch.roll(image, shifts=(-top, -left), dims=(-2, -1))[:, :size, :size]
