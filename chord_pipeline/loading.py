@@ -25,8 +25,9 @@ from typing import Any
 import torch
 
 from .materials import Material
+from .models import official_checkpoint
 from .models.configs import CHORD_HUB_REPO
-from .models.official_checkpoint import ChordCheckpointError, ChordWeightsNotFoundError, resolve_checkpoint
+from .models.official_checkpoint import ChordCheckpointError, ChordWeightsNotFoundError
 from .pipelines.chord import ChordPipeline, MaterialEstimator
 from .pipelines.chord.pipeline_chord import GRID_SEARCH_VIEWS, PADDING_MODES
 from .pipelines.classic import ClassicChordEstimator
@@ -38,6 +39,7 @@ from .utils.hub import (
     CHECKPOINT_ENV,
     DEFAULT_IP_ADAPTER,
     DEFAULT_SDXL_MODEL,
+    ESTIMATOR_CHOICES,
     IP_ADAPTER_SUBFOLDER,
     IP_ADAPTER_WEIGHTS,
     SDXL_MODEL_ENV,
@@ -65,7 +67,6 @@ __all__ = [
     "resolve_sdxl_model",
 ]
 
-ESTIMATOR_CHOICES: tuple[str, ...] = ("auto", "chord", "classic")
 
 
 class EstimatorLoadError(Exception):
@@ -207,7 +208,7 @@ def load_estimator(
         # Nothing named: the official weights if the hub (or its cache) has them for this user, else the classic
         # estimator, and the output says which and why.
         try:
-            resolve_checkpoint(None)
+            official_checkpoint.resolve_checkpoint(None)
         except ChordWeightsNotFoundError as err:
             why = f"no Chord weights are configured or available ({err})"
             return classic_estimator(why, padding, processing_resolution, grid_search_view)
@@ -252,7 +253,8 @@ def _load_chord(
             if padding is not None:
                 pipe.set_padding(padding)
             return pipe, {"name": "chord", "pretrained": str(folder.resolve())}
-        path = resolve_checkpoint(reference)  # before the model is built: a missing file fails fast
+        # Before the model is built: a missing file fails fast.
+        path = official_checkpoint.resolve_checkpoint(reference)
         pipe = ChordPipeline.from_official_checkpoint(
             path, base_config=base_config, torch_dtype=dtype, padding=padding or "seamless"
         )

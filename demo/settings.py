@@ -30,10 +30,9 @@ from collections.abc import Mapping
 from pathlib import Path
 
 from chord_pipeline.pipelines.generation.control import CONTROL_SIGNALS
-from chord_pipeline.utils.hub import DEFAULT_IP_ADAPTER, DEFAULT_SDXL_MODEL
+from chord_pipeline.utils.hub import DEFAULT_IP_ADAPTER, DEFAULT_SDXL_MODEL, ESTIMATOR_CHOICES
 
 CONTROLNETS: dict[str, str] = {kind: signal.default_controlnet for kind, signal in CONTROL_SIGNALS.items()}
-ESTIMATOR_CHOICES = ("auto", "chord", "classic")
 _TRUE = ("1", "true", "yes", "on")
 _FALSE = ("0", "false", "no", "off", "")
 

@@ -15,21 +15,15 @@ import sys
 import time
 from pathlib import Path
 
-from .common import (
-    EXIT_FAILED,
-    EXIT_INTERRUPTED,
-    EXIT_OK,
-    EXIT_USAGE,
-    CommandError,
-    Console,
-    UsageError,
+from .common import CommandError, Console, ExitCode, UsageError, estimator_from_args
+from .inputs import INPUT_EXTENSIONS, Inputs, collect_images, name_clashes, output_names
+from .options import (
     add_device_arguments,
     add_estimator_arguments,
     add_output_arguments,
     check_output_options,
-    estimator_from_args,
+    command_parser,
 )
-from .inputs import INPUT_EXTENSIONS, Inputs, collect_images, name_clashes, output_names
 
 __all__ = ["INPUT_EXTENSIONS", "Inputs", "add_parser", "collect_images", "output_names", "run"]
 
@@ -52,12 +46,8 @@ def __getattr__(name: str):
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
-    parser = subparsers.add_parser(
-        "estimate",
-        help="estimate PBR materials (basecolor, normal, height, roughness, metalness) from texture images",
-        description=__doc__,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
+    summary = "estimate PBR materials (basecolor, normal, height, roughness, metalness) from texture images"
+    parser = command_parser(subparsers, "estimate", summary, __doc__)
     parser.add_argument(
         "images", nargs="+", metavar="IMAGES", help="image files, folders and glob patterns (quote them: '*.png')"
     )
@@ -94,13 +84,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     add_device_arguments(
         model, "weights dtype; auto = bfloat16 on CUDA and on CPUs with native bfloat16, else float32"
     )
-    add_output_arguments(
-        parser,
-        formats_help="map file formats of the material folder: png, exr or both (default: png)",
-        export_help="also write engine exports into DIR/<name>/<profile>/ (glb: DIR/<name>/<name>.glb); repeatable",
-        overwrite_help="replace existing material folders",
-        quiet_help="no progress bar or notes; only failures and summary",
-    )
+    add_output_arguments(parser, per_input=True)
     parser.set_defaults(run=run)
 
 
@@ -129,7 +113,7 @@ def run(args: argparse.Namespace) -> int:
         _validate(args)
     except UsageError as err:
         error(str(err))
-        return EXIT_USAGE
+        return ExitCode.USAGE
     out: Path = args.out
     inputs = collect_images(args.images, recursive=args.recursive, exclude=out)
     for message in inputs.notes:
@@ -137,7 +121,7 @@ def run(args: argparse.Namespace) -> int:
     if not inputs.images:
         details = [f"no such file or folder: {missing!r}" for missing in inputs.missing] + inputs.notes
         error("no input images to process" + "".join(f"\n  {line}" for line in details))
-        return EXIT_USAGE
+        return ExitCode.USAGE
     names = output_names(inputs.images)
     for message in name_clashes(inputs.images, names):
         note(f"note: {message}")
@@ -208,5 +192,5 @@ def run(args: argparse.Namespace) -> int:
         for source, reason in failures:
             print(f"  {source}: {reason}")
     if interrupted:
-        return EXIT_INTERRUPTED
-    return EXIT_FAILED if failures else EXIT_OK
+        return ExitCode.INTERRUPTED
+    return ExitCode.FAILED if failures else ExitCode.OK

@@ -31,7 +31,8 @@ import time
 from pathlib import Path
 from typing import Any
 
-from .common import EXIT_FAILED, EXIT_NO_MODEL, EXIT_OK, EXIT_USAGE, UsageError, add_device_arguments, int_at_least
+from .common import EXIT_FAILED, EXIT_NO_MODEL, EXIT_OK, EXIT_USAGE, UsageError
+from .options import add_device_arguments, command_parser, int_at_least
 
 ESTIMATOR_CHOICES: tuple[str, ...] = ("classic", "trivial", "chord")
 DEFAULT_ESTIMATORS: tuple[str, ...] = ("classic", "trivial")
@@ -56,12 +57,8 @@ def _family_names() -> tuple[str, ...]:
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     from ..evaluation.benchmark import LIGHTINGS, TEST_SEEDS
 
-    parser = subparsers.add_parser(
-        "eval",
-        help="score estimated materials against ground truth (PSNR, LPIPS, normal error), or run the benchmark",
-        description=__doc__,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
+    summary = "score estimated materials against ground truth (PSNR, LPIPS, normal error), or run the benchmark"
+    parser = command_parser(subparsers, "eval", summary, __doc__)
     parser.add_argument("pred_dir", nargs="?", type=Path, metavar="PRED_DIR", help="folder of estimated materials")
     parser.add_argument("gt_dir", nargs="?", type=Path, metavar="GT_DIR", help="folder of ground-truth materials")
     parser.add_argument(

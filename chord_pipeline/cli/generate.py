@@ -26,20 +26,13 @@ from typing import Any
 from ..utils.hub import DEFAULT_IP_ADAPTER, IP_ADAPTER_SUBFOLDER, IP_ADAPTER_WEIGHTS
 from ..utils.hub import DEFAULT_SDXL_MODEL as DEFAULT_MODEL
 from ..utils.hub import SDXL_MODEL_ENV as MODEL_ENV
-from .common import (
-    EXIT_FAILED,
-    EXIT_INTERRUPTED,
-    EXIT_NO_MODEL,
-    EXIT_OK,
-    EXIT_USAGE,
-    CommandError,
-    Console,
-    UsageError,
+from .common import CommandError, Console, ExitCode, UsageError, estimator_from_args
+from .options import (
     add_device_arguments,
     add_estimator_arguments,
     add_output_arguments,
     check_output_options,
-    estimator_from_args,
+    command_parser,
     int_at_least,
 )
 
@@ -68,12 +61,8 @@ OPTION_OF_ARGUMENT: dict[str, str] = {
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
-    parser = subparsers.add_parser(
-        "generate",
-        help="generate a tileable texture from a prompt with SDXL and estimate its PBR material",
-        description=__doc__,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
+    summary = "generate a tileable texture from a prompt with SDXL and estimate its PBR material"
+    parser = command_parser(subparsers, "generate", summary, __doc__)
     parser.add_argument("prompt", metavar="PROMPT", help="what the texture shows, e.g. 'mossy cobblestones'")
     parser.add_argument(
         "--out", type=Path, required=True, metavar="DIR", help="output folder; the material goes to DIR/<slug>-<seed>/"
@@ -154,13 +143,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         parser.add_argument_group("device"),
         "weights dtype of SDXL and Chord; auto = bfloat16 on CUDA and on CPUs with native bfloat16, else float32",
     )
-    add_output_arguments(
-        parser,
-        formats_help="map file formats: png, exr or both (default: png)",
-        export_help="also write engine exports into the material folder; repeatable",
-        overwrite_help="replace an existing material folder",
-        quiet_help="no progress bars or notes",
-    )
+    add_output_arguments(parser, per_input=False)
     parser.set_defaults(run=run)
 
 
@@ -258,7 +241,7 @@ def run(args: argparse.Namespace) -> int:
         kwargs = _validate(args)
     except UsageError as err:
         error(str(err))
-        return EXIT_USAGE
+        return ExitCode.USAGE
     model = resolve_sdxl_model(args.model)
     seed = args.seed if args.seed is not None else random.SystemRandom().randint(0, _MAX_SEED)
     name = f"{slugify(args.prompt)}-{seed}"
@@ -266,7 +249,7 @@ def run(args: argparse.Namespace) -> int:
     problem = destination_problem(destination, args.overwrite)
     if problem is not None:
         error(f"{problem[1]}.")
-        return EXIT_USAGE
+        return ExitCode.USAGE
 
     try:
         estimator = estimator_from_args(args, "chord generate")
@@ -287,20 +270,20 @@ def run(args: argparse.Namespace) -> int:
         return err.code
     except ModelLoadError as err:
         error(str(err))
-        return EXIT_NO_MODEL
+        return ExitCode.NO_MODEL
 
     note(f"generating {name!r} with {model} ({args.steps} steps, {args.size} px, seed {seed})")
     try:
         result = generator(prompt=args.prompt, seed=seed, estimator_kwargs=estimator.call_kwargs, **kwargs)
     except ValueError as err:  # the library's argument checks
         error(str(usage_error(err)))
-        return EXIT_USAGE
+        return ExitCode.USAGE
     except KeyboardInterrupt:
         print("interrupted; nothing written", file=sys.stderr)
-        return EXIT_INTERRUPTED
+        return ExitCode.INTERRUPTED
     except Exception as err:  # reported in one line, without a traceback
         error(f"generation failed: {failure_reason(err)}")
-        return EXIT_FAILED
+        return ExitCode.FAILED
     models = {
         "sdxl": model,
         "variant": args.variant if args.variant != "auto" else None,
@@ -331,9 +314,9 @@ def run(args: argparse.Namespace) -> int:
         )
     except KeyboardInterrupt:
         print("interrupted; nothing written", file=sys.stderr)
-        return EXIT_INTERRUPTED
+        return ExitCode.INTERRUPTED
     except Exception as err:
         error(f"generation failed: {failure_reason(err)}")
-        return EXIT_FAILED
+        return ExitCode.FAILED
     print(f"written {destination} (mode {result.mode}, seed {seed}) in {time.perf_counter() - started:.1f} s")
-    return EXIT_OK
+    return ExitCode.OK

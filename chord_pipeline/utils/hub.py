@@ -15,6 +15,7 @@ __all__ = [
     "DEFAULT_IP_ADAPTER",
     "DEFAULT_SDXL_MODEL",
     "DOWNLOAD_SIZES",
+    "ESTIMATOR_CHOICES",
     "IP_ADAPTER_SUBFOLDER",
     "IP_ADAPTER_WEIGHTS",
     "SDXL_MODEL_ENV",
@@ -29,6 +30,7 @@ __all__ = [
 
 # The models the front ends load by default, and the variables that name others.
 CHECKPOINT_ENV = "CHORD_CHECKPOINT"  # the Chord checkpoint (file or hub reference)
+ESTIMATOR_CHOICES: tuple[str, ...] = ("auto", "chord", "classic")  # Chord, the weightless estimator, or the best
 SDXL_MODEL_ENV = "CHORD_SDXL_MODEL"
 DEFAULT_SDXL_MODEL = "stabilityai/stable-diffusion-xl-base-1.0"
 DEFAULT_IP_ADAPTER = "h94/IP-Adapter"
