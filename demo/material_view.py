@@ -14,28 +14,28 @@ from typing import Any
 import gradio as gr
 import torch
 
-from chord_pipeline.io.export import EXPORT_PROFILES, zip_material
-from chord_pipeline.io.gltf import export_glb
 from chord_pipeline.io.images import save_image
-from chord_pipeline.io.preview import tile_preview
-from chord_pipeline.material import MAP_NAMES, Material
+from chord_pipeline.maps import MAP_PROPERTIES
+from chord_pipeline.materials import MAP_NAMES, REQUIRED_MAPS, Material
+from chord_pipeline.materials.export import EXPORT_PROFILES, zip_material
+from chord_pipeline.materials.gltf import export_glb
+from chord_pipeline.physics.lighting import CHORD_LIGHT_AZIMUTH
 from chord_pipeline.physics.render import Lights, relight
+from chord_pipeline.utils.preview import tile_preview
 
 from .files import InputError, Workspace
 
 MATERIAL_DIR = "material"
 TEXTURE_FILE = "texture.png"
-MAP_LABELS = {
-    "basecolor": "Base colour",
+# The gallery's captions: each map's label, with what a download needs to know about the normal and the height.
+MAP_LABELS = {name: MAP_PROPERTIES[name].label for name in REQUIRED_MAPS} | {
     "normal": "Normal (DirectX)",
-    "height": "Height (16-bit)",
-    "roughness": "Roughness",
-    "metalness": "Metalness",
+    "height": f"Height ({MAP_PROPERTIES['height'].png_bit_depth}-bit)",
 }
 LIGHT_KINDS = ("directional", "point")
 SHAPES = ("plane", "sphere")
 BIT_DEPTHS = ("8-bit", "16-bit")
-DEFAULT_AZIMUTH = 135.0  # Chord's light, from the top-left
+DEFAULT_AZIMUTH = CHORD_LIGHT_AZIMUTH  # Chord's light, from the top-left
 DEFAULT_ELEVATION = 45.0
 PREVIEW_SIDE = 768  # the tiled preview is shown at most this large
 POINT_LIGHT_DISTANCE = 8.0  # in the renderer's units (the material spans 10 x 10)

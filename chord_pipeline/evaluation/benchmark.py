@@ -9,7 +9,7 @@ than 1000 training materials are drawn; keep training seeds below `TEST_SEEDS[0]
 
 - `"corners"`: the paper's four corner directional lights (`corner_lights()`), one input image per light, or
 - `"chord"`: the convention of Chord's generated training images, one directional light from the top-left
-  (`chord_light(135.0)`),
+  (`chord_light()`),
 
 and compares each estimate with the ground truth through `evaluate`. Estimators see the image only and estimate the
 light themselves; `give_light=True` passes the true light direction as `light_direction=` instead, an oracle setting
@@ -26,10 +26,10 @@ from typing import Any
 import numpy as np
 import torch
 
-from ..material import Material
+from ..materials import Material
 from ..physics.color import linear_to_srgb
+from ..physics.lighting import chord_light, corner_lights
 from ..physics.render import Lights, render
-from .lights import chord_light, corner_lights
 from .metrics import EVALUATED_MAPS, LPIPS, aggregate, evaluate, format_table
 
 TEST_SEEDS: tuple[int, ...] = (1000, 1001)
@@ -109,7 +109,7 @@ def evaluation_lights(lighting: str) -> Lights:
     if lighting == "corners":
         return corner_lights()
     if lighting == "chord":
-        return chord_light(135.0)
+        return chord_light()
     raise ValueError(f"`lighting` must be one of {LIGHTINGS}, got {lighting!r}.")
 
 
