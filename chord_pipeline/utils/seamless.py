@@ -23,6 +23,7 @@ padding). The switch changes run-time attributes only: it is not saved by `save_
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Mapping, Sequence
 from typing import Any, Literal
 
@@ -30,11 +31,13 @@ import torch.nn.functional as F
 from diffusers.models.downsampling import Downsample2D
 from torch import nn
 
-__all__ = ["PaddingMode", "get_conv_padding", "make_seamless", "set_conv_padding"]
+__all__ = ["CONV_PADDING_MODES", "ConvPaddingMode", "get_conv_padding", "make_seamless", "set_conv_padding"]
 
-PaddingMode = Literal["zeros", "circular"]
-
-_PADDING_MODES: tuple[str, ...] = ("zeros", "circular")
+# How one convolution pads: the `padding_mode` values of `torch.nn.Conv2d` this switch sets. (A `ChordPipeline`'s
+# `padding` option is another thing: a preset naming which of its networks pad circularly, see
+# `chord_pipeline.pipelines.chord.pipeline_chord.PaddingMode`.)
+ConvPaddingMode = Literal["zeros", "circular"]
+CONV_PADDING_MODES: tuple[str, ...] = ("zeros", "circular")
 # The pad `Downsample2D.forward` applies by hand when `use_conv and padding == 0` (left, right, top, bottom).
 _HAND_PAD = (0, 1, 0, 1)
 # Where the handle of the hand-pad hook lives on its `Downsample2D`.
@@ -125,12 +128,12 @@ def _set_conv_mode(conv: nn.Conv2d, mode: str) -> None:
 
 
 def _check_mode(mode: object) -> str:
-    if mode not in _PADDING_MODES:
-        raise ValueError(f"`mode` must be one of {_PADDING_MODES}, got {mode!r}.")
+    if mode not in CONV_PADDING_MODES:
+        raise ValueError(f"`mode` must be one of {CONV_PADDING_MODES}, got {mode!r}.")
     return mode  # type: ignore[return-value]
 
 
-def set_conv_padding(module: nn.Module, mode: PaddingMode, hand_pad: bool | None = None) -> None:
+def set_conv_padding(module: nn.Module, mode: ConvPaddingMode, hand_pad: bool | None = None) -> None:
     """Sets the padding of every 2D convolution in `module`, in place.
 
     Args:
@@ -327,3 +330,16 @@ class make_seamless:
             f"make_seamless({where}, enabled={self.enabled}, convs_switched={self.num_convs_switched}, "
             f"hand_pads_switched={self.num_hand_pads_switched}{state})"
         )
+
+
+def __getattr__(name: str) -> Any:
+    # `PaddingMode` was this module's name for `ConvPaddingMode`; it clashed with the pipeline's padding presets.
+    if name == "PaddingMode":
+        warnings.warn(
+            "`chord_pipeline.utils.seamless.PaddingMode` is deprecated; use `ConvPaddingMode` (a `ChordPipeline`'s "
+            "padding presets are `chord_pipeline.pipelines.chord.pipeline_chord.PaddingMode`).",
+            DeprecationWarning,
+            stacklevel=2,
+        )
+        return ConvPaddingMode
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
