@@ -31,6 +31,7 @@ from ..io.images import encode_image, load_image
 from ..physics.color import linear_to_srgb, srgb_to_linear
 from ..physics.normals import convert_normal_convention
 from ..utils.files import atomic_write_bytes
+from ..utils.image_ops import resize
 from ..utils.version import __version__
 from .container import Material
 
@@ -320,10 +321,7 @@ def load_glb(path: str | os.PathLike) -> Material:
     size = tuple(present[0].shape[-2:])
 
     def fit(tensor: torch.Tensor) -> torch.Tensor:
-        if tuple(tensor.shape[-2:]) == size:
-            return tensor
-        resized = torch.nn.functional.interpolate(tensor, size=size, mode="bilinear", antialias=True)
-        return resized.clamp(0.0, 1.0)
+        return resize(tensor, size).clamp(0.0, 1.0)
 
     filled = []
     factor = torch.tensor([float(c) for c in (pbr.baseColorFactor or [1.0] * 4)[:3]]).view(1, 3, 1, 1)

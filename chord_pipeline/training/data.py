@@ -27,7 +27,7 @@ from PIL import Image
 from ..data.datasets import item_generator
 from ..data.rendering import render_training_image
 from ..physics.lighting import CHORD_LIGHT_AZIMUTH, chord_light
-from ..utils.image_ops import resize_periodic
+from ..utils.image_ops import resize_periodic, to_pil
 
 __all__ = ["CHORD_LIGHT_AZIMUTH", "LIBRARY_METADATA", "TextureCaptionDataset", "render_texture_library"]
 
@@ -84,8 +84,7 @@ def render_texture_library(
         maps = {name: item[name][None] for name in ("basecolor", "normal", "roughness", "metalness")}
         image = render_training_image(maps, light=light).image[0]  # [3,H,W] sRGB
         name = f"{index:05d}.png"
-        array = (image.permute(1, 2, 0).numpy() * 255.0).round().astype(np.uint8)
-        Image.fromarray(array).save(folder / name)
+        to_pil(image).save(folder / name)
         lines.append({"file_name": name, "text": item["caption"], "family": item["family"], "source": str(source)})
     (folder / LIBRARY_METADATA).write_text("".join(json.dumps(line) + "\n" for line in lines), encoding="utf-8")
     return folder
