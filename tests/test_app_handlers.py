@@ -171,13 +171,19 @@ def test_an_expired_result_is_reported(classic):
 
 
 def test_results_are_bounded_in_number_and_age(tmp_path):
+    import os
+    import time
+
     context = classic_context(tmp_path, max_results=3)
-    folders = [context.workspace.new_result("x") for _ in range(5)]
+    folders = []
+    for age in (5, 4, 3, 2, 1):
+        folders.append(context.workspace.new_result("x"))
+        # Folders made within one tick of the file system's clock (a few ms) share an mtime, the age the workspace
+        # orders them by: date each a second apart, so that the oldest is the first made, however fast this runs.
+        os.utime(folders[-1], (time.time() - age, time.time() - age))
     assert context.workspace.result_folders() == folders[-3:]
     context = classic_context(tmp_path / "ttl", result_ttl=1)
     old = context.workspace.new_result("x")
-    import os
-
     os.utime(old, (0, 0))
     assert context.workspace.prune() == 1 and not old.exists()
 

@@ -164,6 +164,14 @@ def _candidate_index(result: torch.Tensor) -> torch.Tensor:
     return r_index * len(METALNESS_CANDIDATES) + result[:, 1].long()
 
 
+def _clear_margin(errors: torch.Tensor, relative: float = 1e-4) -> torch.Tensor:
+    """`[82, H, W]` errors -> `[H, W]`: the pixels whose best candidate beats the second by more than `relative`, so
+    that no float rounding can swap them. On these random inputs half or more of the pixels are ties (exact, where
+    the light or the view grazes the surface) or near-ties (down to 2e-7 relative)."""
+    ordered = errors.double().sort(dim=0).values
+    return ordered[1] - ordered[0] > relative * ordered[0]
+
+
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_grid_search_is_exact_against_brute_force(seed):
     inputs = _random_inputs(seed=seed)
@@ -173,8 +181,11 @@ def test_grid_search_is_exact_against_brute_force(seed):
     chosen = errors.gather(0, _candidate_index(result))[0]
     best = errors.min(dim=0).values
     assert (chosen <= best * (1 + 1e-5) + 1e-7).all()
-    # In practice the very same candidate is found (no near-ties on random data).
-    assert (_candidate_index(result)[0] == errors.argmin(dim=0)).float().mean() > 0.95
+    # Wherever the best candidate is clearly best, the very same candidate is found (the search and the renderer
+    # round differently, so near-ties may go either way: the bound above covers them).
+    clear = _clear_margin(errors)
+    assert clear.float().mean() > 0.25, "degenerate test: hardly any pixel has a clear best candidate"
+    assert torch.equal(_candidate_index(result)[0][clear], errors.argmin(dim=0)[clear])
 
 
 def test_grid_search_ties_go_to_the_first_candidate():
@@ -190,7 +201,9 @@ def test_grid_search_ties_go_to_the_first_candidate():
 
 
 def test_grid_search_chunking_invariance():
-    inputs = _random_inputs(batch=2, size=13, seed=5)
+    """In float64: chunks change which elements PyTorch computes with its vectorised kernels and which with the
+    scalar ones, whose `pow` rounds differently in float32, and these inputs hold near-ties down to 1e-6 relative."""
+    inputs = {name: value.double() for name, value in _random_inputs(batch=2, size=13, seed=5).items()}
     light = torch.stack([LIGHT, torch.tensor([0.5, 0.5, 0.7])])
     default = search_roughness_metalness(**inputs, light_direction=light)
     assert torch.equal(search_roughness_metalness(**inputs, light_direction=light, chunk_pixels=7), default)
@@ -201,8 +214,11 @@ def test_grid_search_orthographic_is_shift_equivariant():
     inputs = _random_inputs(size=16, seed=6)
     shifted = {name: torch.roll(value, shifts=(5, -3), dims=(2, 3)) for name, value in inputs.items()}
     ortho = search_roughness_metalness(**inputs, light_direction=LIGHT, view="orthographic")
-    ortho_shifted = search_roughness_metalness(**shifted, light_direction=LIGHT, view="orthographic")
-    assert torch.equal(ortho_shifted, torch.roll(ortho, shifts=(5, -3), dims=(2, 3)))
+    # Exact in float64 (as `test_grid_search_chunking_invariance`): near-ties here go down to 3e-7 relative.
+    wide, wide_shifted = ({name: value.double() for name, value in maps.items()} for maps in (inputs, shifted))
+    ortho_wide = search_roughness_metalness(**wide, light_direction=LIGHT, view="orthographic")
+    ortho_shifted = search_roughness_metalness(**wide_shifted, light_direction=LIGHT, view="orthographic")
+    assert torch.equal(ortho_shifted, torch.roll(ortho_wide, shifts=(5, -3), dims=(2, 3)))
     # The orthographic search is the brute force with an orthographic camera, too.
     errors = _brute_force_errors(inputs["image"], inputs["basecolor"], inputs["normal"], LIGHT, view="orthographic")
     chosen = errors.gather(0, _candidate_index(ortho))[0]
@@ -220,6 +236,10 @@ def test_grid_search_output_and_batching():
     assert result.shape == (2, 2, 10, 10)
     assert torch.isin(result[:, 0], torch.tensor(ROUGHNESS_CANDIDATES)).all()
     assert torch.isin(result[:, 1], torch.tensor(METALNESS_CANDIDATES)).all()
+    # Batch and single calls in float64 (as `test_grid_search_chunking_invariance`: a batch moves the elements that
+    # the scalar kernels compute, and these inputs hold near-ties down to 1e-6 relative).
+    inputs = {name: value.double() for name, value in inputs.items()}
+    result = search_roughness_metalness(**inputs, light_direction=light)
     for b in range(2):
         single = search_roughness_metalness(**{k: v[b : b + 1] for k, v in inputs.items()}, light_direction=light[b])
         assert torch.equal(result[b : b + 1], single)

@@ -354,9 +354,10 @@ def test_512_pixels_in_under_a_second_and_a_half(family) -> None:
     torch.set_num_threads(1)
     try:
         generate_material(family, 64)
-        start = time.perf_counter()
+        # CPU time, not wall time: with one thread it is the work done, which other processes cannot stretch.
+        start = time.process_time()
         generate_material(family, 512, seed=1)
-        elapsed = time.perf_counter() - start
+        elapsed = time.process_time() - start
     finally:
         torch.set_num_threads(threads)
     assert elapsed < 1.5, elapsed
