@@ -19,10 +19,16 @@ Each family is a function `(size, generator, **params) -> dict of maps` returnin
 - **Deterministic.** All randomness comes from the `generator`; the same seed gives identical maps. The
   per-seed variation is in layout jitter, per-element colour and wear; the named palette entries and the counts are
   parameters (see `sample_params` for randomised ones).
+- **Parameters declared once.** Each family states each parameter once, in the `@_family(...)` above its body: a
+  `Param` with its default, its valid values, what `sample_params` draws and a description
+  (`chord_pipeline.procedural.params`). The family function's signature, the *Args* of its docstring, its argument
+  checks and `sample_params` all come from these declarations (`FAMILY_PARAMS`); adding a parameter is one `Param`
+  and one keyword of the body.
 """
 
 from __future__ import annotations
 
+import inspect
 import math
 from collections.abc import Callable
 from typing import Any, NamedTuple
@@ -44,6 +50,7 @@ from .noise import (
     value_noise,
     worley,
 )
+from .params import UNIT, Choice, FamilyParams, Integer, IntRange, Number, OneOf, Param, Uniform
 
 REFERENCE_WIDTH = 512
 
@@ -159,24 +166,6 @@ WOOD_FINISHES: tuple[str, ...] = ("varnished", "matte", "weathered")
 PLATE_LAYOUTS: tuple[str, ...] = ("grid", "staggered")
 
 # ----------------------------------------------------------------------------------------------- argument checks
-
-
-def _check_number(name: str, value: object, low: float, high: float) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not low <= value <= high:
-        raise ValueError(f"`{name}` must be a number in [{low}, {high}], got {value!r}.")
-    return float(value)
-
-
-def _check_int(name: str, value: object, low: int, high: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= high:
-        raise ValueError(f"`{name}` must be an integer in [{low}, {high}], got {value!r}.")
-    return value
-
-
-def _check_choice(name: str, value: object, choices) -> str:
-    if not isinstance(value, str) or value not in choices:
-        raise ValueError(f"`{name}` must be one of {tuple(choices)}, got {value!r}.")
-    return value  # type: ignore[return-value]
 
 
 def _check_generator(generator: torch.Generator | None) -> torch.Generator:
@@ -342,58 +331,134 @@ def _finish(
     }
 
 
-def _setup(size, generator) -> tuple[int, int, torch.Tensor, torch.Tensor, torch.Generator]:
-    height, width = check_size(size, min_size=16)
-    u, v = periodic_grid((height, width))
-    return height, width, u, v, _check_generator(generator)
+# ------------------------------------------------------------------------------------------- family functions
+
+FamilyFunction = Callable[..., dict[str, torch.Tensor]]
+
+_LEADING_PARAMETERS = [
+    inspect.Parameter(
+        "size", inspect.Parameter.POSITIONAL_OR_KEYWORD, default=512, annotation="int | tuple[int, int]"
+    ),
+    inspect.Parameter(
+        "generator", inspect.Parameter.POSITIONAL_OR_KEYWORD, default=None, annotation="torch.Generator | None"
+    ),
+]
+_LEADING_DOCS = (
+    "    size: `(height, width)` or one integer, at least 16.",
+    "    generator: Source of randomness (`None`: seed 0).",
+)
+
+
+def _normal_strength(default: float) -> Param:
+    return Param(
+        "normal_strength",
+        default,
+        Number(0.1, 100.0),
+        "Relief depth of the full height range in pixels at 512 px width",
+    )
+
+
+def _color_variation(default: float, description: str) -> Param:
+    return Param("color_variation", default, UNIT, description)
+
+
+def _family(*params: Param, sample_order: tuple[str, ...] | None = None) -> Callable[[Callable], FamilyFunction]:
+    """Makes a family function `(size=512, generator=None, **params) -> maps` from the family's declared parameters
+    and its body `(height, width, u, v, generator, *, **params) -> maps`.
+
+    The function checks `size`, `generator` and then every parameter in order (`FamilyParams.check`), and calls the
+    body with the texture coordinates (`periodic_grid`) and the checked values. Its signature and the *Args* of its
+    docstring (the body's docstring is the summary) are derived from the declarations, which it keeps as
+    `parameters` (a `FamilyParams`).
+    """
+    declared = FamilyParams(params, sample_order)
+
+    def decorate(body: Callable) -> FamilyFunction:
+        keywords = [p.name for p in inspect.signature(body).parameters.values() if p.kind is p.KEYWORD_ONLY]
+        if tuple(keywords) != declared.names:
+            raise TypeError(
+                f"`{body.__name__}` must take the keyword-only arguments {declared.names}, got {keywords}."
+            )
+        signature = inspect.Signature(
+            [*_LEADING_PARAMETERS, *declared.signature_parameters()], return_annotation="dict[str, torch.Tensor]"
+        )
+
+        def family(*args: Any, **kwargs: Any) -> dict[str, torch.Tensor]:
+            try:
+                arguments = signature.bind(*args, **kwargs)
+            except TypeError as error:  # what Python says of a call that does not fit the signature
+                raise TypeError(f"{body.__name__}() {error}") from None
+            arguments.apply_defaults()
+            values = dict(arguments.arguments)
+            height, width = check_size(values.pop("size"), min_size=16)
+            generator = _check_generator(values.pop("generator"))
+            u, v = periodic_grid((height, width))
+            return body(height, width, u, v, generator, **declared.check(values))
+
+        family.__name__ = family.__qualname__ = body.__name__
+        family.__module__ = body.__module__
+        family.__doc__ = "\n".join(
+            [
+                inspect.cleandoc(body.__doc__ or ""),
+                "",
+                "Args:",
+                *_LEADING_DOCS,
+                *declared.docs(),
+                "",
+                "Returns:",
+                "    The maps (see the module docstring).",
+            ]
+        )
+        family.__signature__ = signature  # type: ignore[attr-defined]
+        family.parameters = declared  # type: ignore[attr-defined]
+        return family
+
+    return decorate
 
 
 # ------------------------------------------------------------------------------------------------------- families
 
 
+@_family(
+    Param("columns", 4, Integer(1, 32), "Bricks across the width", IntRange(3, 6)),
+    Param(
+        "brick_aspect",
+        3.0,
+        Number(1.0, 6.0),
+        "Brick length over brick height; the number of rows is the nearest even count (a running bond repeats every"
+        " two rows) that keeps this shape",
+    ),
+    Param("brick_color", "red", Choice(BRICK_COLORS), "Colour of the bricks", OneOf(BRICK_COLORS)),
+    Param("mortar_color", "light grey", Choice(MORTAR_COLORS), "Colour of the mortar", OneOf(MORTAR_COLORS)),
+    Param(
+        "mortar_width", 0.14, Number(0.02, 0.4), "Joint width as a fraction of the brick height", Uniform(0.08, 0.2)
+    ),
+    Param("chipping", 0.5, UNIT, "How much the brick edges are chipped", Uniform(0.1, 0.9)),
+    _color_variation(0.5, "Brick-to-brick colour variation, including a few darker over-fired bricks"),
+    Param("weathering", 0.3, UNIT, "Grime and darkening in large patches", Uniform(0.0, 0.8)),
+    _normal_strength(9.0),
+)
 def bricks(
-    size: int | tuple[int, int] = 512,
-    generator: torch.Generator | None = None,
-    columns: int = 4,
-    brick_aspect: float = 3.0,
-    brick_color: str = "red",
-    mortar_color: str = "light grey",
-    mortar_width: float = 0.14,
-    chipping: float = 0.5,
-    color_variation: float = 0.5,
-    weathering: float = 0.3,
-    normal_strength: float = 9.0,
+    height: int,
+    width: int,
+    u: torch.Tensor,
+    v: torch.Tensor,
+    g: torch.Generator,
+    *,
+    columns: int,
+    brick_aspect: float,
+    brick_color: str,
+    mortar_color: str,
+    mortar_width: float,
+    chipping: float,
+    color_variation: float,
+    weathering: float,
+    normal_strength: float,
 ) -> dict[str, torch.Tensor]:
-    r"""A brick wall in running bond: recessed mortar joints, chipped brick edges, per-brick colour variation.
-
-    Args:
-        size: `(height, width)` or one integer, at least 16.
-        generator: Source of randomness (`None`: seed 0).
-        columns: Bricks across the width (1-32).
-        brick_aspect: Brick length over brick height (1-6); the number of rows is the nearest even count (a running
-            bond repeats every two rows) that keeps this shape.
-        brick_color: One of `BRICK_COLORS`.
-        mortar_color: One of `MORTAR_COLORS`.
-        mortar_width: Joint width as a fraction of the brick height (0.02-0.4).
-        chipping: How much the brick edges are chipped (0-1).
-        color_variation: Brick-to-brick colour variation, including a few darker over-fired bricks (0-1).
-        weathering: Grime and darkening in large patches (0-1).
-        normal_strength: Relief depth of the full height range in pixels at 512 px width.
-
-    Returns:
-        The maps (see the module docstring).
-    """
-    height, width, u, v, g = _setup(size, generator)
+    r"""A brick wall in running bond: recessed mortar joints, chipped brick edges, per-brick colour variation."""
     shape = (height, width)
-    columns = _check_int("columns", columns, 1, 32)
-    brick_aspect = _check_number("brick_aspect", brick_aspect, 1.0, 6.0)
-    brick = _linear(BRICK_COLORS[_check_choice("brick_color", brick_color, BRICK_COLORS)])
-    mortar = _linear(MORTAR_COLORS[_check_choice("mortar_color", mortar_color, MORTAR_COLORS)])
-    mortar_width = _check_number("mortar_width", mortar_width, 0.02, 0.4)
-    chipping = _check_number("chipping", chipping, 0.0, 1.0)
-    color_variation = _check_number("color_variation", color_variation, 0.0, 1.0)
-    weathering = _check_number("weathering", weathering, 0.0, 1.0)
-    _check_number("normal_strength", normal_strength, 0.1, 100.0)
+    brick = _linear(BRICK_COLORS[brick_color])
+    mortar = _linear(MORTAR_COLORS[mortar_color])
 
     rows = _even(columns * brick_aspect * height / width)
     brick_h, brick_w = height / rows, width / columns
@@ -431,49 +496,50 @@ def bricks(
     return _finish(basecolor, relief, roughness, torch.zeros_like(u), normal_strength)
 
 
+@_family(
+    Param(
+        "pattern",
+        "square",
+        Choice(TILE_PATTERNS),
+        "Tile shape (a hexagonal lattice needs an even number of rows; it is stretched slightly to fit whole tiles)",
+        OneOf(TILE_PATTERNS),
+    ),
+    Param("count", 6, Integer(1, 32), "Tiles across the width", IntRange(4, 10)),
+    Param("glaze_color", "white", Choice(GLAZE_COLORS), "Colour of the glaze", OneOf(GLAZE_COLORS)),
+    Param("grout_color", "light grey", Choice(MORTAR_COLORS), "Colour of the grout", OneOf(MORTAR_COLORS)),
+    Param("grout_width", 0.05, Number(0.01, 0.3), "Grout line width as a fraction of the tile size"),
+    Param("bevel", 0.1, Number(0.01, 0.4), "Width of the rounded tile edge as a fraction of the tile size"),
+    _color_variation(0.3, "Tile-to-tile variation of the glaze"),
+    Param(
+        "glaze_roughness",
+        0.15,
+        Number(0.05, 0.5),
+        "Roughness of the glaze; the grout is rough (about 0.9)",
+        Uniform(0.08, 0.3),
+    ),
+    _normal_strength(6.0),
+)
 def tiles(
-    size: int | tuple[int, int] = 512,
-    generator: torch.Generator | None = None,
-    pattern: str = "square",
-    count: int = 6,
-    glaze_color: str = "white",
-    grout_color: str = "light grey",
-    grout_width: float = 0.05,
-    bevel: float = 0.1,
-    color_variation: float = 0.3,
-    glaze_roughness: float = 0.15,
-    normal_strength: float = 6.0,
+    height: int,
+    width: int,
+    u: torch.Tensor,
+    v: torch.Tensor,
+    g: torch.Generator,
+    *,
+    pattern: str,
+    count: int,
+    glaze_color: str,
+    grout_color: str,
+    grout_width: float,
+    bevel: float,
+    color_variation: float,
+    glaze_roughness: float,
+    normal_strength: float,
 ) -> dict[str, torch.Tensor]:
-    r"""Glazed ceramic tiles, square or hexagonal, with rounded bevels and recessed grout.
-
-    Args:
-        size: `(height, width)` or one integer, at least 16.
-        generator: Source of randomness (`None`: seed 0).
-        pattern: `"square"` or `"hexagonal"` (a hexagonal lattice needs an even number of rows; it is stretched
-            slightly to fit whole tiles).
-        count: Tiles across the width (1-32).
-        glaze_color: One of `GLAZE_COLORS`.
-        grout_color: One of `MORTAR_COLORS`.
-        grout_width: Grout line width as a fraction of the tile size (0.01-0.3).
-        bevel: Width of the rounded tile edge as a fraction of the tile size (0.01-0.4).
-        color_variation: Tile-to-tile variation of the glaze (0-1).
-        glaze_roughness: Roughness of the glaze (0.05-0.5); the grout is rough (about 0.9).
-        normal_strength: Relief depth of the full height range in pixels at 512 px width.
-
-    Returns:
-        The maps (see the module docstring).
-    """
-    height, width, u, v, g = _setup(size, generator)
+    r"""Glazed ceramic tiles, square or hexagonal, with rounded bevels and recessed grout."""
     shape = (height, width)
-    pattern = _check_choice("pattern", pattern, TILE_PATTERNS)
-    count = _check_int("count", count, 1, 32)
-    glaze = _linear(GLAZE_COLORS[_check_choice("glaze_color", glaze_color, GLAZE_COLORS)])
-    grout = _linear(MORTAR_COLORS[_check_choice("grout_color", grout_color, MORTAR_COLORS)])
-    grout_width = _check_number("grout_width", grout_width, 0.01, 0.3)
-    bevel = _check_number("bevel", bevel, 0.01, 0.4)
-    color_variation = _check_number("color_variation", color_variation, 0.0, 1.0)
-    glaze_roughness = _check_number("glaze_roughness", glaze_roughness, 0.05, 0.5)
-    _check_number("normal_strength", normal_strength, 0.1, 100.0)
+    glaze = _linear(GLAZE_COLORS[glaze_color])
+    grout = _linear(MORTAR_COLORS[grout_color])
 
     tile_px = width / count
     if pattern == "square":
@@ -511,50 +577,56 @@ def tiles(
     return _finish(basecolor, relief, roughness, torch.zeros_like(u), normal_strength)
 
 
+@_family(
+    Param(
+        "planks",
+        6,
+        Integer(1, 32),
+        "Plank rows across a square texture; along the height they follow the aspect ratio",
+        IntRange(4, 9),
+    ),
+    Param("segments", 1, Integer(1, 8), "Planks end to end along the width", IntRange(1, 3)),
+    Param(
+        "wood",
+        "oak",
+        Choice(WOOD_COLORS),
+        "Species, which sets the earlywood and latewood colours",
+        OneOf(WOOD_COLORS),
+    ),
+    Param(
+        "finish",
+        "varnished",
+        Choice(WOOD_FINISHES),
+        '`"varnished"` (roughness about 0.35), `"matte"` (about 0.6) or `"weathered"` (greyed, rough, raised grain)',
+        OneOf(WOOD_FINISHES),
+    ),
+    Param("seam_width", 0.025, Number(0.0, 0.2), "Seam width as a fraction of the plank width"),
+    Param("ring_scale", 1.0, Number(0.25, 4.0), "Ring frequency multiplier", Uniform(0.6, 1.8)),
+    Param("knots", 0.3, UNIT, "Probability that a plank has a knot", Uniform(0.0, 0.6)),
+    _color_variation(0.5, "Plank-to-plank tone variation"),
+    _normal_strength(3.0),
+)
 def wood_planks(
-    size: int | tuple[int, int] = 512,
-    generator: torch.Generator | None = None,
-    planks: int = 6,
-    segments: int = 1,
-    wood: str = "oak",
-    finish: str = "varnished",
-    seam_width: float = 0.025,
-    ring_scale: float = 1.0,
-    knots: float = 0.3,
-    color_variation: float = 0.5,
-    normal_strength: float = 3.0,
+    height: int,
+    width: int,
+    u: torch.Tensor,
+    v: torch.Tensor,
+    g: torch.Generator,
+    *,
+    planks: int,
+    segments: int,
+    wood: str,
+    finish: str,
+    seam_width: float,
+    ring_scale: float,
+    knots: float,
+    color_variation: float,
+    normal_strength: float,
 ) -> dict[str, torch.Tensor]:
     r"""Wooden floor planks running along the width: growth rings bent into cathedral arches and warped by noise,
-    pores along the grain, plank seams and end joints at random offsets per row, per-plank tone.
-
-    Args:
-        size: `(height, width)` or one integer, at least 16.
-        generator: Source of randomness (`None`: seed 0).
-        planks: Plank rows across a square texture (1-32); along the height they follow the aspect ratio.
-        segments: Planks end to end along the width (1-8).
-        wood: One of `WOOD_COLORS`.
-        finish: `"varnished"` (roughness about 0.35), `"matte"` (about 0.6) or `"weathered"` (greyed, rough, raised
-            grain).
-        seam_width: Seam width as a fraction of the plank width (0.0-0.2).
-        ring_scale: Ring frequency multiplier (0.25-4).
-        knots: Probability that a plank has a knot (0-1).
-        color_variation: Plank-to-plank tone variation (0-1).
-        normal_strength: Relief depth of the full height range in pixels at 512 px width.
-
-    Returns:
-        The maps (see the module docstring).
-    """
-    height, width, u, v, g = _setup(size, generator)
+    pores along the grain, plank seams and end joints at random offsets per row, per-plank tone."""
     shape = (height, width)
-    planks = _check_int("planks", planks, 1, 32)
-    segments = _check_int("segments", segments, 1, 8)
-    early, late = (_linear(c) for c in WOOD_COLORS[_check_choice("wood", wood, WOOD_COLORS)])
-    finish = _check_choice("finish", finish, WOOD_FINISHES)
-    seam_width = _check_number("seam_width", seam_width, 0.0, 0.2)
-    ring_scale = _check_number("ring_scale", ring_scale, 0.25, 4.0)
-    knots = _check_number("knots", knots, 0.0, 1.0)
-    color_variation = _check_number("color_variation", color_variation, 0.0, 1.0)
-    _check_number("normal_strength", normal_strength, 0.1, 100.0)
+    early, late = (_linear(c) for c in WOOD_COLORS[wood])
 
     rows = _rows_for(planks, height, width)
     plank_h, plank_w = height / rows, width / segments
@@ -612,45 +684,38 @@ def wood_planks(
     return _finish(basecolor, relief, roughness, torch.zeros_like(u), normal_strength)
 
 
+@_family(
+    Param("stones", 7, Integer(2, 40), "Stones across the width", IntRange(5, 12)),
+    Param("stone_color", "grey granite", Choice(STONE_COLORS), "Colour of the stones", OneOf(STONE_COLORS)),
+    Param("dirt_color", "brown", Choice(SOIL_COLORS), "Colour of the dirt between them", OneOf(SOIL_COLORS)),
+    Param(
+        "gap", 0.04, Number(0.01, 0.3), "Half-width of the gaps between stones, in stone sizes", Uniform(0.04, 0.12)
+    ),
+    Param("roundness", 0.25, Number(0.05, 0.5), "Width of the rounded stone shoulder, in stone sizes"),
+    Param("moss", 0.0, UNIT, "Coverage of moss in the gaps", OneOf((0.0, 0.0, Uniform(0.3, 0.8)))),
+    _color_variation(0.5, "Stone-to-stone colour variation"),
+    _normal_strength(14.0),
+)
 def cobblestones(
-    size: int | tuple[int, int] = 512,
-    generator: torch.Generator | None = None,
-    stones: int = 7,
-    stone_color: str = "grey granite",
-    dirt_color: str = "brown",
-    gap: float = 0.04,
-    roundness: float = 0.25,
-    moss: float = 0.0,
-    color_variation: float = 0.5,
-    normal_strength: float = 14.0,
+    height: int,
+    width: int,
+    u: torch.Tensor,
+    v: torch.Tensor,
+    g: torch.Generator,
+    *,
+    stones: int,
+    stone_color: str,
+    dirt_color: str,
+    gap: float,
+    roundness: float,
+    moss: float,
+    color_variation: float,
+    normal_strength: float,
 ) -> dict[str, torch.Tensor]:
-    r"""A cobblestone pavement: irregular Voronoi stones with rounded, domed tops and dirt in the gaps.
-
-    Args:
-        size: `(height, width)` or one integer, at least 16.
-        generator: Source of randomness (`None`: seed 0).
-        stones: Stones across the width (2-40).
-        stone_color: One of `STONE_COLORS`.
-        dirt_color: One of `SOIL_COLORS`.
-        gap: Half-width of the gaps between stones, in stone sizes (0.01-0.3).
-        roundness: Width of the rounded stone shoulder, in stone sizes (0.05-0.5).
-        moss: Coverage of moss in the gaps (0-1).
-        color_variation: Stone-to-stone colour variation (0-1).
-        normal_strength: Relief depth of the full height range in pixels at 512 px width.
-
-    Returns:
-        The maps (see the module docstring).
-    """
-    height, width, u, v, g = _setup(size, generator)
+    r"""A cobblestone pavement: irregular Voronoi stones with rounded, domed tops and dirt in the gaps."""
     shape = (height, width)
-    stones = _check_int("stones", stones, 2, 40)
-    stone = _linear(STONE_COLORS[_check_choice("stone_color", stone_color, STONE_COLORS)])
-    dirt = _linear(SOIL_COLORS[_check_choice("dirt_color", dirt_color, SOIL_COLORS)])
-    gap = _check_number("gap", gap, 0.01, 0.3)
-    roundness = _check_number("roundness", roundness, 0.05, 0.5)
-    moss = _check_number("moss", moss, 0.0, 1.0)
-    color_variation = _check_number("color_variation", color_variation, 0.0, 1.0)
-    _check_number("normal_strength", normal_strength, 0.1, 100.0)
+    stone = _linear(STONE_COLORS[stone_color])
+    dirt = _linear(SOIL_COLORS[dirt_color])
 
     rows = _rows_for(stones, height, width)
     cell_px = width / stones
@@ -687,18 +752,64 @@ def cobblestones(
     return _finish(basecolor, relief, roughness, torch.zeros_like(u), normal_strength)
 
 
+@_family(
+    Param("plates", 3, Integer(1, 16), "Plates across the width", IntRange(2, 4)),
+    Param("metal", "steel", Choice(METAL_TINTS), "The bare metal", OneOf(("steel", "steel", "aluminium", "iron"))),
+    Param(
+        "layout",
+        "grid",
+        Choice(PLATE_LAYOUTS),
+        '`"staggered"` shifts odd rows by half a plate (and needs an even number of rows)',
+        OneOf(PLATE_LAYOUTS),
+    ),
+    Param(
+        "rivets_per_side",
+        5,
+        Integer(2, 16, off=0),
+        "Rivets along each plate edge, corners included (0: none); fewer on small textures, so that rivets stay at"
+        " least four radii apart",
+        OneOf((0, 4, 5, 7)),
+    ),
+    Param("rivet_radius", 0.02, Number(0.005, 0.08), "Rivet radius as a fraction of the plate width"),
+    Param(
+        "rust",
+        0.2,
+        Number(0.0, 0.9),
+        "Fraction of the area covered by rust, concentrated along seams and around rivets",
+        Uniform(0.0, 0.5),
+    ),
+    Param(
+        "paint",
+        None,
+        Choice(PAINT_COLORS, optional=True),
+        "Colour of the paint (`None`: bare metal)",
+        OneOf((None, *PAINT_COLORS)),
+    ),
+    Param(
+        "chipping",
+        0.35,
+        Number(0.0, 0.9),
+        "Fraction of the painted area chipped back to bare metal, mostly along the edges",
+        Uniform(0.15, 0.5),
+    ),
+    _normal_strength(6.0),
+)
 def metal_plates(
-    size: int | tuple[int, int] = 512,
-    generator: torch.Generator | None = None,
-    plates: int = 3,
-    metal: str = "steel",
-    layout: str = "grid",
-    rivets_per_side: int = 5,
-    rivet_radius: float = 0.02,
-    rust: float = 0.2,
-    paint: str | None = None,
-    chipping: float = 0.35,
-    normal_strength: float = 6.0,
+    height: int,
+    width: int,
+    u: torch.Tensor,
+    v: torch.Tensor,
+    g: torch.Generator,
+    *,
+    plates: int,
+    metal: str,
+    layout: str,
+    rivets_per_side: int,
+    rivet_radius: float,
+    rust: float,
+    paint: str | None,
+    chipping: float,
+    normal_strength: float,
 ) -> dict[str, torch.Tensor]:
     r"""Brushed metal panels with riveted borders and recessed seams, optionally painted (chipped at the edges to
     bare metal) and rusted.
@@ -706,39 +817,12 @@ def metal_plates(
     Bare metal has metalness 1 and the metal's tint as basecolor (brightness varies a little with the brushing);
     rust (orange-brown, rough, slightly raised) and paint (a dielectric coat) have metalness 0. Both masks are
     thresholded, so metalness is exactly 0 or 1.
-
-    Args:
-        size: `(height, width)` or one integer, at least 16.
-        generator: Source of randomness (`None`: seed 0).
-        plates: Plates across the width (1-16).
-        metal: One of `METAL_TINTS` (`"steel"` by default).
-        layout: `"grid"` or `"staggered"` (odd rows shifted by half a plate; needs an even number of rows).
-        rivets_per_side: Rivets along each plate edge, corners included (0 for none, else 2-16); fewer on small
-            textures, so that rivets stay at least four radii apart.
-        rivet_radius: Rivet radius as a fraction of the plate width (0.005-0.08).
-        rust: Fraction of the area covered by rust (0-0.9), concentrated along seams and around rivets.
-        paint: `None` for bare metal, or one of `PAINT_COLORS`.
-        chipping: Fraction of the painted area chipped back to bare metal (0-0.9), mostly along the edges.
-        normal_strength: Relief depth of the full height range in pixels at 512 px width.
-
-    Returns:
-        The maps (see the module docstring).
     """
-    height, width, u, v, g = _setup(size, generator)
     shape = (height, width)
-    plates = _check_int("plates", plates, 1, 16)
-    tint = _tint(METAL_TINTS[_check_choice("metal", metal, METAL_TINTS)])
-    layout_name = _check_choice("layout", layout, PLATE_LAYOUTS)
-    rivets_per_side = _check_int("rivets_per_side", rivets_per_side, 0, 16)
-    if rivets_per_side == 1:
-        raise ValueError("`rivets_per_side` must be 0 or at least 2 (the corners), got 1.")
-    rivet_radius = _check_number("rivet_radius", rivet_radius, 0.005, 0.08)
-    rust = _check_number("rust", rust, 0.0, 0.9)
-    paint_rgb = None if paint is None else _linear(PAINT_COLORS[_check_choice("paint", paint, PAINT_COLORS)])
-    chipping = _check_number("chipping", chipping, 0.0, 0.9)
-    _check_number("normal_strength", normal_strength, 0.1, 100.0)
+    tint = _tint(METAL_TINTS[metal])
+    paint_rgb = None if paint is None else _linear(PAINT_COLORS[paint])
 
-    staggered = layout_name == "staggered"
+    staggered = layout == "staggered"
     rows = _rows_for(plates, height, width, multiple=2 if staggered else 1)
     plate_h, plate_w = height / rows, width / plates
     shift = 0.5 * (torch.arange(rows) % 2) if staggered else torch.zeros(rows)
@@ -814,45 +898,56 @@ def metal_plates(
     return _finish(basecolor, relief, roughness, is_metal, normal_strength)
 
 
+@_family(
+    Param(
+        "threads",
+        32,
+        Integer(4, 256),
+        "Warp threads across the width, rounded to a multiple of the weave's repeat; fewer on small textures, so"
+        " that a thread is at least 4 pixels wide",
+        OneOf((16, 24, 32, 48)),
+    ),
+    Param(
+        "weave",
+        "plain",
+        Choice(WEAVES),
+        '`"plain"` (over one, under one), `"twill"` (2/2, diagonal ribs) or `"basket"` (pairs of threads)',
+        OneOf(WEAVES),
+    ),
+    Param("color", "beige", Choice(FABRIC_COLORS), "Warp colour", OneOf(FABRIC_COLORS)),
+    Param(
+        "weft_color",
+        None,
+        Choice(FABRIC_COLORS, optional=True),
+        "Weft colour (`None`: the warp colour)",
+        OneOf((None, None, OneOf(FABRIC_COLORS))),
+    ),
+    Param("thread_width", 0.85, Number(0.4, 1.0), "Thread width as a fraction of the thread spacing"),
+    _color_variation(0.4, "Thread-to-thread tone variation"),
+    _normal_strength(2.5),
+    sample_order=("color", "threads", "weave", "weft_color"),
+)
 def woven_fabric(
-    size: int | tuple[int, int] = 512,
-    generator: torch.Generator | None = None,
-    threads: int = 32,
-    weave: str = "plain",
-    color: str = "beige",
-    weft_color: str | None = None,
-    thread_width: float = 0.85,
-    color_variation: float = 0.4,
-    normal_strength: float = 2.5,
+    height: int,
+    width: int,
+    u: torch.Tensor,
+    v: torch.Tensor,
+    g: torch.Generator,
+    *,
+    threads: int,
+    weave: str,
+    color: str,
+    weft_color: str | None,
+    thread_width: float,
+    color_variation: float,
+    normal_strength: float,
 ) -> dict[str, torch.Tensor]:
     r"""Woven cloth: warp threads (down the rows) and weft threads (along the columns) passing over and under each
-    other, with rounded thread cross-sections, fibres along each thread and slub (per-thread) tone.
-
-    Args:
-        size: `(height, width)` or one integer, at least 16.
-        generator: Source of randomness (`None`: seed 0).
-        threads: Warp threads across the width (4-256), rounded to a multiple of the weave's repeat; fewer on small
-            textures, so that a thread is at least 4 pixels wide.
-        weave: `"plain"` (over one, under one), `"twill"` (2/2, diagonal ribs) or `"basket"` (pairs of threads).
-        color: Warp colour, one of `FABRIC_COLORS`.
-        weft_color: Weft colour (`None`: the warp colour).
-        thread_width: Thread width as a fraction of the thread spacing (0.4-1).
-        color_variation: Thread-to-thread tone variation (0-1).
-        normal_strength: Relief depth of the full height range in pixels at 512 px width.
-
-    Returns:
-        The maps (see the module docstring).
-    """
-    height, width, u, v, g = _setup(size, generator)
+    other, with rounded thread cross-sections, fibres along each thread and slub (per-thread) tone."""
     shape = (height, width)
-    threads = _check_int("threads", threads, 4, 256)
-    repeat = WEAVES[_check_choice("weave", weave, WEAVES)]
-    warp_rgb = _linear(FABRIC_COLORS[_check_choice("color", color, FABRIC_COLORS)])
-    weft_name = color if weft_color is None else _check_choice("weft_color", weft_color, FABRIC_COLORS)
-    weft_rgb = _linear(FABRIC_COLORS[weft_name])
-    thread_width = _check_number("thread_width", thread_width, 0.4, 1.0)
-    color_variation = _check_number("color_variation", color_variation, 0.0, 1.0)
-    _check_number("normal_strength", normal_strength, 0.1, 100.0)
+    repeat = WEAVES[weave]
+    warp_rgb = _linear(FABRIC_COLORS[color])
+    weft_rgb = _linear(FABRIC_COLORS[color if weft_color is None else weft_color])
 
     threads = _resolvable(threads, width, 4.0)
     cols = max(repeat, repeat * round(threads / repeat))
@@ -911,43 +1006,35 @@ def woven_fabric(
     return _finish(basecolor, relief, roughness, torch.zeros_like(u), normal_strength)
 
 
+@_family(
+    Param("rock_color", "grey", Choice(ROCK_COLORS), "Colour of the rock", OneOf(ROCK_COLORS)),
+    Param("soil_color", "brown", Choice(SOIL_COLORS), "Colour of the soil", OneOf(SOIL_COLORS)),
+    Param("rock_cover", 0.45, UNIT, "Fraction of the ground that is bare rock", Uniform(0.2, 0.7)),
+    Param("pebbles", 10, Integer(2, 64), "Pebble cells across the width", IntRange(6, 16)),
+    Param("pebble_density", 0.6, UNIT, "Fraction of the cells that hold a pebble", Uniform(0.2, 0.8)),
+    _color_variation(0.5, "Pebble-to-pebble colour variation"),
+    _normal_strength(12.0),
+)
 def rock_ground(
-    size: int | tuple[int, int] = 512,
-    generator: torch.Generator | None = None,
-    rock_color: str = "grey",
-    soil_color: str = "brown",
-    rock_cover: float = 0.45,
-    pebbles: int = 10,
-    pebble_density: float = 0.6,
-    color_variation: float = 0.5,
-    normal_strength: float = 12.0,
+    height: int,
+    width: int,
+    u: torch.Tensor,
+    v: torch.Tensor,
+    g: torch.Generator,
+    *,
+    rock_color: str,
+    soil_color: str,
+    rock_cover: float,
+    pebbles: int,
+    pebble_density: float,
+    color_variation: float,
+    normal_strength: float,
 ) -> dict[str, torch.Tensor]:
     r"""Rocky ground: warped fBm rock outcrops with ridged cracks, soil in the hollows, scattered elliptical
-    pebbles and grit.
-
-    Args:
-        size: `(height, width)` or one integer, at least 16.
-        generator: Source of randomness (`None`: seed 0).
-        rock_color: One of `ROCK_COLORS`.
-        soil_color: One of `SOIL_COLORS`.
-        rock_cover: Fraction of the ground that is bare rock (0-1).
-        pebbles: Pebble cells across the width (2-64).
-        pebble_density: Fraction of the cells that hold a pebble (0-1).
-        color_variation: Pebble-to-pebble colour variation (0-1).
-        normal_strength: Relief depth of the full height range in pixels at 512 px width.
-
-    Returns:
-        The maps (see the module docstring).
-    """
-    height, width, u, v, g = _setup(size, generator)
+    pebbles and grit."""
     shape = (height, width)
-    rock = _linear(ROCK_COLORS[_check_choice("rock_color", rock_color, ROCK_COLORS)])
-    soil = _linear(SOIL_COLORS[_check_choice("soil_color", soil_color, SOIL_COLORS)])
-    rock_cover = _check_number("rock_cover", rock_cover, 0.0, 1.0)
-    pebbles = _check_int("pebbles", pebbles, 2, 64)
-    pebble_density = _check_number("pebble_density", pebble_density, 0.0, 1.0)
-    color_variation = _check_number("color_variation", color_variation, 0.0, 1.0)
-    _check_number("normal_strength", normal_strength, 0.1, 100.0)
+    rock = _linear(ROCK_COLORS[rock_color])
+    soil = _linear(SOIL_COLORS[soil_color])
 
     # Outcrops: where smooth, warped low-frequency noise is high. Their outline uses only the coarse octaves, so it
     # reads as a rock edge rather than a cloud; the rock itself gets facets split by cracks and fine detail.
@@ -1020,40 +1107,44 @@ def rock_ground(
     return _finish(basecolor, relief, roughness, torch.zeros_like(u), normal_strength)
 
 
+@_family(
+    Param("color", "brown", Choice(LEATHER_COLORS), "Colour of the leather", OneOf(LEATHER_COLORS)),
+    Param(
+        "grain",
+        40,
+        Integer(4, 128),
+        "Grain cells across the width; fewer on small textures (at least 5 pixels per cell)",
+        IntRange(24, 64),
+    ),
+    Param("crease", 0.5, UNIT, "Depth of the large creases", Uniform(0.0, 1.0)),
+    Param(
+        "gloss",
+        0.5,
+        UNIT,
+        "Sheen of the grain tops (0: matte, roughness about 0.65; 1: polished, about 0.35)",
+        Uniform(0.0, 1.0),
+    ),
+    _color_variation(0.5, "Strength of the low-frequency tone variation"),
+    _normal_strength(3.0),
+)
 def leather(
-    size: int | tuple[int, int] = 512,
-    generator: torch.Generator | None = None,
-    color: str = "brown",
-    grain: int = 40,
-    crease: float = 0.5,
-    gloss: float = 0.5,
-    color_variation: float = 0.5,
-    normal_strength: float = 3.0,
+    height: int,
+    width: int,
+    u: torch.Tensor,
+    v: torch.Tensor,
+    g: torch.Generator,
+    *,
+    color: str,
+    grain: int,
+    crease: float,
+    gloss: float,
+    color_variation: float,
+    normal_strength: float,
 ) -> dict[str, torch.Tensor]:
     r"""Pebbled leather: warped cellular grain (small domed cells between fine wrinkles), a few deeper creases and
-    a low-frequency tone variation, darker in the grooves.
-
-    Args:
-        size: `(height, width)` or one integer, at least 16.
-        generator: Source of randomness (`None`: seed 0).
-        color: One of `LEATHER_COLORS`.
-        grain: Grain cells across the width (4-128); fewer on small textures (at least 5 pixels per cell).
-        crease: Depth of the large creases (0-1).
-        gloss: Sheen of the grain tops (0: matte, roughness about 0.65; 1: polished, about 0.35).
-        color_variation: Strength of the low-frequency tone variation (0-1).
-        normal_strength: Relief depth of the full height range in pixels at 512 px width.
-
-    Returns:
-        The maps (see the module docstring).
-    """
-    height, width, u, v, g = _setup(size, generator)
+    a low-frequency tone variation, darker in the grooves."""
     shape = (height, width)
-    base = _linear(LEATHER_COLORS[_check_choice("color", color, LEATHER_COLORS)])
-    grain = _check_int("grain", grain, 4, 128)
-    crease = _check_number("crease", crease, 0.0, 1.0)
-    gloss = _check_number("gloss", gloss, 0.0, 1.0)
-    color_variation = _check_number("color_variation", color_variation, 0.0, 1.0)
-    _check_number("normal_strength", normal_strength, 0.1, 100.0)
+    base = _linear(LEATHER_COLORS[color])
 
     grain = _resolvable(grain, width, 5.0)
     rows = _rows_for(grain, height, width)
@@ -1073,37 +1164,30 @@ def leather(
     return _finish(basecolor, relief, roughness, torch.zeros_like(u), normal_strength)
 
 
+@_family(
+    Param("color", "brown", Choice(BARK_COLORS), "Colour of the bark", OneOf(BARK_COLORS)),
+    Param("ridges", 7, Integer(2, 32), "Main fissures across the width", IntRange(4, 10)),
+    Param("fissure_depth", 0.7, Number(0.1, 1.0), "Depth of the fissures relative to the plates", Uniform(0.4, 1.0)),
+    Param("lichen", 0.0, UNIT, "Coverage of pale green-grey lichen on the plates", OneOf((0.0, Uniform(0.2, 0.6)))),
+    _normal_strength(16.0),
+)
 def bark(
-    size: int | tuple[int, int] = 512,
-    generator: torch.Generator | None = None,
-    color: str = "brown",
-    ridges: int = 7,
-    fissure_depth: float = 0.7,
-    lichen: float = 0.0,
-    normal_strength: float = 16.0,
+    height: int,
+    width: int,
+    u: torch.Tensor,
+    v: torch.Tensor,
+    g: torch.Generator,
+    *,
+    color: str,
+    ridges: int,
+    fissure_depth: float,
+    lichen: float,
+    normal_strength: float,
 ) -> dict[str, torch.Tensor]:
     r"""Tree bark: long vertical ridges separated by deep meandering fissures, broken across now and then, with
-    fibrous vertical texture on the ridges and optional lichen patches.
-
-    Args:
-        size: `(height, width)` or one integer, at least 16.
-        generator: Source of randomness (`None`: seed 0).
-        color: One of `BARK_COLORS`.
-        ridges: Main fissures across the width (2-32).
-        fissure_depth: Depth of the fissures relative to the plates (0.1-1).
-        lichen: Coverage of pale green-grey lichen on the plates (0-1).
-        normal_strength: Relief depth of the full height range in pixels at 512 px width.
-
-    Returns:
-        The maps (see the module docstring).
-    """
-    height, width, u, v, g = _setup(size, generator)
+    fibrous vertical texture on the ridges and optional lichen patches."""
     shape = (height, width)
-    tops, depths = (_linear(c) for c in BARK_COLORS[_check_choice("color", color, BARK_COLORS)])
-    ridges = _check_int("ridges", ridges, 2, 32)
-    fissure_depth = _check_number("fissure_depth", fissure_depth, 0.1, 1.0)
-    lichen = _check_number("lichen", lichen, 0.0, 1.0)
-    _check_number("normal_strength", normal_strength, 0.1, 100.0)
+    tops, depths = (_linear(c) for c in BARK_COLORS[color])
 
     # Fissures are the zero lines of noise stretched vertically (two lattice cells down the height, `ridges`
     # across), which meander up and down and merge now and then; plates rise with the distance from them. Cells
@@ -1130,38 +1214,31 @@ def bark(
     return _finish(basecolor, relief, roughness, torch.zeros_like(u), normal_strength)
 
 
+@_family(
+    Param("metal", "gold", Choice(METAL_TINTS), "The metal", OneOf(("gold", "gold", "brass", "silver", "copper"))),
+    Param("repeats", 3, Integer(1, 16), "Rosettes across the width", IntRange(2, 5)),
+    Param("petals", 8, Integer(3, 24), "Petals per rosette", OneOf((5, 6, 8, 10, 12))),
+    Param("wear", 0.5, UNIT, "Tarnish in the recesses and rubbing on the raised parts", Uniform(0.1, 0.9)),
+    _normal_strength(8.0),
+)
 def gold_ornament(
-    size: int | tuple[int, int] = 512,
-    generator: torch.Generator | None = None,
-    metal: str = "gold",
-    repeats: int = 3,
-    petals: int = 8,
-    wear: float = 0.5,
-    normal_strength: float = 8.0,
+    height: int,
+    width: int,
+    u: torch.Tensor,
+    v: torch.Tensor,
+    g: torch.Generator,
+    *,
+    metal: str,
+    repeats: int,
+    petals: int,
+    wear: float,
+    normal_strength: float,
 ) -> dict[str, torch.Tensor]:
     r"""An embossed metal ornament, fully metallic: a lattice of rosettes (boss, petals, beaded ring) in raised
     frames, polished on the raised parts and tarnished darker in the recesses (the tint only darkens, so the
-    basecolor stays the metal's colour).
-
-    Args:
-        size: `(height, width)` or one integer, at least 16.
-        generator: Source of randomness (`None`: seed 0).
-        metal: One of `METAL_TINTS`.
-        repeats: Rosettes across the width (1-16).
-        petals: Petals per rosette (3-24).
-        wear: Tarnish in the recesses and rubbing on the raised parts (0-1).
-        normal_strength: Relief depth of the full height range in pixels at 512 px width.
-
-    Returns:
-        The maps (see the module docstring).
-    """
-    height, width, u, v, g = _setup(size, generator)
+    basecolor stays the metal's colour)."""
     shape = (height, width)
-    tint = _tint(METAL_TINTS[_check_choice("metal", metal, METAL_TINTS)])
-    repeats = _check_int("repeats", repeats, 1, 16)
-    petals = _check_int("petals", petals, 3, 24)
-    wear = _check_number("wear", wear, 0.0, 1.0)
-    _check_number("normal_strength", normal_strength, 0.1, 100.0)
+    tint = _tint(METAL_TINTS[metal])
 
     rows = _rows_for(repeats, height, width)
     cell_h, cell_w = height / rows, width / repeats
@@ -1195,34 +1272,40 @@ def gold_ornament(
     return _finish(basecolor, relief, roughness, torch.ones_like(u), normal_strength)
 
 
+@_family(
+    Param("metal", "copper", Choice(METAL_TINTS), "The metal", OneOf(("copper", "copper", "brass", "silver"))),
+    Param(
+        "dents",
+        14,
+        Integer(3, 64),
+        "Hammer dents across the width; fewer on small textures (at least 6 pixels per dent)",
+        IntRange(8, 24),
+    ),
+    Param(
+        "tarnish",
+        0.3,
+        UNIT,
+        "Darkening in patches (brightness only: the colour stays the metal's tint)",
+        Uniform(0.0, 0.7),
+    ),
+    _normal_strength(4.0),
+)
 def hammered_copper(
-    size: int | tuple[int, int] = 512,
-    generator: torch.Generator | None = None,
-    metal: str = "copper",
-    dents: int = 14,
-    tarnish: float = 0.3,
-    normal_strength: float = 4.0,
+    height: int,
+    width: int,
+    u: torch.Tensor,
+    v: torch.Tensor,
+    g: torch.Generator,
+    *,
+    metal: str,
+    dents: int,
+    tarnish: float,
+    normal_strength: float,
 ) -> dict[str, torch.Tensor]:
     r"""A hand-hammered metal sheet, fully metallic: shallow overlapping dents (cellular bowls) on a gently
-    wavy sheet, each dent with its own polish.
-
-    Args:
-        size: `(height, width)` or one integer, at least 16.
-        generator: Source of randomness (`None`: seed 0).
-        metal: One of `METAL_TINTS` (`"copper"` by default).
-        dents: Hammer dents across the width (3-64); fewer on small textures (at least 6 pixels per dent).
-        tarnish: Darkening in patches (brightness only: the colour stays the metal's tint) (0-1).
-        normal_strength: Relief depth of the full height range in pixels at 512 px width.
-
-    Returns:
-        The maps (see the module docstring).
-    """
-    height, width, u, v, g = _setup(size, generator)
+    wavy sheet, each dent with its own polish."""
     shape = (height, width)
-    tint = _tint(METAL_TINTS[_check_choice("metal", metal, METAL_TINTS)])
-    dents = _check_int("dents", dents, 3, 64)
-    tarnish = _check_number("tarnish", tarnish, 0.0, 1.0)
-    _check_number("normal_strength", normal_strength, 0.1, 100.0)
+    tint = _tint(METAL_TINTS[metal])
 
     dents = _resolvable(dents, width, 6.0)
     rows = _rows_for(dents, height, width)
@@ -1247,8 +1330,6 @@ def hammered_copper(
 # ------------------------------------------------------------------------------------------------ registry
 
 
-FamilyFunction = Callable[..., dict[str, torch.Tensor]]
-
 FAMILIES: dict[str, FamilyFunction] = {
     "bricks": bricks,
     "tiles": tiles,
@@ -1264,116 +1345,22 @@ FAMILIES: dict[str, FamilyFunction] = {
 }
 # Families whose bare surface is metal (metalness 1 somewhere); all others are dielectric (metalness 0).
 METALLIC_FAMILIES: tuple[str, ...] = ("metal_plates", "gold_ornament", "hammered_copper")
-
-
-def _choice(generator: torch.Generator, options) -> Any:
-    options = list(options)
-    return options[int(torch.randint(len(options), (1,), generator=generator))]
-
-
-def _uniform(generator: torch.Generator, low: float, high: float, digits: int = 2) -> float:
-    return round(low + (high - low) * float(torch.rand((), generator=generator)), digits)
-
-
-def _integer(generator: torch.Generator, low: int, high: int) -> int:
-    return int(torch.randint(low, high + 1, (1,), generator=generator))
+# Every family's declared parameters: defaults, valid values, what `sample_params` draws, descriptions.
+FAMILY_PARAMS: dict[str, FamilyParams] = {name: function.parameters for name, function in FAMILIES.items()}
 
 
 def sample_params(family: str, generator: torch.Generator) -> dict[str, Any]:
     """Random but plausible parameters for `family` (palette entries, counts, wear), for varied datasets.
 
+    Draws the parameters that `FAMILY_PARAMS[family]` declares a sampler for (the family function's docstring says
+    what each one draws); the others are left out, so they keep their defaults.
+
     Args:
         family: A name in `FAMILIES`.
-        generator: Source of randomness.
+        generator: Source of randomness (`None`: seed 0).
 
     Returns:
         Keyword arguments for the family's function.
     """
-    _check_choice("family", family, FAMILIES)
-    g = _check_generator(generator)
-    if family == "bricks":
-        return {
-            "columns": _integer(g, 3, 6),
-            "brick_color": _choice(g, BRICK_COLORS),
-            "mortar_color": _choice(g, MORTAR_COLORS),
-            "mortar_width": _uniform(g, 0.08, 0.2),
-            "chipping": _uniform(g, 0.1, 0.9),
-            "weathering": _uniform(g, 0.0, 0.8),
-        }
-    if family == "tiles":
-        return {
-            "pattern": _choice(g, TILE_PATTERNS),
-            "count": _integer(g, 4, 10),
-            "glaze_color": _choice(g, GLAZE_COLORS),
-            "grout_color": _choice(g, MORTAR_COLORS),
-            "glaze_roughness": _uniform(g, 0.08, 0.3),
-        }
-    if family == "wood_planks":
-        return {
-            "planks": _integer(g, 4, 9),
-            "segments": _integer(g, 1, 3),
-            "wood": _choice(g, WOOD_COLORS),
-            "finish": _choice(g, WOOD_FINISHES),
-            "ring_scale": _uniform(g, 0.6, 1.8),
-            "knots": _uniform(g, 0.0, 0.6),
-        }
-    if family == "cobblestones":
-        return {
-            "stones": _integer(g, 5, 12),
-            "stone_color": _choice(g, STONE_COLORS),
-            "dirt_color": _choice(g, SOIL_COLORS),
-            "gap": _uniform(g, 0.04, 0.12),
-            "moss": _choice(g, (0.0, 0.0, _uniform(g, 0.3, 0.8))),
-        }
-    if family == "metal_plates":
-        return {
-            "plates": _integer(g, 2, 4),
-            "metal": _choice(g, ("steel", "steel", "aluminium", "iron")),
-            "layout": _choice(g, PLATE_LAYOUTS),
-            "rivets_per_side": _choice(g, (0, 4, 5, 7)),
-            "rust": _uniform(g, 0.0, 0.5),
-            "paint": _choice(g, (None, *PAINT_COLORS)),
-            "chipping": _uniform(g, 0.15, 0.5),
-        }
-    if family == "woven_fabric":
-        warp = _choice(g, FABRIC_COLORS)
-        return {
-            "threads": _choice(g, (16, 24, 32, 48)),
-            "weave": _choice(g, WEAVES),
-            "color": warp,
-            "weft_color": _choice(g, (None, None, _choice(g, FABRIC_COLORS))),
-        }
-    if family == "rock_ground":
-        return {
-            "rock_color": _choice(g, ROCK_COLORS),
-            "soil_color": _choice(g, SOIL_COLORS),
-            "rock_cover": _uniform(g, 0.2, 0.7),
-            "pebbles": _integer(g, 6, 16),
-            "pebble_density": _uniform(g, 0.2, 0.8),
-        }
-    if family == "leather":
-        return {
-            "color": _choice(g, LEATHER_COLORS),
-            "grain": _integer(g, 24, 64),
-            "crease": _uniform(g, 0.0, 1.0),
-            "gloss": _uniform(g, 0.0, 1.0),
-        }
-    if family == "bark":
-        return {
-            "color": _choice(g, BARK_COLORS),
-            "ridges": _integer(g, 4, 10),
-            "fissure_depth": _uniform(g, 0.4, 1.0),
-            "lichen": _choice(g, (0.0, _uniform(g, 0.2, 0.6))),
-        }
-    if family == "gold_ornament":
-        return {
-            "metal": _choice(g, ("gold", "gold", "brass", "silver", "copper")),
-            "repeats": _integer(g, 2, 5),
-            "petals": _choice(g, (5, 6, 8, 10, 12)),
-            "wear": _uniform(g, 0.1, 0.9),
-        }
-    return {
-        "metal": _choice(g, ("copper", "copper", "brass", "silver")),
-        "dents": _integer(g, 8, 24),
-        "tarnish": _uniform(g, 0.0, 0.7),
-    }
+    Choice(FAMILIES).check("family", family)
+    return FAMILY_PARAMS[family].sample(_check_generator(generator))

@@ -13,9 +13,13 @@ seed and the same sequence of calls give identical results.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from typing import NamedTuple
 
 import torch
+
+# The Gaussian blur on the torus the families use (periodic by default).
+from ..utils.image_ops import gaussian_blur as blur
 
 __all__ = [
     "WorleyCells",
@@ -139,29 +143,6 @@ def normalize(x: torch.Tensor) -> torch.Tensor:
     return (x - low) / (high - low).clamp(min=1e-12)
 
 
-def blur(image: torch.Tensor, sigma: float | tuple[float, float]) -> torch.Tensor:
-    """Gaussian blur on the torus (the image wraps around), by multiplication in the Fourier domain.
-
-    Args:
-        image: `[..., H, W]` tensor.
-        sigma: Standard deviation in pixels, one value or `(rows, cols)`.
-
-    Returns:
-        The blurred image, same shape and dtype, exactly as periodic as the input.
-    """
-    if not isinstance(image, torch.Tensor) or image.ndim < 2 or not image.is_floating_point():
-        raise ValueError("`image` must be a floating-point torch.Tensor of shape [..., H, W].")
-    sigma_y, sigma_x = (sigma, sigma) if isinstance(sigma, (int, float)) else sigma
-    if not all(isinstance(s, (int, float)) and math.isfinite(s) and s >= 0 for s in (sigma_y, sigma_x)):
-        raise ValueError(f"`sigma` must be a non-negative number or a pair of them, got {sigma!r}.")
-    height, width = image.shape[-2:]
-    freq_y = torch.fft.fftfreq(height, dtype=image.dtype).view(-1, 1)
-    freq_x = torch.fft.rfftfreq(width, dtype=image.dtype).view(1, -1)
-    # The Fourier transform of a unit-area Gaussian of standard deviation s is exp(-2 pi^2 s^2 f^2).
-    transfer = torch.exp(-2.0 * math.pi**2 * ((sigma_y * freq_y) ** 2 + (sigma_x * freq_x) ** 2))
-    return torch.fft.irfft2(torch.fft.rfft2(image) * transfer, s=(height, width))
-
-
 def _fade(t: torch.Tensor) -> torch.Tensor:
     # Perlin's quintic: zero first and second derivatives at the lattice points, so octaves show no creases.
     return t * t * t * (t * (t * 6.0 - 15.0) + 10.0)
@@ -185,6 +166,51 @@ def _lattice(u: torch.Tensor, v: torch.Tensor, rows: int, cols: int, generator: 
     return i0, (i0 + 1) % cols, j0, (j0 + 1) % rows, fx, fy
 
 
+def _lattice_noise(
+    u: torch.Tensor,
+    v: torch.Tensor,
+    cells: Cells,
+    generator: torch.Generator,
+    draw_table: Callable[[int, torch.Generator, torch.dtype], torch.Tensor],
+    corner: Callable[[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor], torch.Tensor],
+) -> torch.Tensor:
+    """Noise on a wrapping `cells` lattice: `draw_table(rows * cols, generator, u.dtype)` draws a random table (one
+    entry per lattice point), `corner(table, k, dx, dy)` is the contribution of lattice point `k` (`row * cols +
+    col`) at offset `(dx, dy)` from it, and the four contributions around every sample are blended with the quintic
+    fade."""
+    _check_coordinates(u, v)
+    rows, cols = _check_cells(cells)
+    table = draw_table(rows * cols, _check_generator(generator), u.dtype)
+    i0, i1, j0, j1, fx, fy = _lattice(u, v, rows, cols, generator)
+    row0, row1 = j0 * cols, j1 * cols
+    sx, sy = _fade(fx), _fade(fy)
+    fx1, fy1 = fx - 1.0, fy - 1.0
+    top = torch.lerp(corner(table, row0 + i0, fx, fy), corner(table, row0 + i1, fx1, fy), sx)
+    bottom = torch.lerp(corner(table, row1 + i0, fx, fy1), corner(table, row1 + i1, fx1, fy1), sx)
+    return torch.lerp(top, bottom, sy)
+
+
+def _unit_gradients(count: int, generator: torch.Generator, dtype: torch.dtype) -> torch.Tensor:
+    """`count` random unit gradients, stored as complex numbers: one gather fetches both components (the gathers
+    dominate the cost of gradient noise)."""
+    angles = torch.rand(count, generator=generator, dtype=torch.float64) * (2 * math.pi)
+    complex_dtype = torch.complex64 if dtype != torch.float64 else torch.complex128
+    return torch.polar(torch.ones_like(angles), angles).to(complex_dtype)
+
+
+def _gradient_corner(gradients: torch.Tensor, k: torch.Tensor, dx: torch.Tensor, dy: torch.Tensor) -> torch.Tensor:
+    gradient = gradients[k]
+    return gradient.real * dx + gradient.imag * dy
+
+
+def _uniform_values(count: int, generator: torch.Generator, dtype: torch.dtype) -> torch.Tensor:
+    return torch.rand(count, generator=generator).to(dtype)
+
+
+def _value_corner(values: torch.Tensor, k: torch.Tensor, dx: torch.Tensor, dy: torch.Tensor) -> torch.Tensor:
+    return values[k]
+
+
 # ------------------------------------------------------------------------------------------------------- noise
 
 
@@ -200,25 +226,8 @@ def gradient_noise(u: torch.Tensor, v: torch.Tensor, cells: Cells, generator: to
     Returns:
         Noise of the shape of `u`, in about [-1, 1].
     """
-    _check_coordinates(u, v)
-    rows, cols = _check_cells(cells)
-    angles = torch.rand(rows * cols, generator=_check_generator(generator), dtype=torch.float64) * (2 * math.pi)
-    # Unit gradients stored as complex numbers: one gather fetches both components (the gathers dominate the cost).
-    complex_dtype = torch.complex64 if u.dtype != torch.float64 else torch.complex128
-    gradients = torch.polar(torch.ones_like(angles), angles).to(complex_dtype)
-    i0, i1, j0, j1, fx, fy = _lattice(u, v, rows, cols, generator)
-    row0, row1 = j0 * cols, j1 * cols
-
-    def corner(k: torch.Tensor, dx: torch.Tensor, dy: torch.Tensor) -> torch.Tensor:
-        gradient = gradients[k]
-        return gradient.real * dx + gradient.imag * dy
-
-    sx, sy = _fade(fx), _fade(fy)
-    fx1, fy1 = fx - 1.0, fy - 1.0
-    top = torch.lerp(corner(row0 + i0, fx, fy), corner(row0 + i1, fx1, fy), sx)
-    bottom = torch.lerp(corner(row1 + i0, fx, fy1), corner(row1 + i1, fx1, fy1), sx)
     # 2D Perlin noise with unit gradients peaks at sqrt(1/2); scale it to about [-1, 1].
-    return math.sqrt(2.0) * torch.lerp(top, bottom, sy)
+    return math.sqrt(2.0) * _lattice_noise(u, v, cells, generator, _unit_gradients, _gradient_corner)
 
 
 def value_noise(u: torch.Tensor, v: torch.Tensor, cells: Cells, generator: torch.Generator) -> torch.Tensor:
@@ -233,23 +242,35 @@ def value_noise(u: torch.Tensor, v: torch.Tensor, cells: Cells, generator: torch
     Returns:
         Noise of the shape of `u`, in [0, 1].
     """
-    _check_coordinates(u, v)
-    rows, cols = _check_cells(cells)
-    values = torch.rand(rows * cols, generator=_check_generator(generator)).to(u.dtype)
-    i0, i1, j0, j1, fx, fy = _lattice(u, v, rows, cols, generator)
-    sx, sy = _fade(fx), _fade(fy)
-    top = torch.lerp(values[j0 * cols + i0], values[j0 * cols + i1], sx)
-    bottom = torch.lerp(values[j1 * cols + i0], values[j1 * cols + i1], sx)
-    return torch.lerp(top, bottom, sy)
+    return _lattice_noise(u, v, cells, generator, _uniform_values, _value_corner)
 
 
-def _octaves(cells: tuple[int, int], octaves: int, lacunarity: int) -> list[tuple[int, int]]:
+def _octave_sum(
+    u: torch.Tensor,
+    cells: Cells,
+    octaves: int,
+    gain: float,
+    lacunarity: int,
+    weighted_layer: Callable[[tuple[int, int], float], torch.Tensor],
+) -> torch.Tensor:
+    """The sum over the octaves of `weighted_layer(octave_cells, amplitude)`, the amplitude starting at 1 and
+    multiplied by `gain` from one octave to the next, each octave with `lacunarity` times more cells, normalised by
+    the total amplitude."""
+    if not isinstance(gain, (int, float)) or not 0.0 < gain <= 1.0:
+        raise ValueError(f"`gain` must be a number in (0, 1], got {gain!r}.")
+    cells = _check_cells(cells)
     if not isinstance(octaves, int) or isinstance(octaves, bool) or octaves < 1:
         raise ValueError(f"`octaves` must be a positive integer, got {octaves!r}.")
     # An integer lacunarity keeps every octave's lattice periodic over the same texture period.
     if not isinstance(lacunarity, int) or isinstance(lacunarity, bool) or lacunarity < 2:
         raise ValueError(f"`lacunarity` must be an integer >= 2, got {lacunarity!r}.")
-    return [(cells[0] * lacunarity**o, cells[1] * lacunarity**o) for o in range(octaves)]
+    total = torch.zeros_like(u)
+    amplitude, norm = 1.0, 0.0
+    for octave in range(octaves):
+        total = total + weighted_layer((cells[0] * lacunarity**octave, cells[1] * lacunarity**octave), amplitude)
+        norm += amplitude
+        amplitude *= gain
+    return total / norm
 
 
 def fbm(
@@ -279,19 +300,13 @@ def fbm(
     """
     if kind not in ("gradient", "value"):
         raise ValueError(f"`kind` must be 'gradient' or 'value', got {kind!r}.")
-    if not isinstance(gain, (int, float)) or not 0.0 < gain <= 1.0:
-        raise ValueError(f"`gain` must be a number in (0, 1], got {gain!r}.")
-    total = torch.zeros_like(u)
-    amplitude, norm = 1.0, 0.0
-    for octave_cells in _octaves(_check_cells(cells), octaves, lacunarity):
+
+    def layer(octave_cells: tuple[int, int], amplitude: float) -> torch.Tensor:
         if kind == "gradient":
-            layer = gradient_noise(u, v, octave_cells, generator)
-        else:
-            layer = 2.0 * value_noise(u, v, octave_cells, generator) - 1.0
-        total = total + amplitude * layer
-        norm += amplitude
-        amplitude *= gain
-    return total / norm
+            return amplitude * gradient_noise(u, v, octave_cells, generator)
+        return amplitude * (2.0 * value_noise(u, v, octave_cells, generator) - 1.0)
+
+    return _octave_sum(u, cells, octaves, gain, lacunarity, layer)
 
 
 def ridged_fbm(
@@ -318,16 +333,12 @@ def ridged_fbm(
     Returns:
         Noise of the shape of `u`, in [0, 1] (1 on the crests).
     """
-    if not isinstance(gain, (int, float)) or not 0.0 < gain <= 1.0:
-        raise ValueError(f"`gain` must be a number in (0, 1], got {gain!r}.")
-    total = torch.zeros_like(u)
-    amplitude, norm = 1.0, 0.0
-    for octave_cells in _octaves(_check_cells(cells), octaves, lacunarity):
+
+    def layer(octave_cells: tuple[int, int], amplitude: float) -> torch.Tensor:
         crest = 1.0 - gradient_noise(u, v, octave_cells, generator).abs().clamp(max=1.0)
-        total = total + amplitude * crest * crest
-        norm += amplitude
-        amplitude *= gain
-    return total / norm
+        return amplitude * crest * crest
+
+    return _octave_sum(u, cells, octaves, gain, lacunarity, layer)
 
 
 def domain_warp(
