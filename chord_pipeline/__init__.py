@@ -14,7 +14,7 @@ from .physics.lighting import estimate_light_direction
 from .physics.normals import convert_normal_convention, decode_normal, encode_normal, renormalize_normal
 from .physics.render import Lights, relight, render
 from .utils.preview import seam_score, tile_preview
-from .utils.version import __version__
+from .utils.version import __version__ as __version__
 
 # The diffusion parts import diffusers (slow); they load on first access. diffusers' `from_pretrained` also finds
 # the classes here by name when it reads a saved pipeline's model_index.json.

@@ -1,4 +1,4 @@
 from .image_processor import ChordImageProcessor
-from .pipeline_chord import ChordPipeline, ChordPipelineOutput
+from .pipeline_chord import ChordPipeline, ChordPipelineOutput, MaterialEstimator
 
-__all__ = ["ChordImageProcessor", "ChordPipeline", "ChordPipelineOutput"]
+__all__ = ["ChordImageProcessor", "ChordPipeline", "ChordPipelineOutput", "MaterialEstimator"]

@@ -5,7 +5,7 @@ import os
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, Literal, Protocol, runtime_checkable
 
 import numpy as np
 import PIL.Image
@@ -13,16 +13,15 @@ import torch
 from diffusers import AutoencoderKL, DDIMScheduler, DiffusionPipeline
 from diffusers.utils import BaseOutput, logging, replace_example_docstring
 
+from ...maps import CHAIN_STEPS, SD2_PROMPT_TOKEN_IDS, TARGET_PROMPTS, TARGETS, pack_rou_met, split_rou_met
+from ...materials import Material
 from ...models.configs import (
-    CHAIN_STEPS,
     CHORD_SCHEDULER_CONFIG,
     PROMPT_LENGTH,
     SD2_PAD_TOKEN_ID,
-    SD2_PROMPT_TOKEN_IDS,
     SD21_BASE_TEXT_ENCODER_CONFIG,
     SD21_BASE_UNET_CONFIG,
     SD21_BASE_VAE_CONFIG,
-    TARGET_PROMPTS,
 )
 from ...models.lego_unet import LegoUNet2DConditionModel
 from ...models.official_checkpoint import (
@@ -36,7 +35,7 @@ from ...physics.height import normal_to_height
 from ...physics.irradiance import approximate_irradiance
 from ...physics.lighting import estimate_light_direction
 from ...physics.normals import renormalize_normal
-from ...utils.seamless import set_conv_padding
+from ...utils.seamless import ConvPaddingMode, set_conv_padding
 from ...utils.validation import check_light_direction
 from .image_processor import ChordImageProcessor, PipelineImageInput
 
@@ -56,13 +55,14 @@ Examples:
 ```
 """
 
+# The pipeline's `padding` option: a preset naming which of its networks pad circularly, not a convolution's
+# `ConvPaddingMode` ("zeros" and "circular" name the UNet's padding; the VAE pads circularly in all three).
 PaddingMode = Literal["seamless", "zeros", "circular"]
-PADDING_MODES: tuple[str, ...] = ("seamless", "zeros", "circular")
 OUTPUT_TYPES: tuple[str, ...] = ("pil", "np", "pt")
 GRID_SEARCH_VIEWS: tuple[str, ...] = ("perspective", "orthographic")
 
-# Which convolutions pad periodically in each mode: (VAE convs, VAE encoder hand pad, UNet convs).
-_PADDING_PLAN: dict[str, tuple[str, bool, str]] = {
+# What each preset sets: (VAE convolutions, VAE encoder hand pad circular, UNet convolutions).
+_PADDING_PLAN: dict[str, tuple[ConvPaddingMode, bool, ConvPaddingMode]] = {
     # Everything periodic: the chain is equivariant to circular shifts, so the maps tile.
     "seamless": ("circular", True, "circular"),
     # The reference demo/CLI: VAE convolutions circular, the hand pad constant, the UNet zero-padded.
@@ -70,6 +70,7 @@ _PADDING_PLAN: dict[str, tuple[str, bool, str]] = {
     # The reference ComfyUI node: VAE and UNet convolutions circular, the hand pad constant.
     "circular": ("circular", False, "circular"),
 }
+PADDING_MODES: tuple[str, ...] = tuple(_PADDING_PLAN)
 
 
 @dataclass
@@ -97,8 +98,6 @@ class ChordPipelineOutput(BaseOutput):
 
     def to_materials(self, tileable: bool = True, metadata: dict[str, Any] | None = None) -> list:
         """One `chord_pipeline.Material` per image (needs `output_type` "pt" or "np")."""
-        from ...material import Material
-
         maps = {}
         for name in ("basecolor", "normal", "height", "roughness", "metalness"):
             value = getattr(self, name)
@@ -111,6 +110,24 @@ class ChordPipelineOutput(BaseOutput):
             Material.from_batch(maps, index=index, metadata=dict(metadata or {}), tileable=tileable)
             for index in range(maps["basecolor"].shape[0])
         ]
+
+
+@runtime_checkable
+class MaterialEstimator(Protocol):
+    """What every material estimator implements (`ChordPipeline`, `ClassicChordEstimator`): one call from texture
+    images to a `ChordPipelineOutput`, so the CLI, the app and the generator take either.
+
+    `size_multiple` is the multiple a `processing_resolution` must be (1: any size). Estimators may take further
+    keyword arguments of their own (`ChordPipeline`: `batch_size`, `tiled`, `tile_overlap`, `generator`).
+    """
+
+    size_multiple: int
+
+    def __call__(
+        self, image: PipelineImageInput, processing_resolution: int | None = 1024,
+        light_direction: torch.Tensor | None = None, grid_search_view: str | None = None,
+        output_type: str = "np", return_dict: bool = True,
+    ) -> ChordPipelineOutput | tuple: ...
 
 
 class ChordPipeline(DiffusionPipeline):
@@ -320,10 +337,10 @@ class ChordPipeline(DiffusionPipeline):
                 chunk = slice(start, start + batch_size)
                 light = light_direction[chunk] if light_direction is not None else None
                 raw = self.run_chain(work[chunk], light, grid_search_view, progress)
-                for name in ("basecolor", "normal", "rou_met", "light_direction"):
+                for name in (*TARGETS, "light_direction"):
                     outputs.setdefault(name, []).append(raw[name].float().cpu())
         maps = {name: torch.cat(values) for name, values in outputs.items()}
-        for name in ("basecolor", "normal", "rou_met"):
+        for name in TARGETS:
             restored = self.image_processor.unpad(maps[name], padding)
             maps[name] = self.image_processor.resize(restored, (height, width), periodic)
         return maps
@@ -352,7 +369,7 @@ class ChordPipeline(DiffusionPipeline):
         tile = processing_resolution
         plans = [_tile_offsets(edge, min(tile, edge), tile_overlap, multiple, periodic) for edge in work_size]
         window = _blend_window(min(tile, work_size[0]), min(tile, work_size[1]))  # [th,tw]
-        sums = {name: torch.zeros(num_images, 3, *work_size) for name in ("basecolor", "normal", "rou_met")}
+        sums = {name: torch.zeros(num_images, 3, *work_size) for name in TARGETS}
         weights = torch.zeros(1, 1, *work_size)
         with self.progress_bar(total=num_images * len(plans[0]) * len(plans[1]) * len(CHAIN_STEPS)) as progress:
             for row in plans[0]:
@@ -484,6 +501,10 @@ def run_chord_chain(
     """The chain of rendering decomposition (paper section 4.2.2, reference section 3), one function for inference
     and training: each step's decoded prediction feeds the next.
 
+    The steps and their inputs are `chord_pipeline.maps.CHAIN_STEPS`: each step predicts its target from the latents
+    of the input kinds it declares. An intermediate input (`approxIrr`, `approxRM`) is computed from the predictions
+    so far when a step first needs it (`chain_input`), and every input image is encoded once.
+
     Args:
         image: `[B, 3, H, W]` float32 in [0, 1], on the networks' device.
         encode: Image `[B, C, H, W]` -> latent (`encode_image`); the image's latent is computed once and reused.
@@ -496,38 +517,46 @@ def run_chord_chain(
         The raw decoded maps and intermediates: `basecolor`, `approxIrr`, `light_direction`, `normal` (before
         renormalisation), `approxRM`, `rou_met`.
     """
-    render_latent = encode(image)  # [B,4,h,w], reused by every step
-    (basecolor_target, _), (normal_target, _), (rm_target, _) = CHAIN_STEPS
+    chain: dict[str, torch.Tensor] = {"render": image}
+    latents = {"render": encode(image)}  # [B,4,h,w], reused by every step
+    for target, kinds in CHAIN_STEPS:
+        for kind in kinds:
+            if kind not in latents:
+                chain.update(chain_input(kind, chain, light_direction, grid_search_view))
+                latents[kind] = encode(chain[kind])  # [B,4,h,w]
+        chain[target] = predict(target, {kind: latents[kind] for kind in kinds})  # [B,3,H,W]
+        if on_step is not None:
+            on_step()
+    del chain["render"]
+    return chain
 
-    # 1. Basecolor from the image.
-    basecolor = predict(basecolor_target, {"render": render_latent})  # [B,3,H,W]
-    if on_step is not None:
-        on_step()
-    # 2. Normal from the image and the approximate irradiance (paper eq. 3).
-    irradiance = approximate_irradiance(image, basecolor)  # [B,3,H,W]
-    if light_direction is None:
-        # The light search and the grid search are arg-maxima: no gradient flows through them (in training).
-        light_direction = estimate_light_direction(irradiance.detach())  # [B,3]
-    light_direction = light_direction.to(device=image.device, dtype=torch.float32)
-    normal = predict(normal_target, {"render": render_latent, "approxIrr": encode(irradiance)})
-    if on_step is not None:
-        on_step()
-    # 3. Roughness and metalness from the image and the grid search (paper eqs. 4-6).
-    rm = search_roughness_metalness(
-        image, basecolor.detach(), normal.detach(), light_direction, view=grid_search_view
-    )  # [B,2,H,W]
-    approx_rm = torch.cat([rm, torch.zeros_like(rm[:, :1])], dim=1)  # [B,3,H,W]
-    rou_met = predict(rm_target, {"render": render_latent, "approxRM": encode(approx_rm)})
-    if on_step is not None:
-        on_step()
-    return {
-        "basecolor": basecolor,
-        "approxIrr": irradiance,
-        "light_direction": light_direction,
-        "normal": normal,
-        "approxRM": approx_rm,
-        "rou_met": rou_met,
-    }
+
+def chain_input(
+    kind: str, chain: dict[str, torch.Tensor], light_direction: torch.Tensor | None, grid_search_view: str
+) -> dict[str, torch.Tensor]:
+    """The image of an intermediate input kind, from the texture (`chain["render"]`) and the chain's predictions so
+    far; returns it under `kind`, with the light direction alongside `approxIrr`.
+
+    - `approxIrr` (after the basecolor): the approximate irradiance (paper eq. 3), and the light estimated from it
+      (reference section 5) unless `light_direction` is given.
+    - `approxRM` (after the normal): the roughness/metalness grid search under that light (paper eqs. 4-6), packed
+      like the `rou_met` target.
+    """
+    image = chain["render"]
+    if kind == "approxIrr":
+        irradiance = approximate_irradiance(image, chain["basecolor"])  # [B,3,H,W]
+        if light_direction is None:
+            # The light search and the grid search are arg-maxima: no gradient flows through them (in training).
+            light_direction = estimate_light_direction(irradiance.detach())  # [B,3]
+        light_direction = light_direction.to(device=image.device, dtype=torch.float32)
+        return {"approxIrr": irradiance, "light_direction": light_direction}
+    if kind == "approxRM":
+        basecolor, normal = chain["basecolor"].detach(), chain["normal"].detach()
+        rm = search_roughness_metalness(
+            image, basecolor, normal, chain["light_direction"], view=grid_search_view
+        )  # [B,2,H,W]
+        return {"approxRM": pack_rou_met(rm[:, 0:1], rm[:, 1:2])}  # [B,3,H,W]
+    raise ValueError(f"`kind` must be an intermediate input of the chain ('approxIrr' or 'approxRM'), got {kind!r}.")
 
 
 def check_estimation_arguments(
@@ -558,11 +587,12 @@ def finalize_chain_output(maps: dict[str, torch.Tensor], periodic: bool, output_
     renormalised, roughness and metalness split out (reference section 8), height integrated from the normal
     (Simchony et al. 1990; periodic for tileable inputs, mirrored otherwise), converted to `output_type`."""
     normal = renormalize_normal(maps["normal"])  # [N,3,H,W]
+    roughness, metalness = split_rou_met(maps["rou_met"])
     result = {
         "basecolor": maps["basecolor"],
         "normal": normal,
-        "roughness": maps["rou_met"][:, 0:1],  # [N,1,H,W]
-        "metalness": maps["rou_met"][:, 1:2],
+        "roughness": roughness,  # [N,1,H,W]
+        "metalness": metalness,
         "height": normal_to_height(normal, mode="periodic" if periodic else "mirror", sampling="centered"),
     }
     if output_type == "np":

@@ -24,21 +24,20 @@ from dataclasses import dataclass
 
 import torch
 
+from ...maps import TARGETS, pack_rou_met
 from ...physics.color import linear_to_srgb, srgb_to_linear
 from ...physics.grid_search import search_roughness_metalness
 from ...physics.height import height_to_normal
 from ...physics.irradiance import approximate_irradiance
-from ...physics.lighting import estimate_light_direction
+from ...physics.lighting import chord_light, estimate_light_direction
 from ...physics.render import Lights, render
-from ...utils.filters import gaussian_blur
+from ...utils import image_ops
+from ...utils.image_ops import gaussian_blur
 from ..chord.image_processor import ChordImageProcessor, PipelineImageInput
 from ..chord.pipeline_chord import ChordPipelineOutput, check_estimation_arguments, finalize_chain_output
 
-_LUMA = (0.2126, 0.7152, 0.0722)
 MODEL_NAME = "classic (no weights)"
 LIGHT_SOURCES: tuple[str, ...] = ("chord", "estimate")
-# Chord's light from the top-left, in the form the light search returns: (cos a, sin a, sqrt(0.5)), a = 225 deg.
-CHORD_CONVENTION_LIGHT = (-math.sqrt(0.5), -math.sqrt(0.5), math.sqrt(0.5))
 
 
 @dataclass
@@ -85,6 +84,7 @@ class ClassicChordEstimator:
     """
 
     name = MODEL_NAME
+    size_multiple = 1  # any processing resolution
 
     def __init__(self, settings: ClassicSettings | None = None, tileable: bool = True, light: str = "chord"):
         if light not in LIGHT_SOURCES:
@@ -100,16 +100,13 @@ class ClassicChordEstimator:
         image: PipelineImageInput,
         processing_resolution: int | None = 1024,
         light_direction: torch.Tensor | None = None,
-        batch_size: int = 1,
-        tiled: bool = False,
-        tile_overlap: float = 0.25,
         grid_search_view: str = "perspective",
-        generator: torch.Generator | None = None,
         output_type: str = "np",
         return_dict: bool = True,
     ) -> ChordPipelineOutput | tuple:
-        """Estimates the material of each image; arguments as `ChordPipeline.__call__` (`batch_size`, `tiled`,
-        `tile_overlap` and `generator` are accepted for compatibility: the classic steps run on whole images)."""
+        """Estimates the material of each image (the `MaterialEstimator` call; arguments as `ChordPipeline.__call__`,
+        which also takes `batch_size`, `tiled`, `tile_overlap` and `generator`: the classic steps run on whole
+        images and draw no noise)."""
         if processing_resolution is None:
             processing_resolution = 0
         images, light_direction = check_estimation_arguments(
@@ -121,7 +118,7 @@ class ClassicChordEstimator:
             size = self.image_processor.processing_size(height, width, processing_resolution, 1)
             work = self.image_processor.resize(images, size, self.tileable)
         maps = self.estimate(work, light_direction, grid_search_view)
-        for name in ("basecolor", "normal", "rou_met"):
+        for name in TARGETS:
             maps[name] = self.image_processor.resize(maps[name], (height, width), self.tileable)
         output = finalize_chain_output(maps, self.tileable, output_type)
         return output if return_dict else output.to_tuple()
@@ -135,10 +132,11 @@ class ClassicChordEstimator:
         # 1. The light: given, Chord's convention, or searched on the irradiance of a first basecolor (the image
         # over a flat white surface's shading, low-frequency shading removed).
         if light_direction is None and self.light == "chord":
-            light_direction = torch.tensor([CHORD_CONVENTION_LIGHT]).expand(image.shape[0], -1)
+            # Chord's light from the top-left, in the form the light search returns: (cos a, sin a, sqrt(0.5)).
+            light_direction = chord_light().vectors.expand(image.shape[0], -1)  # [B,3]
         elif light_direction is None:
             flat = torch.tensor([0.5, 0.5, 1.0]).view(1, 3, 1, 1).expand_as(image)
-            first = self._basecolor(linear, flat, torch.tensor([CHORD_CONVENTION_LIGHT]), s.light_search_sigma)
+            first = self._basecolor(linear, flat, chord_light().vectors, s.light_search_sigma)
             light_direction = estimate_light_direction(approximate_irradiance(image, first))  # [B,3]
         # 2. Normal from shading and luminance detail, under that light.
         normal = self._normal(linear, light_direction)
@@ -150,7 +148,7 @@ class ClassicChordEstimator:
         median = roughness.flatten(1).median(dim=1).values.view(-1, 1, 1, 1)
         roughness = (median + s.roughness_detail * (roughness - median)).clamp(0, 1)
         metalness = (gaussian_blur(rm[:, 1:], s.metalness_sigma, periodic) > 0.5).float()
-        rou_met = torch.cat([roughness, metalness, torch.zeros_like(roughness)], dim=1)
+        rou_met = pack_rou_met(roughness, metalness)
         return {"basecolor": basecolor, "normal": normal, "rou_met": rou_met, "light_direction": light_direction}
 
     def _basecolor(
@@ -172,7 +170,7 @@ class ClassicChordEstimator:
             Lights.directional(light[:, None, :], normalize=False),
         )[:, 0]  # [B,3,H,W] radiance of albedo 1
         albedo = linear / shading.clamp(min=1e-3)
-        luminance = _luminance(albedo)
+        luminance = image_ops.luminance(albedo)
         sigma = low_frequency_sigma * min(linear.shape[-2:])
         low = gaussian_blur(luminance, sigma, self.tileable)
         low = low / low.mean(dim=(-2, -1), keepdim=True).clamp(min=1e-6)
@@ -183,7 +181,7 @@ class ClassicChordEstimator:
         """Closed-form least squares on the torus: `min |D_l h + l_z S|^2 + mu |h - h_lum|^2`."""
         s = self.settings
         height, width = linear.shape[-2:]
-        log_luminance = torch.log(_luminance(linear).clamp(min=1e-4))  # [B,1,H,W]
+        log_luminance = torch.log(image_ops.luminance(linear).clamp(min=1e-4))  # [B,1,H,W]
         detail = log_luminance - gaussian_blur(log_luminance, s.detail_sigma, self.tileable)
         unit = torch.nn.functional.normalize(light, dim=-1)  # [B,3] in (row, col, z)
         l_row, l_col, l_z = (unit[:, i].view(-1, 1, 1) for i in range(3))
@@ -198,8 +196,3 @@ class ClassicChordEstimator:
         denominator = s.shading_weight**2 * (d_light.abs() ** 2)[:, None] + s.prior_weight
         solved = torch.fft.irfft2(numerator / denominator, s=(height, width)).float()  # [B,1,H,W] pixel units
         return height_to_normal(solved * s.normal_strength, strength=1.0)
-
-
-def _luminance(image: torch.Tensor) -> torch.Tensor:
-    weights = torch.tensor(_LUMA, dtype=image.dtype, device=image.device).view(1, 3, 1, 1)
-    return (image * weights).sum(dim=1, keepdim=True)
