@@ -25,6 +25,10 @@ _LAZY = {
     "LegoUNet2DConditionModel": ".models.lego_unet",
     "make_seamless": ".utils.seamless",
     "ClassicChordEstimator": ".pipelines.classic",
+    "MaterialEstimator": ".pipelines.chord",
+    "ChordMaterialGenerator": ".pipelines.generation",
+    "load_estimator": ".loading",
+    "load_generator": ".loading",
     "generate_material": ".procedural",
     "evaluate": ".evaluation",
 }
@@ -40,6 +44,10 @@ def __getattr__(name: str):
 
 __all__ = [
     "ClassicChordEstimator",
+    "ChordMaterialGenerator",
+    "MaterialEstimator",
+    "load_estimator",
+    "load_generator",
     "generate_material",
     "evaluate",
     "ChordImageProcessor",

@@ -8,7 +8,7 @@ import pytest
 import torch
 from sdxl_tiny import SIZE, tiny_sdxl, write_tiny_tokenizer
 
-from chord_pipeline.material import Material
+from chord_pipeline.materials import Material
 from chord_pipeline.physics.height import height_to_normal, normal_to_height
 from chord_pipeline.pipelines.generation import ChordMaterialGenerator, GenerationOutput
 from chord_pipeline.pipelines.generation.control import (
@@ -19,7 +19,7 @@ from chord_pipeline.pipelines.generation.control import (
     lineart,
 )
 from chord_pipeline.pipelines.generation.editing import composite_materials, edit_material, feather_mask
-from chord_pipeline.utils.filters import gaussian_blur
+from chord_pipeline.utils.image_ops import gaussian_blur
 
 FEATHER = 2.0
 
