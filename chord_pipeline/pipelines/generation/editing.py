@@ -277,14 +277,7 @@ def edit_material(
 
     estimator = generator.estimator
     estimation = estimator(composite_texture, output_type="pt", **(estimator_kwargs or {}))
-    edit_settings = {
-        "prompt": generation.prompt,
-        "negative_prompt": generation.negative_prompt,
-        "seed": generation.seed,
-        "mode": generation.mode,
-        **generation.settings,
-    }
-    estimate = estimation.to_materials(tileable=material.tileable, metadata=edit_settings)[0]
+    estimate = estimation.to_materials(tileable=material.tileable, metadata=generation.record())[0]
     composite = composite_materials(
         material,
         estimate,
@@ -292,12 +285,4 @@ def edit_material(
         feather=feather,
         edit_metadata={"negative_prompt": generation.negative_prompt, **generation.settings},
     )
-    return GenerationOutput(
-        texture=to_pil(composite_texture[0]),
-        material=composite,
-        seed=generation.seed,
-        prompt=generation.prompt,
-        mode=generation.mode,
-        negative_prompt=generation.negative_prompt,
-        metadata=composite.metadata,
-    )
+    return generation.output(to_pil(composite_texture[0]), composite, composite.metadata)

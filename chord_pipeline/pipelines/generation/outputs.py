@@ -55,3 +55,25 @@ class GeneratedTexture:
     negative_prompt: str | None
     mode: str
     settings: dict[str, Any]
+
+    def record(self) -> dict[str, Any]:
+        """How the texture was made, as recorded in a material's metadata: prompts, seed, mode and settings."""
+        return {
+            "prompt": self.prompt,
+            "negative_prompt": self.negative_prompt,
+            "seed": self.seed,
+            "mode": self.mode,
+            **self.settings,
+        }
+
+    def output(self, texture: PIL.Image.Image, material: Material, metadata: dict[str, Any]) -> GenerationOutput:
+        """The `GenerationOutput` of this generation, for `texture` and its `material`."""
+        return GenerationOutput(
+            texture=texture,
+            material=material,
+            seed=self.seed,
+            prompt=self.prompt,
+            mode=self.mode,
+            negative_prompt=self.negative_prompt,
+            metadata=metadata,
+        )

@@ -375,7 +375,6 @@ class ChordMaterialGenerator:
             return generation
         return generation.images[0] if output_type == "pil" else generation.images
 
-
     def __call__(
         self,
         prompt: str,
@@ -401,25 +400,9 @@ class ChordMaterialGenerator:
         image = generation.images.float().cpu().clamp(0, 1)  # [1, 3, H, W]
         estimator = self.estimator
         estimation = estimator(image, output_type="pt", **(estimator_kwargs or {}))
-        metadata = {
-            "prompt": generation.prompt,
-            "negative_prompt": generation.negative_prompt,
-            "seed": generation.seed,
-            "mode": generation.mode,
-            "model": self.model_id,
-            "estimator": _describe(estimator),
-            **generation.settings,
-        }
+        metadata = {**generation.record(), "model": self.model_id, "estimator": _describe(estimator)}
         material = estimation.to_materials(tileable=generation.settings["seamless"], metadata=metadata)[0]
-        return GenerationOutput(
-            texture=to_pil(image[0]),
-            material=material,
-            seed=generation.seed,
-            prompt=generation.prompt,
-            mode=generation.mode,
-            negative_prompt=generation.negative_prompt,
-            metadata=metadata,
-        )
+        return generation.output(to_pil(image[0]), material, metadata)
 
     def edit(
         self, material: Material, texture: Any, mask: Any, prompt: str, **kwargs: Any
