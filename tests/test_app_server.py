@@ -92,6 +92,17 @@ def test_no_file_outside_the_app_folders_can_be_read(served, tmp_path):
     assert httpx.get(f"{base}/gradio_api/file={example}").status_code == 200
 
 
+def served_files(value) -> list[Path]:
+    """The server-side paths of the files in an undownloaded `gradio_client` result (nested lists, tuples, dicts)."""
+    if isinstance(value, dict):
+        if isinstance(value.get("path"), str) and Path(value["path"]).is_absolute():
+            return [Path(value["path"])]
+        return [path for item in value.values() for path in served_files(item)]
+    if isinstance(value, (list, tuple)):
+        return [path for item in value for path in served_files(item)]
+    return []
+
+
 def test_expired_results_leave_no_files(tmp_path):
     """After the TTL, a result's folder and Gradio's copies of its files are deleted (no temporary files pile up)."""
     import time
@@ -100,12 +111,15 @@ def test_expired_results_leave_no_files(tmp_path):
     demo = chord_app.create_app(context)
     demo.launch(prevent_thread_lock=True, quiet=True, **launch_kwargs(context))
     try:
-        client = gradio_client.Client(demo.local_url, verbose=False)
+        # No downloads by the client: under load they could come after the 2 s TTL and find the files gone. Nor is
+        # their existence checked before the wait: that too would race the TTL. What is checked is that Gradio
+        # tracked the result's copies, and that every one of them is gone once the TTL has passed.
+        client = gradio_client.Client(demo.local_url, verbose=False, download_files=False)
         outputs = client.predict("oak", "Procedural (offline)", "", 3, 2, 5.0, *CONTROLS, api_name="/text_to_material")
         assert "Offline fallback" in outputs[0]
-        kept = set().union(*(getattr(block, "keep_in_cache", set()) for block in demo.blocks.values()))
-        cached = [Path(path) for path in set().union(*demo.temp_file_sets) - kept]  # this app's copies (no examples)
-        assert len(cached) >= 5 and all(path.is_file() for path in cached) and context.workspace.result_folders()
+        cached = served_files(outputs)  # Gradio's copies of the result's files, as the response names them
+        assert len(cached) >= 5 and all(str(path).startswith(demo.GRADIO_CACHE) for path in cached)
+        assert context.workspace.result_folders()
         deadline = time.time() + 30
         while time.time() < deadline and any(path.exists() for path in cached):
             time.sleep(0.5)
