@@ -87,6 +87,8 @@ class LoadedEstimator:
             device, grid-search view).
         size_multiple (`int`): Processing resolutions must be multiples of this.
         tileable (`bool`): Whether its maps tile (seamless padding / periodic classic steps).
+        call_kwargs (`dict`): The settings as arguments of the estimator's call (what `estimate` passes, and what
+            `ChordMaterialGenerator(estimator_kwargs=...)` takes).
     """
 
     pipe: MaterialEstimator
