@@ -20,15 +20,12 @@ from ...utils.hub import (
 __all__ = ["load_controlnet", "load_ip_adapter"]
 
 
-def load_controlnet(
-    reference: str, dtype: torch.dtype | None = None, device: str | torch.device | None = None
-) -> ControlNetModel:
-    """An SDXL `ControlNetModel` from a hub id or local folder. Raises `ModelLoadError`."""
+def load_controlnet(reference: str, dtype: torch.dtype | None = None) -> ControlNetModel:
+    """An SDXL `ControlNetModel` from a hub id or local folder, on the CPU. Raises `ModelLoadError`."""
     try:
-        model = ControlNetModel.from_pretrained(reference, torch_dtype=dtype)
+        return ControlNetModel.from_pretrained(reference, torch_dtype=dtype)
     except hub_load_errors() as err:
         raise ModelLoadError(missing_weights_message("the ControlNet", reference, "controlnet", err)) from err
-    return model.to(device) if device is not None else model
 
 
 def load_ip_adapter(pipeline: DiffusionPipeline | Any, reference: str = DEFAULT_IP_ADAPTER) -> None:

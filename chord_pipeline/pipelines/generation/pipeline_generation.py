@@ -32,6 +32,7 @@ from ...materials import Material
 from ...utils.image_ops import resize_periodic, to_image_tensor, to_mask_tensor, to_pil
 from ...utils.seamless import make_seamless
 from .editing import edit_material
+from .loaders import load_controlnet
 from .outputs import GeneratedTexture, GenerationOutput
 from .prompts import DEFAULT_NEGATIVE_PROMPT, TEXTURE_PROMPT_TEMPLATE, build_prompt
 
@@ -116,12 +117,11 @@ class ChordMaterialGenerator:
         **kwargs: Any,
     ) -> ChordMaterialGenerator:
         """Loads an SDXL text-to-image pipeline (hub id or local folder; `kwargs` go to diffusers' `from_pretrained`,
-        e.g. `variant="fp16"`). `controlnet` may be a `ControlNetModel` or its hub id / folder."""
+        e.g. `variant="fp16"`). `controlnet` may be a `ControlNetModel` or its hub id / folder (`load_controlnet`:
+        a missing one raises `ModelLoadError`)."""
         pipeline = StableDiffusionXLPipeline.from_pretrained(model_id_or_folder, torch_dtype=torch_dtype, **kwargs)
         if isinstance(controlnet, str):
-            from diffusers import ControlNetModel
-
-            controlnet = ControlNetModel.from_pretrained(controlnet, torch_dtype=torch_dtype)
+            controlnet = load_controlnet(controlnet, dtype=torch_dtype)
         if device is not None:
             pipeline = pipeline.to(device)
             if controlnet is not None:
