@@ -18,7 +18,7 @@ from __future__ import annotations
 import importlib.util
 import os
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -87,8 +87,6 @@ class LoadedEstimator:
             device, grid-search view).
         size_multiple (`int`): Processing resolutions must be multiples of this.
         tileable (`bool`): Whether its maps tile (seamless padding / periodic classic steps).
-        call_kwargs (`dict`): The settings as arguments of the estimator's call (what `estimate` passes, and what
-            `ChordMaterialGenerator(estimator_kwargs=...)` takes).
     """
 
     pipe: MaterialEstimator
@@ -98,7 +96,14 @@ class LoadedEstimator:
     settings: dict[str, Any]
     size_multiple: int
     tileable: bool
-    call_kwargs: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def call_kwargs(self) -> dict[str, Any]:
+        """The settings as arguments of the estimator's call (what `estimate` passes, and what
+        `ChordMaterialGenerator(estimator_kwargs=...)` takes); `tiled` only when on (the classic estimator has none).
+        """
+        kwargs = {key: self.settings[key] for key in ("processing_resolution", "grid_search_view")}
+        return {**kwargs, "tiled": True} if self.settings["tiled"] else kwargs
 
     def estimate(self, image: torch.Tensor, metadata: dict[str, Any]) -> Material:
         """One `[1, 3, H, W]` image in [0, 1] -> its `Material`, with `metadata` (plus the light it was lit by)."""
@@ -155,7 +160,6 @@ def classic_estimator(
         settings=settings,
         size_multiple=1,
         tileable=tileable,
-        call_kwargs={"processing_resolution": processing_resolution, "grid_search_view": view},
     )
 
 
@@ -220,9 +224,6 @@ def load_estimator(
     pipe = pipe.to(device)
     pipe.set_progress_bar_config(disable=True)
     view = grid_search_view or pipe.config.grid_search_view
-    call_kwargs: dict[str, Any] = {"processing_resolution": processing_resolution, "grid_search_view": view}
-    if tiled:
-        call_kwargs["tiled"] = True
     return LoadedEstimator(
         pipe=pipe,
         name="chord",
@@ -231,7 +232,6 @@ def load_estimator(
         settings=_settings(processing_resolution, pipe.config.padding, tiled, dtype, device, view),
         size_multiple=pipe.size_multiple,
         tileable=pipe.config.padding == "seamless",
-        call_kwargs=call_kwargs,
     )
 
 
