@@ -103,10 +103,18 @@ class ClassicChordEstimator:
         grid_search_view: str = "perspective",
         output_type: str = "np",
         return_dict: bool = True,
+        tileable: bool | None = None,
     ) -> ChordPipelineOutput | tuple:
         """Estimates the material of each image (the `MaterialEstimator` call; arguments as `ChordPipeline.__call__`,
         which also takes `batch_size`, `tiled`, `tile_overlap` and `generator`: the classic steps run on whole
-        images and draw no noise)."""
+        images and draw no noise).
+
+        `tileable` overrides the estimator's own setting for this call (`None`: keep it): `False` for an input that
+        does not tile (its borders are mirrored instead of wrapped, and the maps do not tile either)."""
+        if tileable is None:
+            tileable = self.tileable
+        elif not isinstance(tileable, bool):
+            raise ValueError(f"`tileable` must be a bool or None, got {tileable!r}.")
         if processing_resolution is None:
             processing_resolution = 0
         images, light_direction = check_estimation_arguments(
@@ -116,18 +124,24 @@ class ClassicChordEstimator:
         work = images
         if processing_resolution and max(height, width) > processing_resolution:
             size = self.image_processor.processing_size(height, width, processing_resolution, 1)
-            work = self.image_processor.resize(images, size, self.tileable)
-        maps = self.estimate(work, light_direction, grid_search_view)
+            work = self.image_processor.resize(images, size, tileable)
+        maps = self.estimate(work, light_direction, grid_search_view, tileable)
         for name in TARGETS:
-            maps[name] = self.image_processor.resize(maps[name], (height, width), self.tileable)
-        output = finalize_chain_output(maps, self.tileable, output_type)
+            maps[name] = self.image_processor.resize(maps[name], (height, width), tileable)
+        output = finalize_chain_output(maps, tileable, output_type)
         return output if return_dict else output.to_tuple()
 
     def estimate(
-        self, image: torch.Tensor, light_direction: torch.Tensor | None = None, grid_search_view: str = "perspective"
+        self,
+        image: torch.Tensor,
+        light_direction: torch.Tensor | None = None,
+        grid_search_view: str = "perspective",
+        periodic: bool | None = None,
     ) -> dict[str, torch.Tensor]:
-        """The classic chain on `[B, 3, H, W]`; returns raw `basecolor`, `normal`, `rou_met`, `light_direction`."""
-        s, periodic = self.settings, self.tileable
+        """The classic chain on `[B, 3, H, W]`; returns raw `basecolor`, `normal`, `rou_met`, `light_direction`.
+        `periodic` defaults to the estimator's `tileable`."""
+        s = self.settings
+        periodic = self.tileable if periodic is None else periodic
         linear = srgb_to_linear(image)  # [B,3,H,W]
         # 1. The light: given, Chord's convention, or searched on the irradiance of a first basecolor (the image
         # over a flat white surface's shading, low-frequency shading removed).
@@ -136,12 +150,12 @@ class ClassicChordEstimator:
             light_direction = chord_light().vectors.expand(image.shape[0], -1)  # [B,3]
         elif light_direction is None:
             flat = torch.tensor([0.5, 0.5, 1.0]).view(1, 3, 1, 1).expand_as(image)
-            first = self._basecolor(linear, flat, chord_light().vectors, s.light_search_sigma)
+            first = self._basecolor(linear, flat, chord_light().vectors, s.light_search_sigma, periodic)
             light_direction = estimate_light_direction(approximate_irradiance(image, first))  # [B,3]
         # 2. Normal from shading and luminance detail, under that light.
-        normal = self._normal(linear, light_direction)
+        normal = self._normal(linear, light_direction, periodic)
         # 3. Basecolor again, now dividing out the estimated surface's shading too.
-        basecolor = self._basecolor(linear, normal, light_direction, s.low_frequency_sigma)
+        basecolor = self._basecolor(linear, normal, light_direction, s.low_frequency_sigma, periodic)
         # 4. Roughness and metalness by the grid search, cleaned up.
         rm = search_roughness_metalness(image, basecolor, normal, light_direction, view=grid_search_view)
         roughness = gaussian_blur(rm[:, :1], s.roughness_sigma, periodic)
@@ -152,7 +166,12 @@ class ClassicChordEstimator:
         return {"basecolor": basecolor, "normal": normal, "rou_met": rou_met, "light_direction": light_direction}
 
     def _basecolor(
-        self, linear: torch.Tensor, normal: torch.Tensor, light: torch.Tensor, low_frequency_sigma: float
+        self,
+        linear: torch.Tensor,
+        normal: torch.Tensor,
+        light: torch.Tensor,
+        low_frequency_sigma: float,
+        periodic: bool,
     ) -> torch.Tensor:
         """Linear image / (reference shading of white on `normal`) / low-frequency shading -> sRGB basecolor.
 
@@ -172,17 +191,17 @@ class ClassicChordEstimator:
         albedo = linear / shading.clamp(min=1e-3)
         luminance = image_ops.luminance(albedo)
         sigma = low_frequency_sigma * min(linear.shape[-2:])
-        low = gaussian_blur(luminance, sigma, self.tileable)
+        low = gaussian_blur(luminance, sigma, periodic)
         low = low / low.mean(dim=(-2, -1), keepdim=True).clamp(min=1e-6)
         albedo = albedo / low.clamp(min=1e-3) ** s.low_frequency_strength
         return linear_to_srgb(albedo.clamp(0, 1))
 
-    def _normal(self, linear: torch.Tensor, light: torch.Tensor) -> torch.Tensor:
+    def _normal(self, linear: torch.Tensor, light: torch.Tensor, periodic: bool) -> torch.Tensor:
         """Closed-form least squares on the torus: `min |D_l h + l_z S|^2 + mu |h - h_lum|^2`."""
         s = self.settings
         height, width = linear.shape[-2:]
         log_luminance = torch.log(image_ops.luminance(linear).clamp(min=1e-4))  # [B,1,H,W]
-        detail = log_luminance - gaussian_blur(log_luminance, s.detail_sigma, self.tileable)
+        detail = log_luminance - gaussian_blur(log_luminance, s.detail_sigma, periodic)
         unit = torch.nn.functional.normalize(light, dim=-1)  # [B,3] in (row, col, z)
         l_row, l_col, l_z = (unit[:, i].view(-1, 1, 1) for i in range(3))
         # Forward-difference symbols, the discretisation of `height_to_normal`.
