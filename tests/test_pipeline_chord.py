@@ -29,10 +29,12 @@ from pathlib import Path
 import huggingface_hub.constants
 import numpy as np
 import PIL.Image
+import pygltflib
 import pytest
 import torch
 
 from chord_pipeline import Material, seam_score
+from chord_pipeline.materials.gltf import export_glb, load_glb
 from chord_pipeline.physics.grid_search import search_roughness_metalness
 from chord_pipeline.physics.irradiance import approximate_irradiance
 from chord_pipeline.physics.lighting import estimate_light_direction
@@ -262,10 +264,15 @@ def test_output_types(tiny, small):
         actual = np.asarray(images[0]).astype(np.int16).reshape(expected.shape)
         assert np.abs(actual - expected).max() <= 1, name
 
-    as_tuple = run(tiny, small, return_dict=False)
+    # Without ambient occlusion the tuple is the six entries it always had; the occlusion, when computed, comes last.
+    as_tuple = run(tiny, small, return_dict=False, ambient_occlusion_strength=0.0)
     assert isinstance(as_tuple, tuple) and len(as_tuple) == 6
     for value, name in zip(as_tuple, (*MAP_NAMES[:4], "height", "light_direction"), strict=True):
         assert torch.allclose(value, getattr(pt, name), atol=1e-6), name
+    with_occlusion = pt.to_tuple()
+    assert len(with_occlusion) == 7 and with_occlusion[-1] is pt.ambient_occlusion
+    assert pt.to_materials()[0].ambient_occlusion is not None
+    assert np_out.ambient_occlusion.shape == (1, 32, 32, 1) and pil.ambient_occlusion[0].mode == "L"
 
     materials = pt.to_materials()
     assert len(materials) == 1 and isinstance(materials[0], Material)
@@ -532,6 +539,29 @@ def test_single_tile_equals_whole_image(tiny, texture):
 
 
 # ---------------------------------------------------------------------------------------------------------------------
+# Ambient occlusion (computed from the integrated height, see tests/test_occlusion.py)
+
+
+def test_ambient_occlusion_reaches_the_material_orm_and_glb(tiny, small, tmp_path):
+    """The output's ambient occlusion tiles with `padding="seamless"` and goes into the material, its ORM texture's R
+    channel and the `.glb`'s occlusion texture (strength 0, no map: `test_output_types`)."""
+    with padding(tiny, "seamless"):
+        out = run(tiny, small)
+    occlusion = out.ambient_occlusion
+    assert occlusion.shape == (1, 1, 32, 32) and occlusion.min() >= 0 and occlusion.max() <= 1
+    score = seam_score(occlusion).item()
+    print(f"\nambient occlusion seam score (seamless): {score:.3f}")
+    assert score <= 1.5
+    material = out.to_materials()[0]
+    assert torch.equal(material.ambient_occlusion, occlusion[0]) and torch.equal(material.orm()[0], occlusion[0, 0])
+    path = export_glb(material, tmp_path / "chord.glb")
+    gltf = pygltflib.GLTF2().load(str(path))
+    pbr = gltf.materials[0].pbrMetallicRoughness
+    assert gltf.materials[0].occlusionTexture.index == pbr.metallicRoughnessTexture.index  # the ORM image's R
+    assert (load_glb(path).ambient_occlusion - occlusion[0]).abs().max().item() <= 0.5 / 255 + 1e-6
+
+
+# ---------------------------------------------------------------------------------------------------------------------
 # Argument checks
 
 
@@ -549,6 +579,8 @@ def test_single_tile_equals_whole_image(tiny, texture):
         ({"light_direction": torch.ones(2, 3)}, "light_direction"),
         ({"light_direction": torch.tensor([0.0, float("nan"), 1.0])}, "light_direction"),
         ({"light_direction": [0.0, 0.0, 1.0]}, "light_direction"),
+        ({"ambient_occlusion_strength": -1.0}, "ambient_occlusion_strength"),
+        ({"ambient_occlusion_strength": float("nan")}, "ambient_occlusion_strength"),
     ],
     ids=lambda value: str(value) if isinstance(value, str) else None,
 )

@@ -236,6 +236,12 @@ def normal_to_height(
         height = height[..., :rows, :cols]
     if not normalize:
         return height / strength
+    return normalize_height(height)
+
+
+def normalize_height(height: torch.Tensor) -> torch.Tensor:
+    """Rescales each image of a height map `[B, 1, H, W]` to [0, 1] (0 lowest, 1 highest; a flat map gives 0): what
+    `normal_to_height(..., normalize=True)` returns, from the raw height of `normalize=False` and strength 1."""
     low = height.amin(dim=(-2, -1), keepdim=True)
     span = height.amax(dim=(-2, -1), keepdim=True) - low
     return (height - low) / span.clamp(min=torch.finfo(height.dtype).tiny)

@@ -31,10 +31,11 @@ from ...models.official_checkpoint import (
     split_official_state_dict,
 )
 from ...physics.grid_search import search_roughness_metalness
-from ...physics.height import normal_to_height
+from ...physics.height import normal_to_height, normalize_height
 from ...physics.irradiance import approximate_irradiance
 from ...physics.lighting import estimate_light_direction
 from ...physics.normals import renormalize_normal
+from ...physics.occlusion import DEFAULT_AMBIENT_OCCLUSION_STRENGTH, ambient_occlusion
 from ...utils.seamless import ConvPaddingMode, set_conv_padding
 from ...utils.validation import check_light_direction
 from .image_processor import ChordImageProcessor, PipelineImageInput
@@ -87,6 +88,9 @@ class ChordPipelineOutput(BaseOutput):
         height: `C = 1`, integrated from the normal; periodic (tiles) with `padding="seamless"`; 0 lowest, 1 highest.
         light_direction: `torch.Tensor` `[B, 3]`, the light used by the grid search, in the renderer's (row, col, z)
             frame (see `chord_pipeline.physics.render`).
+        ambient_occlusion: `C = 1`, 1 = unoccluded, or `None` (asked for with strength 0). Computed from the
+            integrated height by horizon-based ambient occlusion (`chord_pipeline.physics.occlusion`), not estimated
+            by the network; periodic when the height is.
     """
 
     basecolor: np.ndarray | torch.Tensor | list[PIL.Image.Image]
@@ -95,12 +99,16 @@ class ChordPipelineOutput(BaseOutput):
     metalness: np.ndarray | torch.Tensor | list[PIL.Image.Image]
     height: np.ndarray | torch.Tensor | list[PIL.Image.Image]
     light_direction: torch.Tensor
+    ambient_occlusion: np.ndarray | torch.Tensor | list[PIL.Image.Image] | None = None
 
     def to_materials(self, tileable: bool = True, metadata: dict[str, Any] | None = None) -> list:
-        """One `chord_pipeline.Material` per image (needs `output_type` "pt" or "np")."""
+        """One `chord_pipeline.Material` per image (needs `output_type` "pt" or "np"), with the ambient occlusion
+        when the output has one."""
         maps = {}
-        for name in ("basecolor", "normal", "height", "roughness", "metalness"):
+        for name in ("basecolor", "normal", "height", "roughness", "metalness", "ambient_occlusion"):
             value = getattr(self, name)
+            if value is None:
+                continue
             if isinstance(value, np.ndarray):
                 value = torch.from_numpy(value).permute(0, 3, 1, 2)
             elif not isinstance(value, torch.Tensor):
@@ -117,8 +125,10 @@ class MaterialEstimator(Protocol):
     """What every material estimator implements (`ChordPipeline`, `ClassicChordEstimator`): one call from texture
     images to a `ChordPipelineOutput`, so the CLI, the app and the generator take either.
 
-    `size_multiple` is the multiple a `processing_resolution` must be (1: any size). Estimators may take further
-    keyword arguments of their own (`ChordPipeline`: `batch_size`, `tiled`, `tile_overlap`, `generator`).
+    `size_multiple` is the multiple a `processing_resolution` must be (1: any size). `ambient_occlusion_strength`
+    (0: no map) is the strength of the ambient occlusion computed from the integrated height (see
+    `finalize_chain_output`). Estimators may take further keyword arguments of their own (`ChordPipeline`:
+    `batch_size`, `tiled`, `tile_overlap`, `generator`).
     """
 
     size_multiple: int
@@ -127,6 +137,7 @@ class MaterialEstimator(Protocol):
         self, image: PipelineImageInput, processing_resolution: int | None = 1024,
         light_direction: torch.Tensor | None = None, grid_search_view: str | None = None,
         output_type: str = "np", return_dict: bool = True,
+        ambient_occlusion_strength: float = DEFAULT_AMBIENT_OCCLUSION_STRENGTH,
     ) -> ChordPipelineOutput | tuple: ...
 
 
@@ -136,7 +147,8 @@ class ChordPipeline(DiffusionPipeline):
 
     Three single-step predictions of one LEGO-conditioned UNet, in order: basecolor from the image; normal from the
     image and the approximate irradiance `image / basecolor`; roughness and metalness from the image and a per-pixel
-    grid search under the estimated light. Height is integrated from the normal.
+    grid search under the estimated light. Height is integrated from the normal, and ambient occlusion computed from
+    that height (not predicted by the network).
 
     Args:
         unet (`LegoUNet2DConditionModel`): The shared UNet with its LEGO blocks and stored prompt embeddings.
@@ -260,6 +272,7 @@ class ChordPipeline(DiffusionPipeline):
         generator: torch.Generator | list[torch.Generator] | None = None,
         output_type: str = "np",
         return_dict: bool = True,
+        ambient_occlusion_strength: float = DEFAULT_AMBIENT_OCCLUSION_STRENGTH,
     ) -> ChordPipelineOutput | tuple:
         r"""
         Estimates the PBR material of each image.
@@ -284,12 +297,16 @@ class ChordPipeline(DiffusionPipeline):
                 deterministic and draws no noise.
             output_type (`str`, defaults to `"np"`): `"pil"`, `"np"` or `"pt"`.
             return_dict (`bool`, defaults to `True`): Return a `ChordPipelineOutput` instead of a tuple.
+            ambient_occlusion_strength (`float`, defaults to 1.0): Strength of the ambient occlusion computed from the
+                integrated height (not estimated by the network): the exponent on the horizon-based visibility
+                (`chord_pipeline.physics.occlusion.ambient_occlusion`); 0 means no ambient occlusion map.
 
         Examples:
 
         Returns:
             `ChordPipelineOutput` or `tuple`: the maps at the input's size (see `ChordPipelineOutput`); a tuple
-            `(basecolor, normal, roughness, metalness, height, light_direction)` when `return_dict` is `False`.
+            `(basecolor, normal, roughness, metalness, height, light_direction[, ambient_occlusion])` when
+            `return_dict` is `False` (the ambient occlusion last, and only when its strength is not 0).
         """
         # 0. Defaults from the config, and checks.
         if processing_resolution is None:
@@ -299,6 +316,7 @@ class ChordPipeline(DiffusionPipeline):
         images, light_direction = self.check_inputs(
             image, processing_resolution, light_direction, batch_size, output_type, grid_search_view, tile_overlap
         )  # [N,3,H,W], [N,3] or None
+        check_ambient_occlusion_strength(ambient_occlusion_strength)
         periodic = self.config.padding == "seamless"
         num_images, _, height, width = images.shape
 
@@ -309,8 +327,8 @@ class ChordPipeline(DiffusionPipeline):
         else:
             maps = self._run_whole(images, processing_resolution, light_direction, batch_size, grid_search_view)
 
-        # 2. Post-processing (reference section 8), height, output format.
-        output = finalize_chain_output(maps, periodic, output_type)
+        # 2. Post-processing (reference section 8), height, ambient occlusion, output format.
+        output = finalize_chain_output(maps, periodic, output_type, ambient_occlusion_strength)
         self.maybe_free_model_hooks()
         return output if return_dict else output.to_tuple()
 
@@ -582,19 +600,43 @@ def check_estimation_arguments(
     return images, light_direction
 
 
-def finalize_chain_output(maps: dict[str, torch.Tensor], periodic: bool, output_type: str) -> ChordPipelineOutput:
+def check_ambient_occlusion_strength(ambient_occlusion_strength: object) -> float:
+    """Checks the estimators' `ambient_occlusion_strength` (a finite number >= 0) and returns it as a float."""
+    value = ambient_occlusion_strength
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
+        raise ValueError(f"`ambient_occlusion_strength` must be a finite number >= 0, got {value!r}.")
+    return float(value)
+
+
+def finalize_chain_output(
+    maps: dict[str, torch.Tensor],
+    periodic: bool,
+    output_type: str,
+    ambient_occlusion_strength: float = DEFAULT_AMBIENT_OCCLUSION_STRENGTH,
+) -> ChordPipelineOutput:
     """Raw chain maps at the input's size (`basecolor`, `normal`, `rou_met`, `light_direction`) -> the output: normal
     renormalised, roughness and metalness split out (reference section 8), height integrated from the normal
-    (Simchony et al. 1990; periodic for tileable inputs, mirrored otherwise), converted to `output_type`."""
+    (Simchony et al. 1990; periodic for tileable inputs, mirrored otherwise), converted to `output_type`.
+
+    The ambient occlusion is computed, not estimated: horizon-based AO (Bavoil et al. 2008,
+    `chord_pipeline.physics.occlusion`) of the integrated height in pixel units (the normal read as strength 1, so the
+    occlusion follows the normal's real slopes, not the [0, 1] height's arbitrary scale), with the same borders as the
+    height. `ambient_occlusion_strength` is its exponent; 0 leaves the output's `ambient_occlusion` at `None`."""
+    strength = check_ambient_occlusion_strength(ambient_occlusion_strength)
     normal = renormalize_normal(maps["normal"])  # [N,3,H,W]
     roughness, metalness = split_rou_met(maps["rou_met"])
+    relief = normal_to_height(
+        normal, mode="periodic" if periodic else "mirror", normalize=False, sampling="centered"
+    )  # [N,1,H,W], zero mean, pixel units
     result = {
         "basecolor": maps["basecolor"],
         "normal": normal,
         "roughness": roughness,  # [N,1,H,W]
         "metalness": metalness,
-        "height": normal_to_height(normal, mode="periodic" if periodic else "mirror", sampling="centered"),
+        "height": normalize_height(relief),
     }
+    if strength > 0:
+        result["ambient_occlusion"] = ambient_occlusion(relief, strength, periodic=periodic)  # [N,1,H,W]
     if output_type == "np":
         result = {name: ChordImageProcessor.to_numpy(value) for name, value in result.items()}
     elif output_type == "pil":
