@@ -6,7 +6,9 @@ This is the product's central decision, made in one place for every front end: `
 - `load_estimator(choice="auto", ...)` returns a `LoadedEstimator`: the estimator itself (a `MaterialEstimator`),
   its name, why it was chosen, whether its maps tile and the size multiple it needs. `"auto"` takes Chord when
   weights are configured or available to this user (local file, hub cache, or a download), else the classic
-  estimator, and says so.
+  estimator, and says so. Its `estimate` also decides whether each input tiles (`chord_pipeline.utils.tiling`):
+  an input that does not is estimated without wrap-around (or made tileable first, when asked), and its material
+  says so.
 - `load_generator(model, controlnet=..., loras=..., ip_adapter=..., ...)` returns a `ChordMaterialGenerator`.
 
 Environment: `CHORD_CHECKPOINT` names the Chord checkpoint when `checkpoint` is not given; `CHORD_SDXL_MODEL` the SDXL
@@ -28,8 +30,9 @@ from .materials import Material
 from .models import official_checkpoint
 from .models.configs import CHORD_HUB_REPO
 from .models.official_checkpoint import ChordCheckpointError, ChordWeightsNotFoundError
+from .physics.occlusion import DEFAULT_AMBIENT_OCCLUSION_STRENGTH
 from .pipelines.chord import ChordPipeline, MaterialEstimator
-from .pipelines.chord.pipeline_chord import GRID_SEARCH_VIEWS, PADDING_MODES
+from .pipelines.chord.pipeline_chord import GRID_SEARCH_VIEWS, PADDING_MODES, check_ambient_occlusion_strength
 from .pipelines.classic import ClassicChordEstimator
 from .pipelines.classic.estimator import MODEL_NAME as CLASSIC_MODEL_NAME
 from .pipelines.generation import ChordMaterialGenerator
@@ -47,6 +50,7 @@ from .utils.hub import (
     hub_load_errors,
     missing_weights_message,
 )
+from .utils.tiling import TILEABLE_CHOICES, check_tileable_setting, decide_tiling
 
 __all__ = [
     "CHECKPOINT_ENV",
@@ -56,6 +60,8 @@ __all__ = [
     "IP_ADAPTER_SUBFOLDER",
     "IP_ADAPTER_WEIGHTS",
     "SDXL_MODEL_ENV",
+    "NON_PERIODIC_PADDING",
+    "TILEABLE_CHOICES",
     "EstimatorLoadError",
     "LoadedEstimator",
     "ModelLoadError",
@@ -67,6 +73,9 @@ __all__ = [
     "resolve_sdxl_model",
 ]
 
+# The padding a seamless `ChordPipeline` switches to for one input that does not tile (the reference demo's: the
+# UNet and the VAE encoder's hand pad do not wrap around).
+NON_PERIODIC_PADDING = "zeros"
 
 
 class EstimatorLoadError(Exception):
@@ -84,9 +93,10 @@ class LoadedEstimator:
         why (`str`, *optional*): Why the classic estimator is used (`None` for Chord).
         model (`dict`): What identifies the model in a material's metadata (name, checkpoint or folder, why).
         settings (`dict`): The estimation settings recorded with each material (resolution, padding, tiled, dtype,
-            device, grid-search view).
+            device, grid-search view, ambient occlusion strength, and how inputs are judged: `tileable`, one of
+            `TILEABLE_CHOICES`, and `make_tileable`).
         size_multiple (`int`): Processing resolutions must be multiples of this.
-        tileable (`bool`): Whether its maps tile (seamless padding / periodic classic steps).
+        tileable (`bool`): Whether its maps tile (seamless padding / periodic classic steps) when the input does.
     """
 
     pipe: MaterialEstimator
@@ -100,16 +110,59 @@ class LoadedEstimator:
     @property
     def call_kwargs(self) -> dict[str, Any]:
         """The settings as arguments of the estimator's call (what `estimate` passes, and what
-        `ChordMaterialGenerator(estimator_kwargs=...)` takes); `tiled` only when on (the classic estimator has none).
+        `ChordMaterialGenerator(estimator_kwargs=...)` takes); `tiled` only when on and `grid_search_view` only for
+        Chord (the classic estimator has neither).
         """
-        kwargs = {key: self.settings[key] for key in ("processing_resolution", "grid_search_view")}
+        kwargs = {key: self.settings[key] for key in ("processing_resolution", "ambient_occlusion_strength")}
+        if isinstance(self.pipe, ChordPipeline):
+            kwargs["grid_search_view"] = self.settings["grid_search_view"]
         return {**kwargs, "tiled": True} if self.settings["tiled"] else kwargs
 
-    def estimate(self, image: torch.Tensor, metadata: dict[str, Any]) -> Material:
-        """One `[1, 3, H, W]` image in [0, 1] -> its `Material`, with `metadata` (plus the light it was lit by)."""
-        output = self.pipe(image, **self.call_kwargs, output_type="pt")
-        metadata = {**metadata, "light_direction": [float(v) for v in output.light_direction[0].tolist()]}
-        return output.to_materials(tileable=self.tileable, metadata=metadata)[0]
+    def estimate(
+        self,
+        image: torch.Tensor,
+        metadata: dict[str, Any],
+        tileable: bool | str | None = None,
+        make_tileable: bool | None = None,
+    ) -> Material:
+        """One `[1, 3, H, W]` image in [0, 1] -> its `Material`, with `metadata` (plus the light it was lit by and
+        the tiling decision).
+
+        Whether the input tiles is decided first (`chord_pipeline.utils.tiling.decide_tiling`): measured from its
+        own seam score (`tileable="auto"`) or as given. One that does not is made tileable first when
+        `make_tileable`, else estimated without wrap-around (the classic estimator mirrors its borders, Chord pads
+        with `NON_PERIODIC_PADDING` for this call). The material is `tileable` only when its maps really tile: the
+        estimator is periodic and the image it estimated tiles. `metadata["tiling"]` records the input's seam
+        score, how it was judged, whether it was made tileable and whether the estimate was periodic.
+
+        Args:
+            tileable, make_tileable: Override the settings of the same names for this call (`None`: keep them).
+        """
+        tileable = self.settings["tileable"] if tileable is None else check_tileable_setting(tileable)
+        make_tileable = self.settings["make_tileable"] if make_tileable is None else make_tileable
+        decision = decide_tiling(image, tileable, make_tileable)
+        periodic = self.tileable and decision.tiles
+        output = self._call(decision.image, periodic)
+        metadata = {
+            **metadata,
+            "light_direction": [float(v) for v in output.light_direction[0].tolist()],
+            "tiling": {**decision.record(), "periodic_estimate": periodic},
+        }
+        return output.to_materials(tileable=periodic, metadata=metadata)[0]
+
+    def _call(self, image: torch.Tensor, periodic: bool):
+        """The estimator on `image` with `call_kwargs`, without wrap-around unless `periodic`."""
+        kwargs = {**self.call_kwargs, "output_type": "pt"}
+        if not isinstance(self.pipe, ChordPipeline):
+            return self.pipe(image, **kwargs, tileable=periodic)  # the classic estimator's per-call override
+        padding = self.pipe.config.padding
+        if periodic or padding != "seamless":
+            return self.pipe(image, **kwargs)
+        self.pipe.set_padding(NON_PERIODIC_PADDING)
+        try:
+            return self.pipe(image, **kwargs)
+        finally:
+            self.pipe.set_padding(padding)
 
 
 def _check_choice(name: str, value: object, choices: Sequence[object]) -> None:
@@ -117,8 +170,22 @@ def _check_choice(name: str, value: object, choices: Sequence[object]) -> None:
         raise ValueError(f"`{name}` must be one of {tuple(choices)}, got {value!r}.")
 
 
+def _check_input_settings(tileable: object, make_tileable: object, ambient_occlusion_strength: object) -> float:
+    """Checks the settings of how inputs are judged and the AO strength; returns the strength as a float."""
+    check_tileable_setting(tileable)
+    if not isinstance(make_tileable, bool):
+        raise ValueError(f"`make_tileable` must be a bool, got {make_tileable!r}.")
+    return check_ambient_occlusion_strength(ambient_occlusion_strength)
+
+
 def _settings(
-    processing_resolution: int, padding: str, tiled: bool, dtype: torch.dtype, device: torch.device, view: str
+    processing_resolution: int,
+    padding: str,
+    tiled: bool,
+    dtype: torch.dtype,
+    device: torch.device,
+    view: str,
+    inputs: dict[str, Any],
 ) -> dict[str, Any]:
     return {
         "processing_resolution": processing_resolution,
@@ -127,6 +194,7 @@ def _settings(
         "dtype": str(dtype).removeprefix("torch."),
         "device": str(device),
         "grid_search_view": view,
+        **inputs,
     }
 
 
@@ -135,6 +203,9 @@ def classic_estimator(
     padding: str | None = None,
     processing_resolution: int = 1024,
     grid_search_view: str | None = None,
+    tileable: bool | str = "auto",
+    make_tileable: bool = False,
+    ambient_occlusion_strength: float = DEFAULT_AMBIENT_OCCLUSION_STRENGTH,
 ) -> LoadedEstimator:
     """The classic estimator (no weights, CPU), with the reason it is used recorded for the output.
 
@@ -143,23 +214,32 @@ def classic_estimator(
         padding: `"seamless"` (default: periodic steps, maps tile) or another of `PADDING_MODES` (mirrored borders).
         processing_resolution: Longer edge the estimate runs at (0: native size).
         grid_search_view: Camera of the roughness/metalness grid search (default: perspective).
+        tileable, make_tileable, ambient_occlusion_strength: As `load_estimator`.
     """
     if padding is not None:
         _check_choice("padding", padding, PADDING_MODES)
     view = grid_search_view or "perspective"
     _check_choice("grid_search_view", view, GRID_SEARCH_VIEWS)
-    tileable = (padding or "seamless") == "seamless"
+    strength = _check_input_settings(tileable, make_tileable, ambient_occlusion_strength)
+    inputs = {"tileable": tileable, "make_tileable": make_tileable, "ambient_occlusion_strength": strength}
+    periodic = (padding or "seamless") == "seamless"
     settings = _settings(
-        processing_resolution, "periodic" if tileable else "mirror", False, torch.float32, torch.device("cpu"), view
+        processing_resolution,
+        "periodic" if periodic else "mirror",
+        False,
+        torch.float32,
+        torch.device("cpu"),
+        view,
+        inputs,
     )
     return LoadedEstimator(
-        pipe=ClassicChordEstimator(tileable=tileable),
+        pipe=ClassicChordEstimator(tileable=periodic),
         name="classic",
         why=why,
         model={"name": "classic", "description": CLASSIC_MODEL_NAME, "why": why},
         settings=settings,
         size_multiple=1,
-        tileable=tileable,
+        tileable=periodic,
     )
 
 
@@ -175,6 +255,9 @@ def load_estimator(
     tiled: bool = False,
     grid_search_view: str | None = None,
     choice_label: str = "choice='classic'",
+    tileable: bool | str = "auto",
+    make_tileable: bool = False,
+    ambient_occlusion_strength: float = DEFAULT_AMBIENT_OCCLUSION_STRENGTH,
 ) -> LoadedEstimator:
     """Chooses and loads the estimator.
 
@@ -191,6 +274,11 @@ def load_estimator(
         processing_resolution, tiled, grid_search_view: The estimation settings (as `ChordPipeline.__call__`).
         choice_label: How the caller names an explicit `choice="classic"` in the recorded reason (the CLI says
             `"--estimator classic"`, the app `"CHORD_ESTIMATOR=classic"`).
+        tileable: Whether inputs tile: `"auto"` (measure each input's own seam score; one that does not tile is
+            estimated without wrap-around and its material is not tileable), `True` or `False` (for every input).
+        make_tileable: Make an input that does not tile tileable first (`chord_pipeline.utils.tiling.make_tileable`)
+            instead of estimating it as it is.
+        ambient_occlusion_strength: Strength of the ambient occlusion computed from the height (0: no AO map).
 
     Raises:
         ValueError: An argument is invalid (the message names it).
@@ -203,12 +291,14 @@ def load_estimator(
         _check_choice("padding", padding, PADDING_MODES)
     if grid_search_view is not None:
         _check_choice("grid_search_view", grid_search_view, GRID_SEARCH_VIEWS)
+    strength = _check_input_settings(tileable, make_tileable, ambient_occlusion_strength)
+    inputs = {"tileable": tileable, "make_tileable": make_tileable, "ambient_occlusion_strength": strength}
     if checkpoint is not None and pretrained is not None:
         raise ValueError("`checkpoint` and `pretrained` cannot be combined: give one source of weights.")
     if pretrained is not None and base_config is not None:
         raise ValueError("`base_config` applies to `checkpoint`; a `pretrained` folder carries its own configs.")
     if choice == "classic":
-        return classic_estimator(choice_label, padding, processing_resolution, grid_search_view)
+        return classic_estimator(choice_label, padding, processing_resolution, grid_search_view, **inputs)
     reference = checkpoint or os.environ.get(CHECKPOINT_ENV) or None
     if choice == "auto" and pretrained is None and reference is None:
         # Nothing named: the official weights if the hub (or its cache) has them for this user, else the classic
@@ -217,7 +307,7 @@ def load_estimator(
             official_checkpoint.resolve_checkpoint(None)
         except ChordWeightsNotFoundError as err:
             why = f"no Chord weights are configured or available ({err})"
-            return classic_estimator(why, padding, processing_resolution, grid_search_view)
+            return classic_estimator(why, padding, processing_resolution, grid_search_view, **inputs)
     device = choose_device(device) if isinstance(device, str) else device
     dtype = resolve_dtype(dtype, device) if isinstance(dtype, str) else dtype
     pipe, model = _load_chord(reference, pretrained, base_config, padding, dtype)
@@ -229,7 +319,7 @@ def load_estimator(
         name="chord",
         why=None,
         model=model,
-        settings=_settings(processing_resolution, pipe.config.padding, tiled, dtype, device, view),
+        settings=_settings(processing_resolution, pipe.config.padding, tiled, dtype, device, view, inputs),
         size_multiple=pipe.size_multiple,
         tileable=pipe.config.padding == "seamless",
     )
