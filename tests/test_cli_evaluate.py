@@ -144,3 +144,39 @@ def test_eval_chord_without_weights_exits_3_and_never_falls_back(tmp_path: Path,
     assert main(argv) == 3
     assert "no weights here" in capsys.readouterr().err
     assert not out.exists()
+
+
+def test_eval_unseen_test_set_with_the_previous_classic(tmp_path: Path, capsys) -> None:
+    from chord_pipeline.cli.evaluate import DEFAULT_ESTIMATORS, ESTIMATOR_CHOICES
+
+    assert DEFAULT_ESTIMATORS == ("classic", "classic-previous", "trivial")
+    assert set(ESTIMATOR_CHOICES) == {"classic", "classic-previous", "trivial", "chord"}
+    out = tmp_path / "unseen"
+    argv = ["eval", "--procedural", "--test-set", "unseen", "--families", "rusty_metal_plate", "concrete"]
+    argv += ["--estimators", "trivial", "classic-previous", "--size", "24", "--seeds", "1000", "--lighting", "chord"]
+    assert main([*argv, "--out", str(out), "--quiet"]) == 0
+    report = json.loads((out / "results.json").read_text())
+    assert report["settings"]["test_set"] == "unseen"
+    assert report["settings"]["materials"] == ["rusty_metal_plate_1000", "concrete_1000"]
+    assert set(report["families"]["trivial"]) == {"rusty_metal_plate", "concrete"}
+    trivial = report["families"]["trivial"]
+    assert (
+        trivial["rusty_metal_plate"]["metalness/iou"] == 0.0
+        and "metalness/false_metal" not in trivial["rusty_metal_plate"]
+    )
+    assert trivial["concrete"]["metalness/false_metal"] == 0.0
+    for method in ("trivial", "classic-previous"):
+        assert report["methods"][method]["roughness/mae"] > 0.0
+        assert report["methods"][method]["roughness/mae_best_constant"] > 0.0
+    markdown = (out / "results.md").read_text()
+    assert "materials of unseen kinds" in markdown and "2 unseen kinds" in markdown
+    assert "roughness MAE / best constant" in markdown and "| classic-previous |" in markdown
+    printed = capsys.readouterr().out
+    assert "false metal on dielectrics" in printed
+
+    assert main(["eval", "--procedural", "--test-set", "unseen", "--families", "bricks"]) == 2
+    assert "bricks" in capsys.readouterr().err
+    gt = tmp_path / "gt"
+    gt.mkdir()
+    assert main(["eval", str(gt), str(gt), "--test-set", "all"]) == 2
+    assert "only work with --procedural" in capsys.readouterr().err

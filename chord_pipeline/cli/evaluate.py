@@ -5,15 +5,20 @@
       names), matched by folder name; unmatched folders are listed, folders that fail to load are reported and
       left out. Two material folders themselves are compared as one pair.
 
-  chord eval --procedural [--estimators classic trivial] [--size 256] [--seeds 1000 1001] [--families ...]
-             [--lighting corners|chord] [--oracle-light] [--out DIR]
-      The benchmark: every procedural family at the held-out seeds, rendered under the paper's four corner lights
-      (or Chord's top-left light) as each estimator's input, the estimates compared with the exact ground truth.
-      Estimators estimate the light themselves; --oracle-light gives them the true one (labelled as such).
+  chord eval --procedural [--test-set procedural|unseen|all] [--estimators classic classic-previous trivial]
+             [--size 256] [--seeds 1000 1001] [--families ...] [--lighting corners|chord] [--oracle-light] [--out DIR]
+      The benchmark: every procedural family at the held-out seeds (--test-set procedural), materials of kinds no
+      family makes (unseen: rusty metal plate, crackle glaze, concrete, ...), or both (all), rendered under the
+      paper's four corner lights (or Chord's top-left light) as each estimator's input, the estimates compared with
+      the exact ground truth. Estimators estimate the light themselves; --oracle-light gives them the true one
+      (labelled as such). classic-previous is the classic estimator as it was before issue 12, for comparison.
 
 Metrics: PSNR and LPIPS of basecolor, normal, roughness, metalness and height, of renderings under nine lights
-("relit"), and the normal's mean angular error. LPIPS is computed only if the `lpips` package and its backbone
-weights are already on this machine; otherwise it is reported as skipped, with the reason, never as a number.
+("relit"), and the normal's mean angular error; then the roughness mean absolute error against that of the best
+constant (their ratio is the ratio of the means over the materials), the false metal on dielectrics (materials
+with less than 1% true metal) and the IoU of the metal (materials with more). LPIPS is computed only if the `lpips`
+package and its backbone weights are already on this machine; otherwise it is reported as skipped, with the
+reason, never as a number.
 
 Writes results.md (the table, one row per method, then per family and per material) and results.json (the same
 numbers, the settings, and what failed or was skipped and why) into --out, atomically, and prints the table.
@@ -34,8 +39,8 @@ from typing import Any
 from .common import EXIT_FAILED, EXIT_NO_MODEL, EXIT_OK, EXIT_USAGE, UsageError
 from .options import add_device_arguments, command_parser, int_at_least
 
-ESTIMATOR_CHOICES: tuple[str, ...] = ("classic", "trivial", "chord")
-DEFAULT_ESTIMATORS: tuple[str, ...] = ("classic", "trivial")
+ESTIMATOR_CHOICES: tuple[str, ...] = ("classic", "classic-previous", "trivial", "chord")
+DEFAULT_ESTIMATORS: tuple[str, ...] = ("classic", "classic-previous", "trivial")
 DEFAULT_SIZE = 256
 DEFAULT_PROCEDURAL_OUT = Path("outputs/benchmark")
 RESULTS_MD, RESULTS_JSON = "results.md", "results.json"
@@ -43,19 +48,26 @@ LIGHTING_PHRASES = {
     "corners": "the paper's four corner directional lights (one input image per light)",
     "chord": "Chord's directional light from the top-left (one input image)",
 }
+TEST_SET_TITLES = {
+    "procedural": "procedural test set",
+    "unseen": "materials of unseen kinds",
+    "all": "procedural test set and materials of unseen kinds",
+}
 RESULTS_FORMAT, RESULTS_VERSION = "chord_pipeline.eval_results", 1
 # Options of the benchmark only; None marks "not given", so folder mode can reject them.
-_PROCEDURAL_OPTIONS = ("estimators", "size", "seeds", "families", "lighting", "checkpoint", "pretrained")
+_PROCEDURAL_OPTIONS = ("test_set", "estimators", "size", "seeds", "families", "lighting", "checkpoint", "pretrained")
 
 
-def _family_names() -> tuple[str, ...]:
-    from ..procedural import FAMILIES
+def _group_names(test_set: str = "all") -> tuple[str, ...]:
+    """The procedural families and/or unseen kinds of a test set."""
+    from ..evaluation.sets import set_groups
 
-    return tuple(FAMILIES)
+    return set_groups(test_set)
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     from ..evaluation.benchmark import LIGHTINGS, TEST_SEEDS
+    from ..evaluation.sets import TEST_SETS
 
     summary = "score estimated materials against ground truth (PSNR, LPIPS, normal error), or run the benchmark"
     parser = command_parser(subparsers, "eval", summary, __doc__)
@@ -72,6 +84,13 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     bench = parser.add_argument_group("benchmark (--procedural)")
     bench.add_argument(
         "--procedural", action="store_true", help="run the benchmark on the procedural test set instead of folders"
+    )
+    bench.add_argument(
+        "--test-set",
+        choices=TEST_SETS,
+        help="procedural = every procedural family at the seeds; unseen = materials of kinds no family makes ("
+        + ", ".join(_group_names("unseen"))
+        + "); all = both (default: procedural)",
     )
     bench.add_argument(
         "--estimators",
@@ -96,7 +115,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         "--families",
         nargs="+",
         metavar="FAMILY",
-        help="procedural families to include (default: all: " + ", ".join(_family_names()) + ")",
+        help="procedural families and/or unseen kinds to include, from the test set's (default: all; families: "
+        + ", ".join(_group_names("procedural"))
+        + ")",
     )
     bench.add_argument(
         "--lighting",
@@ -132,16 +153,20 @@ def _validate(args: argparse.Namespace) -> None:
     if args.procedural:
         if args.pred_dir is not None:
             raise UsageError("--procedural takes no PRED_DIR/GT_DIR: it makes its own test materials.")
+        args.test_set = args.test_set or "procedural"
         args.estimators = list(dict.fromkeys(args.estimators or DEFAULT_ESTIMATORS))
         args.size = args.size if args.size is not None else DEFAULT_SIZE
         args.seeds = list(args.seeds if args.seeds is not None else TEST_SEEDS)
         if len(set(args.seeds)) != len(args.seeds):
             raise UsageError(f"--seeds must be distinct, got {' '.join(map(str, args.seeds))}.")
-        families = _family_names()
+        groups = _group_names(args.test_set)
         if args.families is not None:
-            unknown = [name for name in args.families if name not in families]
+            unknown = [name for name in args.families if name not in groups]
             if unknown:
-                raise UsageError(f"--families: unknown {', '.join(unknown)}; choose from {', '.join(families)}.")
+                raise UsageError(
+                    f"--families: unknown {', '.join(unknown)} in --test-set {args.test_set}; "
+                    f"choose from {', '.join(groups)}."
+                )
             args.families = list(dict.fromkeys(args.families))
         args.lighting = args.lighting or "corners"
         if (args.checkpoint is not None or args.pretrained is not None) and "chord" not in args.estimators:
@@ -166,19 +191,9 @@ def _validate(args: argparse.Namespace) -> None:
 # ---------------------------------------------------------------------------------------------- estimators
 
 
-def _classic_estimator():
-    from ..pipelines.classic import ClassicChordEstimator
-
-    estimator = ClassicChordEstimator()
-
-    def estimate(image, **kwargs):
-        return estimator(image, processing_resolution=0, output_type="pt", **kwargs)
-
-    return estimate
-
-
 def _chord_estimator(args: argparse.Namespace):
     """The Chord model, loaded as `chord estimate --estimator chord` loads it. Raises its load errors."""
+    from ..evaluation.benchmark import at_native_size
     from ..loading import load_estimator
 
     # Never the classic fallback of `chord estimate`: a row named chord must be Chord.
@@ -190,24 +205,23 @@ def _chord_estimator(args: argparse.Namespace):
         dtype=args.dtype,
         processing_resolution=0,
     )
-    pipe = loaded.pipe
-
-    def estimate(image, **kwargs):
-        return pipe(image, processing_resolution=0, output_type="pt", **kwargs)
-
-    return estimate
+    return at_native_size(loaded.pipe)
 
 
 def load_estimators(args: argparse.Namespace) -> dict[str, Any]:
     """Method name -> callable `image -> prediction`, for the names in `args.estimators`."""
-    from ..evaluation.benchmark import trivial_estimate
+    from ..evaluation.baselines import PreviousClassicEstimator
+    from ..evaluation.benchmark import at_native_size, trivial_estimate
+    from ..pipelines.classic import ClassicChordEstimator
 
     estimators: dict[str, Any] = {}
     for name in args.estimators:
         if name == "trivial":
             estimators[name] = trivial_estimate
         elif name == "classic":
-            estimators[name] = _classic_estimator()
+            estimators[name] = at_native_size(ClassicChordEstimator())
+        elif name == "classic-previous":
+            estimators[name] = at_native_size(PreviousClassicEstimator())
         else:
             estimators[name] = _chord_estimator(args)
     return estimators
@@ -219,6 +233,15 @@ def load_estimators(args: argparse.Namespace) -> dict[str, Any]:
 def _count(number: int, noun: str) -> str:
     plural = noun[:-1] + "ies" if noun.endswith("y") else noun + "s"
     return f"{number} {noun if number == 1 else plural}"
+
+
+def _groups_phrase(groups: list[str]) -> str:
+    """`"11 families and 8 unseen kinds"`: what a benchmark's materials are made of."""
+    from ..evaluation.unseen import UNSEEN_KINDS
+
+    kinds = sum(group in UNSEEN_KINDS for group in groups)
+    parts = [_count(len(groups) - kinds, "family")] if len(groups) > kinds else []
+    return " and ".join(parts + ([_count(kinds, "unseen kind")] if kinds else []))
 
 
 def _bullets(items: dict[str, str]) -> list[str]:
@@ -269,7 +292,7 @@ def _match(args: argparse.Namespace) -> tuple[dict[str, tuple[Path, Path]], list
 
 
 def _run_folders(args: argparse.Namespace, note, lpips) -> tuple[int, str, dict[str, Any]] | int:
-    from ..evaluation.metrics import aggregate, evaluate, format_table
+    from ..evaluation.metrics import aggregate, evaluate, format_quality_table, format_table
     from ..materials import Material
 
     pairs, predicted_only, truth_only = _match(args)
@@ -302,7 +325,12 @@ def _run_folders(args: argparse.Namespace, note, lpips) -> tuple[int, str, dict[
     lines = [f"# Evaluation: `{args.pred_dir}` against `{args.gt_dir}`", ""]
     lines += [f"{len(per_material)} of {len(pairs)} matched materials evaluated.", ""]
     if methods:
-        lines += [format_table(methods), "", "## Per material", "", format_table(per_material, label="material")]
+        lines += [format_table(methods), "", format_quality_table(methods), "", "## Per material", ""]
+        lines += [
+            format_table(per_material, label="material"),
+            "",
+            format_quality_table(per_material, "material", False),
+        ]
     if failed:
         lines += ["", "## Failed (left out of the means)", "", *_bullets(failed)]
     if predicted_only or truth_only:
@@ -338,8 +366,9 @@ def _lpips_skipped(lpips) -> dict[str, str]:
 
 
 def _run_procedural(args: argparse.Namespace, note, lpips) -> tuple[int, str, dict[str, Any]] | int:
-    from ..evaluation.benchmark import TEST_SEEDS, method_label, procedural_test_set, run_benchmark
-    from ..evaluation.metrics import format_table
+    from ..evaluation.benchmark import TEST_SEEDS, method_label, run_benchmark
+    from ..evaluation.metrics import format_quality_table, format_table
+    from ..evaluation.sets import benchmark_materials
     from ..loading import EstimatorLoadError
     from ..models.official_checkpoint import ChordCheckpointError, ChordWeightsNotFoundError
 
@@ -353,8 +382,9 @@ def _run_procedural(args: argparse.Namespace, note, lpips) -> tuple[int, str, di
     except ValueError as error:  # a bad --device or --dtype
         print(f"chord eval: error: {error}", file=sys.stderr)
         return EXIT_USAGE
-    note(f"making the test set: {len(args.families or _family_names())} families x {len(args.seeds)} seeds")
-    materials = procedural_test_set(args.size, args.seeds, args.families)
+    groups = args.families or list(_group_names(args.test_set))
+    note(f"making the test set: {_groups_phrase(groups)} x {_count(len(args.seeds), 'seed')}")
+    materials = benchmark_materials(args.test_set, args.size, args.seeds, groups)
     results = run_benchmark(
         estimators,
         materials,
@@ -364,24 +394,28 @@ def _run_procedural(args: argparse.Namespace, note, lpips) -> tuple[int, str, di
         progress=note,
     )
     results.settings.update(
-        {"estimators": args.estimators, "seeds": args.seeds, "families": args.families or list(_family_names())}
+        {"test_set": args.test_set, "estimators": args.estimators, "seeds": args.seeds, "families": groups}
     )
     if lpips is False:
         results.skipped["lpips"] = "left out (--no-lpips)"
     oracle = " **Oracle setting: the estimators were given the true light direction.**" if args.oracle_light else ""
     lines = [
-        "# Benchmark: procedural test set",
+        f"# Benchmark: {TEST_SET_TITLES[args.test_set]}",
         "",
-        f"{_count(len(materials), 'material')} ({_count(len(results.settings['families']), 'family')} x seeds "
+        f"{_count(len(materials), 'material')} ({_groups_phrase(groups)} x seeds "
         f"{', '.join(map(str, args.seeds))}), {args.size}x{args.size} px, rendered by the reference renderer "
         f"under {LIGHTING_PHRASES[args.lighting]} as the estimators' input.{oracle}",
         "",
-        results.table() if results.methods else "No method produced any result.",
     ]
+    lines += [results.table(), "", results.quality_table()] if results.methods else ["No method produced any result."]
     for method in results.methods:
-        lines += ["", f"## Per family: {method}", "", format_table(results.families[method], label="family")]
+        families = results.families[method]
+        lines += ["", f"## Per family or kind: {method}", "", format_table(families, label="family or kind")]
+        lines += ["", format_quality_table(families, label="family or kind", note=False)]
     for method in results.methods:
-        lines += ["", f"## Per material: {method}", "", format_table(results.materials[method], label="material")]
+        per_material = results.materials[method]
+        lines += ["", f"## Per material: {method}", "", format_table(per_material, label="material")]
+        lines += ["", format_quality_table(per_material, label="material", note=False)]
     for method, failed in results.failed.items():
         lines += ["", f"## Failed: {method} (left out of the means)", "", *_bullets(failed)]
     results.settings["label"] = method_label(results.settings)

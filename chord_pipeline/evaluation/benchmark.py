@@ -2,7 +2,9 @@
 
 `procedural_test_set()` is the held-out test set: every procedural family at the fixed `TEST_SEEDS` (1000, 1001).
 Training data drawn with `random_material(seed)` for seeds counted up from 0 never reaches them as long as fewer
-than 1000 training materials are drawn; keep training seeds below `TEST_SEEDS[0]` to keep the set held out.
+than 1000 training materials are drawn; keep training seeds below `TEST_SEEDS[0]` to keep the set held out. It holds
+out seeds, not kinds: `chord_pipeline.evaluation.unseen` makes materials of kinds no family makes, and
+`chord_pipeline.evaluation.sets` names both sets.
 
 `run_benchmark` renders each test material with the reference renderer (`mode="reference"`, displayed through
 `linear_to_srgb`) as the estimator's input, under
@@ -13,7 +15,8 @@ than 1000 training materials are drawn; keep training seeds below `TEST_SEEDS[0]
 
 and compares each estimate with the ground truth through `evaluate`. Estimators see the image only and estimate the
 light themselves; `give_light=True` passes the true light direction as `light_direction=` instead, an oracle setting
-that the results record and the table labels.
+that the results record and the table labels. Results are averaged per method, per family (or unseen kind) and per
+material; `BenchmarkResults.table()` is the paper's table, `quality_table()` the roughness and metalness figures.
 """
 
 from __future__ import annotations
@@ -30,7 +33,7 @@ from ..materials import Material
 from ..physics.color import linear_to_srgb
 from ..physics.lighting import chord_light, corner_lights
 from ..physics.render import Lights, render
-from .metrics import EVALUATED_MAPS, LPIPS, aggregate, evaluate, format_table
+from .metrics import EVALUATED_MAPS, LPIPS, aggregate, evaluate, format_quality_table, format_table, relight_srgb
 
 TEST_SEEDS: tuple[int, ...] = (1000, 1001)
 LIGHTINGS: tuple[str, ...] = ("corners", "chord")
@@ -39,6 +42,17 @@ LIGHTINGS: tuple[str, ...] = ("corners", "chord")
 _PARAMS_SEED_OFFSET = 0x5EED
 
 Estimator = Callable[..., Any]
+
+
+def check_seeds(seeds: Sequence[int]) -> None:
+    """Checks that `seeds` is a non-empty sequence of distinct non-negative integers (a test set's seeds)."""
+    if isinstance(seeds, (int, str)) or not isinstance(seeds, Sequence) or not seeds:
+        raise ValueError(f"`seeds` must be a non-empty sequence of integers, got {seeds!r}.")
+    for seed in seeds:
+        if not isinstance(seed, int) or isinstance(seed, bool) or seed < 0:
+            raise ValueError(f"`seeds` must hold non-negative integers, got {seed!r}.")
+    if len(set(seeds)) != len(seeds):
+        raise ValueError(f"`seeds` must be distinct, got {list(seeds)}.")
 
 
 def procedural_test_set(
@@ -57,13 +71,7 @@ def procedural_test_set(
     """
     from ..procedural import FAMILIES, generate_material, sample_params
 
-    if isinstance(seeds, (int, str)) or not isinstance(seeds, Sequence) or not seeds:
-        raise ValueError(f"`seeds` must be a non-empty sequence of integers, got {seeds!r}.")
-    for seed in seeds:
-        if not isinstance(seed, int) or isinstance(seed, bool) or seed < 0:
-            raise ValueError(f"`seeds` must hold non-negative integers, got {seed!r}.")
-    if len(set(seeds)) != len(seeds):
-        raise ValueError(f"`seeds` must be distinct, got {list(seeds)}.")
+    check_seeds(seeds)
     if families is None:
         families = tuple(FAMILIES)
     if isinstance(families, str) or not isinstance(families, Sequence) or not families:
@@ -102,6 +110,19 @@ def trivial_estimate(image: torch.Tensor, light_direction: torch.Tensor | None =
         "metalness": torch.zeros_like(single),
         "height": torch.full_like(single, 0.5),
     }
+
+
+def at_native_size(estimator: Estimator) -> Estimator:
+    """A `MaterialEstimator` (`ChordPipeline`, `ClassicChordEstimator`, ...) as `run_benchmark` calls it: at the
+    input's own size (`processing_resolution=0`), with tensor maps (`output_type="pt"`), other arguments (the
+    oracle `light_direction`) passed through."""
+    if not callable(estimator):
+        raise ValueError(f"`estimator` must be callable, got {type(estimator).__name__}.")
+
+    def estimate(image: torch.Tensor, **kwargs: Any) -> Any:
+        return estimator(image, processing_resolution=0, output_type="pt", **kwargs)
+
+    return estimate
 
 
 def evaluation_lights(lighting: str) -> Lights:
@@ -167,7 +188,7 @@ class BenchmarkResults:
 
     Attributes:
         methods: Method -> metrics averaged over every input image of every material.
-        families: Method -> family -> metrics averaged over that family's images.
+        families: Method -> family (or kind, see `material_group`) -> metrics averaged over its images.
         materials: Method -> material name -> metrics averaged over that material's input images.
         failed: Method -> material name -> why the estimate or its evaluation failed (left out of the means).
         skipped: What was not measured and why (`{"lpips": reason}`).
@@ -184,6 +205,11 @@ class BenchmarkResults:
     def table(self) -> str:
         """The per-method Markdown table (`format_table`), labelled with the lighting and oracle setting."""
         return format_table(self.methods, label=method_label(self.settings))
+
+    def quality_table(self, note: bool = True) -> str:
+        """The per-method roughness and metalness table (`format_quality_table`, with its note unless `note` is
+        False), labelled as `table`."""
+        return format_quality_table(self.methods, label=method_label(self.settings), note=note)
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -202,9 +228,14 @@ def method_label(settings: Mapping[str, Any]) -> str:
     return label + (", ORACLE light given)" if settings.get("oracle_light") else ")")
 
 
-def _family(name: str, material: Material) -> str:
-    family = material.metadata.get("family")
-    return family if isinstance(family, str) else name
+def material_group(name: str, material: Material) -> str:
+    """The group a material's results are averaged in: its procedural `family`, else its `kind` (the materials of
+    `unseen_test_set`), else its own name."""
+    for key in ("family", "kind"):
+        group = material.metadata.get(key)
+        if isinstance(group, str):
+            return group
+    return name
 
 
 def run_benchmark(
@@ -267,6 +298,7 @@ def run_benchmark(
     elif lpips is False:
         results.skipped["lpips"] = "left out (lpips=False)"
     inputs = {name: render_inputs(material, lights) for name, material in materials}
+    relit: dict[str, torch.Tensor] = {}  # the ground truth's relit renderings, made once per material
     directions = lights.vectors.reshape(-1, 3)
     for method, estimator in estimators.items():
         rows_by_material: dict[str, list[dict[str, float | str]]] = {}
@@ -279,7 +311,9 @@ def run_benchmark(
                 for index, image in enumerate(inputs[name]):
                     kwargs = {"light_direction": directions[index : index + 1].clone()} if give_light else {}
                     prediction = prediction_maps(estimator(image[None], **kwargs))
-                    rows.append(evaluate(prediction, material, lpips=lpips))
+                    if name not in relit:
+                        relit[name] = relight_srgb(material)
+                    rows.append(evaluate(prediction, material, lpips=lpips, ground_truth_relit=relit[name]))
             except Exception as error:  # one failing material is reported; the others still count
                 failed[name] = f"{type(error).__name__}: {error}"
                 continue
@@ -291,7 +325,7 @@ def run_benchmark(
         by_family: dict[str, list[dict[str, float | str]]] = {}
         for name, material in materials:
             if name in rows_by_material:
-                by_family.setdefault(_family(name, material), []).extend(rows_by_material[name])
+                by_family.setdefault(material_group(name, material), []).extend(rows_by_material[name])
         results.families[method] = {family: aggregate(rows) for family, rows in by_family.items()}
         if failed:
             results.failed[method] = failed
