@@ -13,6 +13,7 @@ import torch
 from chord_pipeline import seam_score
 from chord_pipeline.io.images import load_image
 from chord_pipeline.materials.gltf import export_glb, load_glb
+from chord_pipeline.physics import occlusion as occlusion_module
 from chord_pipeline.physics.height import height_to_normal, normal_to_height
 from chord_pipeline.physics.occlusion import (
     DEFAULT_AMBIENT_OCCLUSION_STRENGTH,
@@ -138,6 +139,15 @@ def test_batch_items_are_independent_and_dtype_is_kept():
     for index in range(2):
         assert torch.equal(together[index : index + 1], ambient_occlusion(heights[index : index + 1]))
     assert ambient_occlusion(heights.double()).dtype == torch.float64
+
+
+def test_strips_of_rows_do_not_change_the_result(monkeypatch):
+    """The march runs a strip of rows at a time (for the cache); any strip size gives the same map, on a
+    non-square map as well."""
+    height = periodic_relief(seed=1)[..., :, :40]
+    whole = ambient_occlusion(height, periodic=False)
+    monkeypatch.setattr(occlusion_module, "STRIP_PIXELS", 3 * 40)  # strips of 3 rows, the last one shorter
+    assert torch.equal(ambient_occlusion(height, periodic=False), whole)
 
 
 def test_horizon_offsets():

@@ -13,8 +13,9 @@ surface's real slopes: integrate strength-1 normals with `normal_to_height(..., 
 normalised height, whose scale is arbitrary.
 
 Cost. Samples sit at integer pixel offsets at distances 1, 2, 4, ... below `radius` (fine detail and wide cavities
-at a logarithmic cost), read from one padded copy of the height: 8 directions x 6 distances at 1024 x 1024 take a
-fraction of a second on a CPU.
+at a logarithmic cost), read from one padded copy of the height, a strip of rows at a time so that the working
+buffers stay in cache: the default 8 directions x 6 distances at 1024 x 1024 measured 0.34 s on one CPU thread (of
+a shared, overloaded two-core machine).
 
 Borders. `periodic=True` wraps around (the occlusion of a tileable height tiles exactly); `periodic=False` mirrors
 the height about its borders (the even extension that `normal_to_height(mode="mirror")` assumes), so the border is
@@ -46,6 +47,9 @@ DEFAULT_OCCLUSION_DIRECTIONS = 8
 # Default radius of influence as a fraction of the map's shorter edge (64 pixels at 1024), so that a texture's
 # occlusion reads the same features whatever resolution it is processed at.
 DEFAULT_OCCLUSION_RADIUS_FRACTION = 1.0 / 16.0
+# Pixels per strip of rows processed at once (per image of the batch): 64 rows of a 1024-wide map, whose few
+# working buffers stay in a CPU core's cache.
+STRIP_PIXELS = 64 * 1024
 
 
 def _check_number(name: str, value: object, minimum: float, inclusive: bool) -> float:
@@ -156,10 +160,33 @@ def horizon_occlusion(
     plan = horizon_offsets(radius, directions, max_offset=min(rows, cols))
     pad = max([1] + [max(abs(r), abs(c)) for _, _, offsets in plan for r, c in offsets])
     extended = _extend(height, pad, periodic)
+    # Strips of rows keep the working buffers in the CPU's cache (the march is memory-bound, not arithmetic-bound).
+    strip = max(1, STRIP_PIXELS // cols)
+    occlusion = torch.cat(
+        [
+            _strip_occlusion(extended, pad, start, min(start + strip, rows), cols, plan, radius)
+            for start in range(0, rows, strip)
+        ],
+        dim=-2,
+    )
+    return (occlusion / len(plan)).clamp(0.0, 1.0)
+
+
+def _strip_occlusion(
+    extended: torch.Tensor,
+    pad: int,
+    start: int,
+    stop: int,
+    cols: int,
+    plan: list[tuple[float, float, list[tuple[int, int]]]],
+    radius: float,
+) -> torch.Tensor:
+    """The summed occlusion of all directions for rows `start:stop` of the map that `extended` pads by `pad`."""
 
     def shifted(d_row: int, d_col: int) -> torch.Tensor:
-        return extended[..., pad + d_row : pad + d_row + rows, pad + d_col : pad + d_col + cols]
+        return extended[..., pad + start + d_row : pad + stop + d_row, pad + d_col : pad + d_col + cols]
 
+    height = shifted(0, 0)
     slope_row = (shifted(1, 0) - shifted(-1, 0)) / 2.0
     slope_col = (shifted(0, 1) - shifted(0, -1)) / 2.0
     occlusion = torch.zeros_like(height)
@@ -179,7 +206,7 @@ def horizon_occlusion(
             elevation.add_(float(offset_row**2 + offset_col**2)).rsqrt_().mul_(rise)  # sine of the sample's elevation
             torch.maximum(horizon, elevation, out=horizon)
             occlusion.add_(horizon, alpha=weight - next_weight)
-    return (occlusion / len(plan)).clamp(0.0, 1.0)
+    return occlusion
 
 
 def ambient_occlusion(
