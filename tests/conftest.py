@@ -42,6 +42,19 @@ def golden_dir() -> Path:
 
 
 @pytest.fixture(scope="session")
+def shared_images() -> Path:
+    """The example textures of the project's shared folder (`<repo root>/../shared/images`: fabric, stone and wood
+    tile; metal and wild_1 do not). Missing, they skip the tests that need them, except on CI (a failure)."""
+    path = REPO_ROOT.parent / "shared" / "images"
+    if not path.is_dir():
+        message = f"example textures not found at {path}: they ship with the project's shared folder"
+        if _on_ci():
+            pytest.fail(message + " (CI is set, so missing example textures are an error, not a skip)")
+        pytest.skip(message)
+    return path
+
+
+@pytest.fixture(scope="session")
 def golden_cases(golden_dir: Path) -> dict[str, torch.Tensor]:
     """The tensors of `official_tiny_cases.safetensors` (`case{i}.*`, `render.*`), float32."""
     from safetensors.torch import load_file

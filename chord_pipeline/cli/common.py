@@ -63,7 +63,9 @@ class CommandError(Exception):
 def estimator_from_args(args: argparse.Namespace, prog: str, **options) -> LoadedEstimator:
     """`load_estimator` from the model options; says so when the classic estimator is used (even with `--quiet`).
 
-    `options` are the further `load_estimator` arguments the command has (padding, tiled, ...).
+    `options` are the further `load_estimator` arguments the command has (padding, tiled, ...); those of
+    `add_estimator_arguments` (`--estimator`, `--checkpoint`, `--pretrained`, `--resolution`, `--ao-strength`) are
+    read here.
 
     Raises:
         CommandError: The model could not be loaded (exit 3), or `--resolution` does not fit it (exit 2).
@@ -79,6 +81,7 @@ def estimator_from_args(args: argparse.Namespace, prog: str, **options) -> Loade
             device=args.device_resolved,
             dtype=args.dtype_resolved,
             processing_resolution=args.resolution,
+            ambient_occlusion_strength=args.ao_strength,
             choice_label="--estimator classic",
             **options,
         )

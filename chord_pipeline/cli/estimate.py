@@ -4,6 +4,11 @@ Inputs are image files, folders (their images; `--recursive` descends) and glob 
 expanded here, `**` included). Each image becomes `DIR/<image name>/` in the Material layout (maps + material.json
 recording the source, model and settings), plus the engine exports asked for with `--export`.
 
+Tiling: each input's own seam score is measured (about 1 for a texture that tiles, well above for a photo or crop
+that does not). An input that does not tile is estimated without wrap-around and its material.json says
+`"tileable": false`; `--make-tileable` makes it tileable first instead, so its material tiles. `--tileable yes|no`
+says for every input whether it tiles instead of measuring it.
+
 Exit codes: 0 all written (or skipped because they exist), 1 some images failed, 2 usage error or nothing to do,
 3 the model could not be loaded (weights missing or not a Chord checkpoint).
 """
@@ -29,6 +34,8 @@ __all__ = ["INPUT_EXTENSIONS", "Inputs", "add_parser", "collect_images", "output
 
 PADDING_CHOICES: tuple[str, ...] = ("seamless", "zeros", "circular")
 GRID_SEARCH_VIEW_CHOICES: tuple[str, ...] = ("perspective", "orthographic")
+# `--tileable` and the `tileable` setting of `load_estimator` it stands for.
+TILEABLE_OPTIONS: dict[str, bool | str] = {"auto": "auto", "yes": True, "no": False}
 
 
 def __getattr__(name: str):
@@ -46,6 +53,8 @@ def __getattr__(name: str):
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
+    from ..utils.tiling import TILEABLE_THRESHOLD
+
     summary = "estimate PBR materials (basecolor, normal, height, roughness, metalness) from texture images"
     parser = command_parser(subparsers, "estimate", summary, __doc__)
     parser.add_argument(
@@ -84,6 +93,24 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     add_device_arguments(
         model, "weights dtype; auto = bfloat16 on CUDA and on CPUs with native bfloat16, else float32"
     )
+    tiling = parser.add_argument_group("tiling (inputs that do not tile)")
+    tiling.add_argument(
+        "--tileable",
+        choices=tuple(TILEABLE_OPTIONS),
+        default="auto",
+        help=f"whether the inputs tile: auto = measure each input's own seam score (it tiles below "
+        f"{TILEABLE_THRESHOLD:g}); one that does "
+        "not is estimated without wrap-around (mirrored borders, or the reference's zero padding for Chord) and "
+        "its material is marked not tileable; yes / no = treat every input as tiling / not tiling "
+        "(default: %(default)s)",
+    )
+    tiling.add_argument(
+        "--make-tileable",
+        action="store_true",
+        help="make an input that does not tile tileable before estimating it (a light falloff across it evened "
+        "out, the detail across its borders replaced by its centre's along minimum-error seams; same size and "
+        "scale), so that its material tiles",
+    )
     add_output_arguments(parser, per_input=True)
     parser.set_defaults(run=run)
 
@@ -96,7 +123,25 @@ def _validate(args: argparse.Namespace) -> None:
         raise UsageError("--base-config applies to --checkpoint; a --pretrained folder carries its own configs.")
     if args.base_config is not None and not args.base_config.expanduser().is_dir():
         raise UsageError(f"--base-config {str(args.base_config)!r} is not a folder.")
+    if args.make_tileable and args.tileable == "yes":
+        raise UsageError("--make-tileable does nothing with --tileable yes (every input is taken to tile already).")
     check_output_options(args)
+
+
+def tiling_note(name: str, tiling: dict) -> str | None:
+    """What to tell the user about how an input's tiling was handled (`material.metadata["tiling"]`), if anything."""
+    score = f"seam score {tiling['input_seam_score']:.1f}"
+    if tiling["made_tileable"]:
+        return f"{name}: does not tile ({score}); made tileable before estimating it"
+    if not tiling["input_tileable"]:
+        how = "measured" if tiling["judged"] == "measured" else "--tileable no"
+        return (
+            f"{name}: does not tile ({how}, {score}): estimated without wrap-around, material not tileable "
+            "(--make-tileable makes it tileable)"
+        )
+    if tiling["judged"] == "given" and tiling["input_seam_score"] >= tiling["threshold"]:
+        return f"{name}: taken to tile (--tileable yes), though its {score} says it does not"
+    return None
 
 
 def run(args: argparse.Namespace) -> int:
@@ -134,6 +179,8 @@ def run(args: argparse.Namespace) -> int:
             padding=args.padding,
             tiled=args.tiled,
             grid_search_view=args.grid_search_view,
+            tileable=TILEABLE_OPTIONS[args.tileable],
+            make_tileable=args.make_tileable,
         )
     except CommandError as err:
         error(str(err))
@@ -141,6 +188,7 @@ def run(args: argparse.Namespace) -> int:
 
     failures: list[tuple[str, str]] = [(missing, "no such file or folder") for missing in inputs.missing]
     written, skipped = [], []
+    not_tiling, made_tileable = 0, 0  # inputs that did not tile; of those, made tileable
     interrupted = False
     progress = tqdm(inputs.images, desc="estimate", unit="image", disable=args.quiet, file=sys.stderr, leave=False)
     try:
@@ -174,6 +222,12 @@ def run(args: argparse.Namespace) -> int:
                 failures.append((str(image_path), failure_reason(err)))
                 continue
             written.append(destination)
+            tiling = material.metadata["tiling"]
+            not_tiling += not tiling["input_tileable"]
+            made_tileable += tiling["made_tileable"]
+            message = tiling_note(name, tiling)
+            if message is not None:
+                note(f"note: {message}")
     except KeyboardInterrupt:
         interrupted = True
     finally:
@@ -184,6 +238,11 @@ def run(args: argparse.Namespace) -> int:
         f"{len(written)} written, {len(skipped)} skipped, {len(failures)} failed in {elapsed:.1f} s; "
         f"output folder: {out}"
     )
+    if not_tiling:
+        summary += (
+            f"; {not_tiling} did not tile ({made_tileable} made tileable, "
+            f"{not_tiling - made_tileable} written as not tileable)"
+        )
     if interrupted:
         summary = f"interrupted after {summary}"
     print(summary)

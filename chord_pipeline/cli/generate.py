@@ -4,7 +4,8 @@ The texture is generated with the stock diffusers SDXL pipelines (`ChordMaterial
 img2img from `--reference`, inpainting of `--init` where `--mask` is white, or ControlNet following `--control`.
 Its material is then estimated with Chord (or the weightless classic estimator, as in `chord estimate`). The result
 is `DIR/<prompt slug>-<seed>/`: the Material folder (maps + material.json recording the prompt, seed, mode, models
-and settings), `texture.png` (the generated texture) and the `--export` profiles.
+and settings), `texture.png` (the generated texture) and the `--export` profiles. The material is marked tileable
+only when the texture was generated seamless, its own seam score says it tiles, and the estimator is periodic.
 
 Weights: SDXL base is downloaded from the Hugging Face hub on first use (~6.9 GB of fp16 weights; ControlNet
 ~2.5 GB, IP-Adapter ~0.7 GB, all approximate) unless --model names a local folder; HF_HUB_OFFLINE=1 uses the cache
@@ -231,6 +232,8 @@ def _validate(args: argparse.Namespace) -> dict[str, Any]:
 def run(args: argparse.Namespace) -> int:
     from ..loading import load_generator, resolve_sdxl_model
     from ..utils.hub import ModelLoadError
+    from ..utils.image_ops import to_image_tensor
+    from ..utils.tiling import decide_tiling
     from ..utils.version import __version__
     from .writing import destination_problem, failure_reason, write_material
 
@@ -293,6 +296,11 @@ def run(args: argparse.Namespace) -> int:
         "ip_adapter": args.ip_adapter if args.ip_image is not None else None,
         "estimator": estimator.model,
     }
+    # The truth about tiling: a seamless generation, a texture that measures as tiling, a periodic estimator.
+    tiling = decide_tiling(to_image_tensor(result.texture, "texture"))
+    result.material.tileable = result.material.tileable and tiling.tiles and estimator.tileable
+    if not tiling.tiles:
+        note(f"note: the texture does not tile (seam score {tiling.seam_score:.1f}); its material is not tileable")
     result.material.metadata.update(
         name=name,
         subject=args.prompt,
@@ -300,6 +308,7 @@ def run(args: argparse.Namespace) -> int:
         generator="chord generate",
         models=models,
         estimation_settings=estimator.settings,
+        tiling={**tiling.record(), "periodic_estimate": estimator.tileable},
         library_version=__version__,
     )
     try:

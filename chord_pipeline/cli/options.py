@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 from pathlib import Path
 
 from .common import UsageError
@@ -41,6 +42,21 @@ def int_at_least(minimum: int):
             raise argparse.ArgumentTypeError(f"must be an integer, got {text!r}") from None
         if value < minimum:
             raise argparse.ArgumentTypeError(f"must be at least {minimum}, got {value}")
+        return value
+
+    return parse
+
+
+def float_at_least(minimum: float):
+    """An argparse type: a finite number no smaller than `minimum`."""
+
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"must be a number, got {text!r}") from None
+        if not math.isfinite(value) or value < minimum:
+            raise argparse.ArgumentTypeError(f"must be a finite number of at least {minimum:g}, got {text}")
         return value
 
     return parse
@@ -91,7 +107,9 @@ def add_output_arguments(parser, per_input: bool) -> None:
 
 
 def add_estimator_arguments(group, resolution_help: str) -> None:
-    """`--estimator`, `--checkpoint` / `--pretrained` and `--resolution`: which estimator makes the material."""
+    """`--estimator`, `--checkpoint` / `--pretrained`, `--resolution` and `--ao-strength`: which estimator makes the
+    material, and how."""
+    from ..physics.occlusion import DEFAULT_AMBIENT_OCCLUSION_STRENGTH
     from ..utils.hub import CHECKPOINT_ENV, ESTIMATOR_CHOICES
 
     group.add_argument(
@@ -117,6 +135,14 @@ def add_estimator_arguments(group, resolution_help: str) -> None:
         default=1024,
         metavar="N",
         help=f"{resolution_help} (default: %(default)s)",
+    )
+    group.add_argument(
+        "--ao-strength",
+        type=float_at_least(0.0),
+        default=DEFAULT_AMBIENT_OCCLUSION_STRENGTH,
+        metavar="X",
+        help="strength of the ambient occlusion map computed from the height (not estimated by the network); "
+        "0 = no ambient occlusion map (default: %(default)s)",
     )
 
 

@@ -4,16 +4,16 @@
   its wrap-around edges relative to the steps right beside them. A tileable texture scores about 1; a photo or a
   crop that does not tile scores well above. `is_tileable` compares it with `TILEABLE_THRESHOLD`.
 - `make_tileable(image)` turns a photo that does not tile into a seamless texture of the same size, scale and look,
-  without weights: the low frequencies (light falloff, colour drift) are made periodic by Moisan's periodic plus
-  smooth decomposition, and the detail across each pair of borders is replaced by the detail of the image's centre,
-  joined to the rest along a minimum-error boundary cut (image quilting).
+  without weights: the strips along its borders are replaced by its centre (its half-shifted copy, continuous
+  there), the detail joined along minimum-error cuts (image quilting), the light over a wide smooth ramp.
 - `decide_tiling(image, tileable, make_tileable)` is what an estimate does with its input: judge whether it tiles
   (measured, or as the caller says) and make it tileable when asked.
 
 References:
-    L. Moisan, "Periodic plus smooth image decomposition", Journal of Mathematical Imaging and Vision 39, 2011.
     A. A. Efros and W. T. Freeman, "Image quilting for texture synthesis and transfer", SIGGRAPH 2001 (the
     minimum-error boundary cut by dynamic programming).
+    P. J. Burt and E. H. Adelson, "A multiresolution spline with application to image mosaics", ACM Transactions on
+    Graphics 2(4), 1983 (low frequencies blended over a wide transition, detail over a narrow one).
 """
 
 from __future__ import annotations
@@ -26,7 +26,7 @@ import numpy as np
 import PIL.Image
 import torch
 
-from .image_ops import gaussian_blur, to_image_tensor, to_pil_images
+from .image_ops import gaussian_blur, resize, to_image_tensor, to_pil_images
 from .preview import seam_score
 from .validation import check_image_tensor
 
@@ -40,7 +40,6 @@ __all__ = [
     "is_tileable",
     "make_tileable",
     "min_error_path",
-    "periodic_component",
     "tileability",
 ]
 
@@ -101,36 +100,8 @@ def is_tileable(image: PIL.Image.Image | torch.Tensor, threshold: float = TILEAB
 # ------------------------------------------------------------------------------------------------ the parts
 
 
-def periodic_component(image: torch.Tensor) -> torch.Tensor:
-    """The periodic component of `[..., H, W]` in Moisan's periodic plus smooth decomposition.
-
-    `image = periodic + smooth`, where `smooth` is the smooth (harmonic inside) image whose discrete Laplacian is
-    the jump across the wrap-around edges, with zero mean. `periodic` keeps the image's detail and mean and has no
-    jump at its borders: a light falloff or colour drift across the image no longer steps at the wrap. Exact, by
-    one FFT (Moisan 2011, eq. 9).
-    """
-    if not isinstance(image, torch.Tensor) or image.ndim < 2 or not image.is_floating_point():
-        raise ValueError("`image` must be a floating-point torch.Tensor of shape [..., H, W].")
-    height, width = image.shape[-2:]
-    work = image.float() if image.dtype in (torch.float16, torch.bfloat16) else image
-    jumps = torch.zeros_like(work)
-    rows = work[..., -1, :] - work[..., 0, :]
-    cols = work[..., :, -1] - work[..., :, 0]
-    jumps[..., 0, :] += rows
-    jumps[..., -1, :] -= rows
-    jumps[..., :, 0] += cols
-    jumps[..., :, -1] -= cols
-    # The eigenvalues of the periodic discrete Laplacian (float32 is accurate to about 1e-6 here).
-    q = torch.arange(height, dtype=torch.float64, device=image.device).view(-1, 1)
-    r = torch.arange(width // 2 + 1, dtype=torch.float64, device=image.device).view(1, -1)
-    denominator = 2 * torch.cos(2 * math.pi * q / height) + 2 * torch.cos(2 * math.pi * r / width) - 4
-    denominator[0, 0] = 1.0  # the mean: the smooth part has none
-    spectrum = torch.fft.rfft2(jumps) / denominator.to(work.dtype)
-    spectrum[..., 0, 0] = 0
-    smooth = torch.fft.irfft2(spectrum, s=(height, width))
-    return (work - smooth).to(image.dtype)
-
-
+# The light is computed at the resolution where its Gaussian is this many pixels wide.
+_LIGHT_SIGMA_PIXELS = 4
 # How far from the best open cut's first offset a closed cut may start (its search is this many times wider).
 _CLOSED_START_WINDOW = 4
 
@@ -219,15 +190,39 @@ def _border_band(detail: torch.Tensor, shifted: torch.Tensor, band: int, margin:
     return ((columns < torch.from_numpy(right)[:, None]) | (columns > torch.from_numpy(left)[:, None])).float()
 
 
-def _seamless_columns(detail: torch.Tensor, band: int, feather: float, closed: bool) -> torch.Tensor:
-    """`detail` `[C, H, W]` with the band around its left/right border taken from its half-shifted copy (whose
-    columns there are the image's centre, continuous), joined along minimum-error cuts with a `feather` blend."""
+def _border_ramp(size: int, band: int) -> torch.Tensor:
+    """`[size]` weights: 1 within `band` of the wrap-around edge, a raised cosine down to 0 at `2 * band`."""
+    position = torch.arange(size, dtype=torch.float32) + 0.5
+    distance = torch.minimum(position, size - position)  # to the wrap-around edge
+    fall = ((distance - band) / band).clamp(0, 1)
+    return 0.5 * (1 + torch.cos(math.pi * fall))
+
+
+def _seamless_columns(
+    light: torch.Tensor, detail: torch.Tensor, band: int, feather: float, closed: bool
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """The light and detail `[C, H, W]` of an image with the band around its left/right border taken from its copy
+    shifted by half its width (whose columns there are the image's centre, continuous): the detail along
+    minimum-error cuts with a `feather` blend, the light over a smooth ramp from the band to twice its width."""
     margin = math.ceil(3 * feather) + 2  # the blend is over (below 0.2%) before the wrap-around edge
-    shifted = torch.roll(detail, detail.shape[-1] // 2, dims=-1)
-    mask = _border_band(detail, shifted, band, margin, closed)
+    half = detail.shape[-1] // 2
+    shifted_light, shifted_detail = torch.roll(light, half, dims=-1), torch.roll(detail, half, dims=-1)
+    mask = _border_band(detail, shifted_detail, band, margin, closed)
     if feather > 0:
         mask = gaussian_blur(mask, feather, periodic=True)
-    return detail + mask * (shifted - detail)
+    ramp = _border_ramp(detail.shape[-1], band)
+    return light + ramp * (shifted_light - light), detail + mask * (shifted_detail - detail)
+
+
+def _light(image: torch.Tensor, scale: float) -> torch.Tensor:
+    """The light of `[B, C, H, W]`: a Gaussian of `scale` times each side on the image's mirror extension (smooth up
+    to the borders, whose jump it keeps), computed where it is at least 4 pixels wide and resized back (it is
+    smooth, so nothing is lost; the detail is the image minus it, so the two still add up to the image)."""
+    height, width = image.shape[-2:]
+    factor = max(1, math.floor(scale * min(height, width) / _LIGHT_SIGMA_PIXELS))
+    small = (math.ceil(height / factor), math.ceil(width / factor))
+    light = gaussian_blur(resize(image, small), (scale * small[0], scale * small[1]), periodic=False)
+    return resize(light, (height, width), resample="bicubic")
 
 
 def _tileable_batch(batch: torch.Tensor, band: float, detail_scale: float, feather: float) -> torch.Tensor:
@@ -239,16 +234,18 @@ def _tileable_batch(batch: torch.Tensor, band: float, detail_scale: float, feath
             f"tileable, got {width}x{height}."
         )
     work = batch.detach().to("cpu", torch.float32)
-    periodic = periodic_component(work)
-    light = gaussian_blur(periodic, (detail_scale * height, detail_scale * width), periodic=True)
+    lights = _light(work, detail_scale)
     # Each band holds the cuts' margin (see `_seamless_columns`) and at least two columns to cut through.
     bands = [max(math.ceil(3 * feather) + 4, round(band * size)) for size in (width, height)]
     results = []
-    for detail in periodic - light:  # [C, H, W] each
-        detail = _seamless_columns(detail, bands[0], feather, closed=False)
-        detail = _seamless_columns(detail.transpose(-1, -2), bands[1], feather, closed=True).transpose(-1, -2)
-        results.append(detail)
-    return (light + torch.stack(results)).clamp(0, 1)
+    for light, detail in zip(lights, work - lights, strict=True):  # [C, H, W] each
+        light, detail = _seamless_columns(light, detail, bands[0], feather, closed=False)
+        light, detail = (
+            part.transpose(-1, -2)
+            for part in _seamless_columns(light.transpose(-1, -2), detail.transpose(-1, -2), bands[1], feather, True)
+        )
+        results.append(light + detail)
+    return torch.stack(results).clamp(0, 1)
 
 
 def make_tileable(
@@ -259,33 +256,42 @@ def make_tileable(
 ) -> ImageLike:
     """Turns a photo that does not tile into a seamless texture of the same size, keeping its look and scale.
 
-    No weights, nothing resampled. Two steps, on the whole image:
+    No weights, nothing resampled: the strips along the borders are replaced by the image's centre, which is
+    continuous across them, and joined to the rest so that the joins do not show. For each pair of opposite borders
+    (left/right first, then top/bottom) the image is split into light (a Gaussian of `detail_scale` times the size,
+    on the mirror extension) and detail, each blended with the copy shifted by half the size (the offset copy, whose
+    strip across the border is the image's centre):
 
-    1. Light and colour: Moisan's periodic plus smooth decomposition (`periodic_component`) removes the smooth
-       image that carries the jump across the borders, so a light falloff or colour drift no longer steps at the
-       wrap; the image keeps its mean and detail.
-    2. Detail: the detail (the image minus a Gaussian of `detail_scale` times its size, which stays in place) across
-       each pair of opposite borders is replaced by the detail of the image's centre (its copy shifted by half the
-       size, which is continuous there), in a band bounded by two minimum-error cuts (the boundary cut of image
-       quilting, Efros & Freeman 2001) blended over `feather` pixels. The left/right borders first, then the
-       top/bottom ones, whose cuts close around the image so the first pair stays seamless.
+    - the detail along two minimum-error cuts through the strips within `band` of the border, where the image and
+      its copy differ least (the boundary cut of image quilting, Efros & Freeman 2001, by dynamic programming),
+      blended over `feather` pixels; the top/bottom cuts close around the image, so the left/right borders stay
+      seamless;
+    - the light over a smooth ramp, the copy's within `band` of the border and the image's own from twice that, so
+      a light falloff or colour drift across the image does not step (low frequencies blended over a wide
+      transition, detail over a narrow one: Burt & Adelson's multiresolution spline, 1983).
 
-    Only the bands near the borders change (besides the smooth correction of step 1): the interior is the photo.
+    The image beyond `2 * band` from every border (by default its central half) is unchanged.
 
     Args:
-        image (`PIL.Image.Image` or `torch.Tensor`): One PIL image, or a `[C, H, W]` / `[B, C, H, W]` tensor with
-            values in [0, 1], at least `MAKE_TILEABLE_MIN_SIZE` pixels on each side.
-        band (`float`, defaults to 0.125): The most of each side a cut may reach into, from the border, as a
-            fraction of that side (at most 0.25).
-        detail_scale (`float`, defaults to 0.25): Standard deviation of the low-pass that separates light from
-            detail, as a fraction of each side. Structures larger than about three times this keep their place.
+        image (`PIL.Image.Image` or `torch.Tensor`): One PIL image, or a `[C, H, W]` / `[B, C, H, W]` floating-point
+            tensor with values in [0, 1], at least `MAKE_TILEABLE_MIN_SIZE` pixels on each side.
+        band (`float`, defaults to 0.125): How far from each border the cuts may reach, as a fraction of that side
+            (at most 0.25).
+        detail_scale (`float`, defaults to 0.25): Standard deviation of the Gaussian that separates light from
+            detail, as a fraction of each side.
         feather (`float`, defaults to 1.0): Standard deviation in pixels of the blend across each cut (0: hard).
 
     Returns:
         The same kind as `image`: a PIL RGB image, or a tensor of the input's shape, dtype and device, that tiles.
+        The content along the borders repeats the image's centre.
 
     Raises:
         ValueError: An argument is invalid (the message names it).
+
+    References:
+        A. A. Efros and W. T. Freeman, "Image quilting for texture synthesis and transfer", SIGGRAPH 2001.
+        P. J. Burt and E. H. Adelson, "A multiresolution spline with application to image mosaics", ACM
+        Transactions on Graphics 2(4), 1983.
     """
     if isinstance(band, bool) or not isinstance(band, (int, float)) or not 0 < band <= 0.25:
         raise ValueError(f"`band` must be a fraction in (0, 0.25], got {band!r}.")
@@ -296,8 +302,7 @@ def make_tileable(
     if isinstance(image, PIL.Image.Image):
         batch = to_image_tensor(image, "image")
     elif isinstance(image, torch.Tensor) and image.ndim in (3, 4):
-        batch = image[None] if image.ndim == 3 else image
-        batch = check_image_tensor("image", batch)
+        batch = check_image_tensor("image", image[None] if image.ndim == 3 else image)
     else:
         shape = tuple(image.shape) if isinstance(image, torch.Tensor) else type(image).__name__
         raise ValueError(f"`image` must be a PIL image or a [C, H, W] / [B, C, H, W] tensor, got {shape}.")
