@@ -20,7 +20,7 @@ from __future__ import annotations
 import importlib.util
 import os
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -66,6 +66,7 @@ __all__ = [
     "LoadedEstimator",
     "ModelLoadError",
     "classic_estimator",
+    "estimation_options",
     "load_controlnet",
     "load_estimator",
     "load_generator",
@@ -92,11 +93,13 @@ class LoadedEstimator:
         name (`str`): `"chord"` or `"classic"`.
         why (`str`, *optional*): Why the classic estimator is used (`None` for Chord).
         model (`dict`): What identifies the model in a material's metadata (name, checkpoint or folder, why).
-        settings (`dict`): The estimation settings recorded with each material (resolution, padding, tiled, dtype,
-            device, grid-search view, ambient occlusion strength, and how inputs are judged: `tileable`, one of
-            `TILEABLE_CHOICES`, and `make_tileable`).
+        settings (`dict`): The model's estimation settings recorded with each material (resolution, padding, tiled,
+            dtype, device, grid-search view).
         size_multiple (`int`): Processing resolutions must be multiples of this.
         tileable (`bool`): Whether its maps tile (seamless padding / periodic classic steps) when the input does.
+        options (`dict`): What `estimate` does around the model, recorded with each material as
+            `metadata["options"]` (see `estimation_options`): `tileable`, `make_tileable` and
+            `ambient_occlusion_strength`.
     """
 
     pipe: MaterialEstimator
@@ -106,6 +109,7 @@ class LoadedEstimator:
     settings: dict[str, Any]
     size_multiple: int
     tileable: bool
+    options: dict[str, Any] = field(default_factory=lambda: estimation_options())
 
     @property
     def call_kwargs(self) -> dict[str, Any]:
@@ -113,7 +117,10 @@ class LoadedEstimator:
         `ChordMaterialGenerator(estimator_kwargs=...)` takes); `tiled` only when on and `grid_search_view` only for
         Chord (the classic estimator has neither).
         """
-        kwargs = {key: self.settings[key] for key in ("processing_resolution", "ambient_occlusion_strength")}
+        kwargs = {
+            "processing_resolution": self.settings["processing_resolution"],
+            "ambient_occlusion_strength": self.options["ambient_occlusion_strength"],
+        }
         if isinstance(self.pipe, ChordPipeline):
             kwargs["grid_search_view"] = self.settings["grid_search_view"]
         return {**kwargs, "tiled": True} if self.settings["tiled"] else kwargs
@@ -125,8 +132,8 @@ class LoadedEstimator:
         tileable: bool | str | None = None,
         make_tileable: bool | None = None,
     ) -> Material:
-        """One `[1, 3, H, W]` image in [0, 1] -> its `Material`, with `metadata` (plus the light it was lit by and
-        the tiling decision).
+        """One `[1, 3, H, W]` image in [0, 1] -> its `Material`, with `metadata` (plus the light it was lit by, the
+        `options` and the tiling decision).
 
         Whether the input tiles is decided first (`chord_pipeline.utils.tiling.decide_tiling`): measured from its
         own seam score (`tileable="auto"`) or as given. One that does not is made tileable first when
@@ -136,16 +143,20 @@ class LoadedEstimator:
         score, how it was judged, whether it was made tileable and whether the estimate was periodic.
 
         Args:
-            tileable, make_tileable: Override the settings of the same names for this call (`None`: keep them).
+            tileable, make_tileable: Override the `options` of the same names for this call (`None`: keep them).
         """
-        tileable = self.settings["tileable"] if tileable is None else check_tileable_setting(tileable)
-        make_tileable = self.settings["make_tileable"] if make_tileable is None else make_tileable
-        decision = decide_tiling(image, tileable, make_tileable)
+        options = estimation_options(
+            self.options["tileable"] if tileable is None else tileable,
+            self.options["make_tileable"] if make_tileable is None else make_tileable,
+            self.options["ambient_occlusion_strength"],
+        )
+        decision = decide_tiling(image, options["tileable"], options["make_tileable"])
         periodic = self.tileable and decision.tiles
         output = self._call(decision.image, periodic)
         metadata = {
             **metadata,
             "light_direction": [float(v) for v in output.light_direction[0].tolist()],
+            "options": options,
             "tiling": {**decision.record(), "periodic_estimate": periodic},
         }
         return output.to_materials(tileable=periodic, metadata=metadata)[0]
@@ -170,22 +181,24 @@ def _check_choice(name: str, value: object, choices: Sequence[object]) -> None:
         raise ValueError(f"`{name}` must be one of {tuple(choices)}, got {value!r}.")
 
 
-def _check_input_settings(tileable: object, make_tileable: object, ambient_occlusion_strength: object) -> float:
-    """Checks the settings of how inputs are judged and the AO strength; returns the strength as a float."""
+def estimation_options(
+    tileable: bool | str = "auto",
+    make_tileable: bool = False,
+    ambient_occlusion_strength: float = DEFAULT_AMBIENT_OCCLUSION_STRENGTH,
+) -> dict[str, Any]:
+    """The `LoadedEstimator.options`, checked (a `ValueError` names a bad one): see `load_estimator`."""
     check_tileable_setting(tileable)
     if not isinstance(make_tileable, bool):
         raise ValueError(f"`make_tileable` must be a bool, got {make_tileable!r}.")
-    return check_ambient_occlusion_strength(ambient_occlusion_strength)
+    return {
+        "tileable": tileable,
+        "make_tileable": make_tileable,
+        "ambient_occlusion_strength": check_ambient_occlusion_strength(ambient_occlusion_strength),
+    }
 
 
 def _settings(
-    processing_resolution: int,
-    padding: str,
-    tiled: bool,
-    dtype: torch.dtype,
-    device: torch.device,
-    view: str,
-    inputs: dict[str, Any],
+    processing_resolution: int, padding: str, tiled: bool, dtype: torch.dtype, device: torch.device, view: str
 ) -> dict[str, Any]:
     return {
         "processing_resolution": processing_resolution,
@@ -194,7 +207,6 @@ def _settings(
         "dtype": str(dtype).removeprefix("torch."),
         "device": str(device),
         "grid_search_view": view,
-        **inputs,
     }
 
 
@@ -220,17 +232,10 @@ def classic_estimator(
         _check_choice("padding", padding, PADDING_MODES)
     view = grid_search_view or "perspective"
     _check_choice("grid_search_view", view, GRID_SEARCH_VIEWS)
-    strength = _check_input_settings(tileable, make_tileable, ambient_occlusion_strength)
-    inputs = {"tileable": tileable, "make_tileable": make_tileable, "ambient_occlusion_strength": strength}
+    options = estimation_options(tileable, make_tileable, ambient_occlusion_strength)
     periodic = (padding or "seamless") == "seamless"
     settings = _settings(
-        processing_resolution,
-        "periodic" if periodic else "mirror",
-        False,
-        torch.float32,
-        torch.device("cpu"),
-        view,
-        inputs,
+        processing_resolution, "periodic" if periodic else "mirror", False, torch.float32, torch.device("cpu"), view
     )
     return LoadedEstimator(
         pipe=ClassicChordEstimator(tileable=periodic),
@@ -240,6 +245,7 @@ def classic_estimator(
         settings=settings,
         size_multiple=1,
         tileable=periodic,
+        options=options,
     )
 
 
@@ -279,6 +285,7 @@ def load_estimator(
         make_tileable: Make an input that does not tile tileable first (`chord_pipeline.utils.tiling.make_tileable`)
             instead of estimating it as it is.
         ambient_occlusion_strength: Strength of the ambient occlusion computed from the height (0: no AO map).
+            These three are the estimator's `options`, recorded with each material as `metadata["options"]`.
 
     Raises:
         ValueError: An argument is invalid (the message names it).
@@ -291,14 +298,13 @@ def load_estimator(
         _check_choice("padding", padding, PADDING_MODES)
     if grid_search_view is not None:
         _check_choice("grid_search_view", grid_search_view, GRID_SEARCH_VIEWS)
-    strength = _check_input_settings(tileable, make_tileable, ambient_occlusion_strength)
-    inputs = {"tileable": tileable, "make_tileable": make_tileable, "ambient_occlusion_strength": strength}
+    options = estimation_options(tileable, make_tileable, ambient_occlusion_strength)
     if checkpoint is not None and pretrained is not None:
         raise ValueError("`checkpoint` and `pretrained` cannot be combined: give one source of weights.")
     if pretrained is not None and base_config is not None:
         raise ValueError("`base_config` applies to `checkpoint`; a `pretrained` folder carries its own configs.")
     if choice == "classic":
-        return classic_estimator(choice_label, padding, processing_resolution, grid_search_view, **inputs)
+        return classic_estimator(choice_label, padding, processing_resolution, grid_search_view, **options)
     reference = checkpoint or os.environ.get(CHECKPOINT_ENV) or None
     if choice == "auto" and pretrained is None and reference is None:
         # Nothing named: the official weights if the hub (or its cache) has them for this user, else the classic
@@ -307,7 +313,7 @@ def load_estimator(
             official_checkpoint.resolve_checkpoint(None)
         except ChordWeightsNotFoundError as err:
             why = f"no Chord weights are configured or available ({err})"
-            return classic_estimator(why, padding, processing_resolution, grid_search_view, **inputs)
+            return classic_estimator(why, padding, processing_resolution, grid_search_view, **options)
     device = choose_device(device) if isinstance(device, str) else device
     dtype = resolve_dtype(dtype, device) if isinstance(dtype, str) else dtype
     pipe, model = _load_chord(reference, pretrained, base_config, padding, dtype)
@@ -319,9 +325,10 @@ def load_estimator(
         name="chord",
         why=None,
         model=model,
-        settings=_settings(processing_resolution, pipe.config.padding, tiled, dtype, device, view, inputs),
+        settings=_settings(processing_resolution, pipe.config.padding, tiled, dtype, device, view),
         size_multiple=pipe.size_multiple,
         tileable=pipe.config.padding == "seamless",
+        options=options,
     )
 
 

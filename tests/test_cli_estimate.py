@@ -13,7 +13,7 @@ import pytest
 import torch
 from PIL import Image
 
-from chord_pipeline import Material, load_glb
+from chord_pipeline import Material, load_glb, load_image
 from chord_pipeline.cli import estimate as estimate_cli
 from chord_pipeline.cli import main
 from chord_pipeline.cli.estimate import collect_images, output_names
@@ -458,3 +458,68 @@ def test_no_weights_configured_falls_back_to_the_classic_estimator_and_says_so(
     monkeypatch.setattr(huggingface_hub, "hf_hub_download", None)
     assert main(["estimate", str(image), "--out", str(tmp_path / "out2"), "--estimator", "classic", "--quiet"]) == 0
     assert sidecar(tmp_path / "out2" / "a")["metadata"]["model"]["why"] == "--estimator classic"
+
+
+# ------------------------------------------------------------------------------------ inputs that do not tile
+
+
+def write_tiling_inputs(shared_images: Path, folder: Path) -> tuple[Path, Path]:
+    """A texture that tiles (the stone example resampled periodically) and a crop of it that does not, 64 px."""
+    from chord_pipeline import save_image
+    from chord_pipeline.utils.image_ops import resize, resize_periodic
+
+    stone = load_image(shared_images / "stone.jpg")
+    folder.mkdir(parents=True, exist_ok=True)
+    texture, crop = folder / "texture.png", folder / "crop.png"
+    save_image(texture, resize_periodic(stone, (64, 64)).clamp(0, 1))
+    save_image(crop, resize(stone[..., 100:612, 300:812], (64, 64)).clamp(0, 1))
+    return texture, crop
+
+
+def test_inputs_that_do_not_tile_are_recorded_so_or_made_tileable(
+    shared_images: Path, tmp_path: Path, capsys: pytest.CaptureFixture
+) -> None:
+    texture, crop = write_tiling_inputs(shared_images, tmp_path / "in")
+    out = tmp_path / "out"
+    args = ["estimate", str(texture), str(crop), "--estimator", "classic", "--resolution", "0", "--quiet"]
+    assert main([*args, "--out", str(out)]) == 0
+    assert "1 did not tile (0 made tileable, 1 written as not tileable)" in capsys.readouterr().out
+    assert sidecar(out / "texture")["tileable"] is True
+    record = sidecar(out / "crop")
+    assert record["tileable"] is False
+    tiling = record["metadata"]["tiling"]
+    assert tiling["input_seam_score"] > 3 and not tiling["input_tileable"] and not tiling["made_tileable"]
+    assert record["metadata"]["options"]["tileable"] == "auto"
+
+    made = tmp_path / "made"
+    assert main([*args, "--out", str(made), "--make-tileable"]) == 0
+    assert "1 did not tile (1 made tileable, 0 written as not tileable)" in capsys.readouterr().out
+    record = sidecar(made / "crop")
+    assert record["tileable"] is True and record["metadata"]["tiling"]["made_tileable"]
+    assert record["metadata"]["options"]["make_tileable"] is True
+    assert Material.load(made / "crop").seam_scores()["basecolor"] < 1.5
+
+    # Said instead of measured: every input taken not to tile.
+    told = tmp_path / "told"
+    assert main([*args, "--out", str(told), "--tileable", "no"]) == 0
+    assert sidecar(told / "texture")["tileable"] is False
+    assert sidecar(told / "texture")["metadata"]["tiling"]["judged"] == "given"
+
+
+def test_tiling_notes_and_option_checks(shared_images: Path, tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    texture, crop = write_tiling_inputs(shared_images, tmp_path / "in")
+    args = ["estimate", str(crop), "--estimator", "classic", "--resolution", "0", "--out", str(tmp_path / "out")]
+    assert main([*args, "--tileable", "yes", "--make-tileable"]) == 2
+    assert "--make-tileable" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as exit_info:
+        main([*args, "--tileable", "maybe"])
+    assert exit_info.value.code == 2
+    with pytest.raises(SystemExit) as exit_info:
+        main([*args, "--ao-strength", "-1"])
+    assert exit_info.value.code == 2
+    capsys.readouterr()
+    # Without --quiet each input that does not tile gets a note; --ao-strength 0 writes no ambient occlusion.
+    assert main([*args, "--ao-strength", "0"]) == 0
+    assert "crop: does not tile (seam score" in capsys.readouterr().err
+    assert not (tmp_path / "out" / "crop" / "ambient_occlusion.png").exists()
+    assert sidecar(tmp_path / "out" / "crop")["metadata"]["options"]["ambient_occlusion_strength"] == 0.0

@@ -11,8 +11,9 @@ import torch
 from PIL import Image
 from sdxl_tiny import tiny_sdxl, write_tiny_tokenizer
 
+from chord_pipeline import Material
 from chord_pipeline.cli import main
-from chord_pipeline.cli.generate import slugify
+from chord_pipeline.cli.generate import record_tiling, slugify
 
 MAPS = ("basecolor", "normal", "height", "roughness", "metalness")
 
@@ -149,3 +150,28 @@ def test_generate_with_a_lora_changes_the_texture(tiny_model, tmp_path):
     assert np.abs(plain - with_lora).max() > 0
     metadata = json.loads((tmp_path / "lora_out" / "red-bricks-3" / "material.json").read_text())["metadata"]
     assert metadata["models"]["loras"] == [str(lora_dir)]
+
+
+def _material(texture: torch.Tensor) -> Material:
+    """A material whose basecolor is `texture` `[3, H, W]`, marked tileable as a seamless generation's is."""
+    flat = torch.full((1, *texture.shape[-2:]), 0.5)
+    normal = torch.cat([flat, flat, torch.ones_like(flat)])
+    return Material(basecolor=texture, normal=normal, height=flat, roughness=flat, metalness=flat, tileable=True)
+
+
+def test_generated_materials_are_tileable_only_when_they_tile():
+    from chord_pipeline.utils.image_ops import gaussian_blur, to_pil
+
+    noise = gaussian_blur(torch.rand(1, 3, 64, 64, generator=torch.Generator().manual_seed(0)), 2.0, periodic=True)
+    texture = ((noise - noise.min()) / (noise.max() - noise.min()))[0]  # tiles (seam score about 1)
+    material = _material(texture)
+    assert record_tiling(material, to_pil(texture), periodic_estimate=True).tiles
+    assert material.tileable and material.metadata["tiling"]["input_seam_score"] < 1.5
+    # A texture that does not tile (a crop, seam score about 3.8), or an estimator that does not wrap around: not
+    # tileable, whatever the generation said.
+    crop = texture[:, 10:50, 7:60]
+    cropped = _material(crop)
+    assert not record_tiling(cropped, to_pil(crop), periodic_estimate=True).tiles and not cropped.tileable
+    assert not cropped.metadata["tiling"]["input_tileable"]
+    record_tiling(material, to_pil(texture), periodic_estimate=False)
+    assert not material.tileable and not material.metadata["tiling"]["periodic_estimate"]

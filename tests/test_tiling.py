@@ -204,7 +204,7 @@ def test_decide_tiling(photos, textures) -> None:
 
 def test_loaded_estimator_records_the_truth(photos, textures) -> None:
     estimator = classic_estimator("test", processing_resolution=64, ambient_occlusion_strength=0.5)
-    assert estimator.settings["tileable"] == "auto" and estimator.settings["ambient_occlusion_strength"] == 0.5
+    assert estimator.options == {"tileable": "auto", "make_tileable": False, "ambient_occlusion_strength": 0.5}
     assert estimator.call_kwargs["ambient_occlusion_strength"] == 0.5
     tileable = estimator.estimate(textures[f"stone_{SIZE}"], {"name": "texture"})
     assert tileable.tileable and tileable.metadata["tiling"]["periodic_estimate"]
@@ -215,7 +215,7 @@ def test_loaded_estimator_records_the_truth(photos, textures) -> None:
     assert not record["input_tileable"] and not record["made_tileable"] and not record["periodic_estimate"]
     assert record["input_seam_score"] > 3
     made = estimator.estimate(photos["stone"], {}, make_tileable=True)
-    assert made.tileable and made.metadata["tiling"]["made_tileable"]
+    assert made.tileable and made.metadata["tiling"]["made_tileable"] and made.metadata["options"]["make_tileable"]
     assert seam_score(made.basecolor[None]).item() < 1.5
     # The estimator's own padding decides too: a mirrored classic estimator never gives a tileable material.
     mirrored = classic_estimator("test", padding="zeros", processing_resolution=64, ambient_occlusion_strength=0)

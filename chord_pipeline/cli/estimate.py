@@ -134,10 +134,11 @@ def tiling_note(name: str, tiling: dict) -> str | None:
     if tiling["made_tileable"]:
         return f"{name}: does not tile ({score}); made tileable before estimating it"
     if not tiling["input_tileable"]:
-        how = "measured" if tiling["judged"] == "measured" else "--tileable no"
+        measured = tiling["judged"] == "measured"
+        judged = f"does not tile ({score})" if measured else f"taken not to tile (--tileable no, {score})"
         return (
-            f"{name}: does not tile ({how}, {score}): estimated without wrap-around, material not tileable "
-            "(--make-tileable makes it tileable)"
+            f"{name}: {judged}: estimated without wrap-around, material not tileable (--make-tileable makes it "
+            "tileable)"
         )
     if tiling["judged"] == "given" and tiling["input_seam_score"] >= tiling["threshold"]:
         return f"{name}: taken to tile (--tileable yes), though its {score} says it does not"

@@ -22,7 +22,7 @@ import re
 import sys
 import time
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from ..utils.hub import DEFAULT_IP_ADAPTER, IP_ADAPTER_SUBFOLDER, IP_ADAPTER_WEIGHTS
 from ..utils.hub import DEFAULT_SDXL_MODEL as DEFAULT_MODEL
@@ -36,6 +36,12 @@ from .options import (
     command_parser,
     int_at_least,
 )
+
+if TYPE_CHECKING:
+    import PIL.Image
+
+    from ..materials import Material
+    from ..utils.tiling import TilingDecision
 
 TEXTURE_NAME = "texture.png"
 _MAX_SEED = 2**32 - 1
@@ -180,6 +186,19 @@ def usage_error(error: ValueError) -> UsageError:
     return UsageError(f"{option}: {message}" if option else message)
 
 
+def record_tiling(material: Material, texture: PIL.Image.Image, periodic_estimate: bool) -> TilingDecision:
+    """Marks `material` tileable only when its maps tile (the texture was generated seamless, so the material came
+    out `tileable`; the texture's own seam score says it tiles; the estimator is periodic) and records the texture's
+    tiling in its metadata, as `chord estimate` records an input's. Returns the decision about the texture."""
+    from ..utils.image_ops import to_image_tensor
+    from ..utils.tiling import decide_tiling
+
+    tiling = decide_tiling(to_image_tensor(texture, "texture"))
+    material.tileable = material.tileable and tiling.tiles and periodic_estimate
+    material.metadata["tiling"] = {**tiling.record(), "periodic_estimate": periodic_estimate}
+    return tiling
+
+
 def _validate(args: argparse.Namespace) -> dict[str, Any]:
     """What the generator cannot know (which options go together, readable files); returns its keyword arguments.
 
@@ -232,8 +251,6 @@ def _validate(args: argparse.Namespace) -> dict[str, Any]:
 def run(args: argparse.Namespace) -> int:
     from ..loading import load_generator, resolve_sdxl_model
     from ..utils.hub import ModelLoadError
-    from ..utils.image_ops import to_image_tensor
-    from ..utils.tiling import decide_tiling
     from ..utils.version import __version__
     from .writing import destination_problem, failure_reason, write_material
 
@@ -296,9 +313,7 @@ def run(args: argparse.Namespace) -> int:
         "ip_adapter": args.ip_adapter if args.ip_image is not None else None,
         "estimator": estimator.model,
     }
-    # The truth about tiling: a seamless generation, a texture that measures as tiling, a periodic estimator.
-    tiling = decide_tiling(to_image_tensor(result.texture, "texture"))
-    result.material.tileable = result.material.tileable and tiling.tiles and estimator.tileable
+    tiling = record_tiling(result.material, result.texture, estimator.tileable)
     if not tiling.tiles:
         note(f"note: the texture does not tile (seam score {tiling.seam_score:.1f}); its material is not tileable")
     result.material.metadata.update(
@@ -308,7 +323,7 @@ def run(args: argparse.Namespace) -> int:
         generator="chord generate",
         models=models,
         estimation_settings=estimator.settings,
-        tiling={**tiling.record(), "periodic_estimate": estimator.tileable},
+        estimation_options=estimator.options,
         library_version=__version__,
     )
     try:
