@@ -43,10 +43,16 @@ __all__ = [
     "tileability",
 ]
 
-# The seam score at and above which an image is judged not to tile. Measured with `tileability` (see the tests and
-# the README): tileable textures score 0.4-1.5 (the tileable example textures 0.91-1.05; basecolors and renders of
-# the periodic procedural materials 0.4-1.46, the glossy metals' renders under a perspective camera excepted),
-# crops of them that do not tile 2.5-7.8 at 1024 px and 1.3-4.9 at 128 px, photos that do not tile about 6.
+# The seam score at and above which an image is judged not to tile, from `tileability` measured on textures that
+# tile and on photos and crops that do not (tests/test_tiling.py checks the clear cases):
+# - tiling: the example textures (fabric, stone, wood) 0.91-1.05 at their 1024 px, 0.95-1.66 resampled periodically
+#   to 64-512 px (up to 2.2 resampled ordinarily, 2.5 re-encoded as small JPEGs); the basecolors of the periodic
+#   procedural materials 0.24-1.33, their renderings under Chord's light 0.28-2.10 (median 1.05);
+# - not tiling: crops of the example textures 1.9-6.7 (median 3.7; two of 60 below 2, at 64 and 512 px), the metal
+#   and aerial photos and their crops 2.9-8.1, at 64-1024 px.
+# The renderings of the glossy procedural metals (1.5-11.6) really do not tile: the perspective camera centres their
+# highlight. Crops of fine regular patterns (woven fabric, leather, planks) often score below 1.5: the score sees the
+# step across the border, not the pattern's phase.
 TILEABLE_THRESHOLD: float = 2.0
 # How a caller says whether its input tiles: measure it, or take its word.
 TILEABLE_CHOICES: tuple[object, ...] = ("auto", True, False)
@@ -270,7 +276,8 @@ def make_tileable(
       a light falloff or colour drift across the image does not step (low frequencies blended over a wide
       transition, detail over a narrow one: Burt & Adelson's multiresolution spline, 1983).
 
-    The image beyond `2 * band` from every border (by default its central half) is unchanged.
+    The image beyond `2 * band` from every border is unchanged: by default its central half (for images of 56
+    pixels and more; below, a band is at least 7 pixels).
 
     Args:
         image (`PIL.Image.Image` or `torch.Tensor`): One PIL image, or a `[C, H, W]` / `[B, C, H, W]` floating-point
