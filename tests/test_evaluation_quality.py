@@ -29,24 +29,13 @@ from chord_pipeline.physics.height import height_to_normal
 from chord_pipeline.procedural import FAMILIES
 from chord_pipeline.utils.preview import seam_score
 
-
-@pytest.fixture(autouse=True)
-def _one_thread():
-    # The test machine's cores are shared: small tensors run many times faster on one thread than contended on two.
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 
 @pytest.fixture(scope="module")
 def unseen() -> list:
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    try:
-        return unseen_test_set(128, seeds=(1000,))
-    finally:
-        torch.set_num_threads(threads)
+    """Every unseen kind at 128 px, seed 1000."""
+    return unseen_test_set(128, seeds=(1000,))
 
 
 def _map(values: list[float], side: int = 4) -> torch.Tensor:

@@ -83,7 +83,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--quiet", action="store_true", help="no progress or notes; only the table and failures")
     bench = parser.add_argument_group("benchmark (--procedural)")
     bench.add_argument(
-        "--procedural", action="store_true", help="run the benchmark on the procedural test set instead of folders"
+        "--procedural",
+        action="store_true",
+        help="run the benchmark on made materials with exact ground truth (see --test-set) instead of folders",
     )
     bench.add_argument(
         "--test-set",

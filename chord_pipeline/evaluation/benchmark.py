@@ -55,6 +55,19 @@ def check_seeds(seeds: Sequence[int]) -> None:
         raise ValueError(f"`seeds` must be distinct, got {list(seeds)}.")
 
 
+def check_names(names: Sequence[str] | None, known: Sequence[str], argument: str) -> list[str]:
+    """`names` (`None`: all of `known`) checked against `known`, duplicates dropped, in their order; a `ValueError`
+    naming `argument` otherwise."""
+    if names is None:
+        return list(known)
+    if isinstance(names, str) or not isinstance(names, Sequence) or not names:
+        raise ValueError(f"`{argument}` must be None or a non-empty sequence of names, got {names!r}.")
+    unknown = [name for name in names if name not in known]
+    if unknown:
+        raise ValueError(f"`{argument}` has unknown names {unknown}; expected names from {tuple(known)}.")
+    return list(dict.fromkeys(names))
+
+
 def procedural_test_set(
     size: int = 256, seeds: Sequence[int] = TEST_SEEDS, families: Sequence[str] | None = None
 ) -> list[tuple[str, Material]]:
@@ -72,16 +85,8 @@ def procedural_test_set(
     from ..procedural import FAMILIES, generate_material, sample_params
 
     check_seeds(seeds)
-    if families is None:
-        families = tuple(FAMILIES)
-    if isinstance(families, str) or not isinstance(families, Sequence) or not families:
-        raise ValueError(f"`families` must be None or a non-empty sequence of family names, got {families!r}.")
-    unknown = [family for family in families if family not in FAMILIES]
-    if unknown:
-        raise ValueError(f"`families` has unknown names {unknown}; expected names from {tuple(FAMILIES)}.")
-    families = list(dict.fromkeys(families))
     materials = []
-    for family in families:
+    for family in check_names(families, tuple(FAMILIES), "families"):
         for seed in seeds:
             chooser = torch.Generator().manual_seed(seed + _PARAMS_SEED_OFFSET)
             material = generate_material(family, size, seed, **sample_params(family, chooser))

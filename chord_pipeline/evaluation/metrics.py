@@ -49,6 +49,11 @@ def _check_pair(prediction: torch.Tensor, target: torch.Tensor, channels: int | 
 def psnr(prediction: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
     """Peak signal-to-noise ratio in dB for values in [0, 1], per image `[B]`: `10 log10(1 / MSE)`, capped at 100."""
     _check_pair(prediction, target)
+    return _psnr(prediction, target)
+
+
+def _psnr(prediction: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """`psnr` of maps already checked (a benchmark's large relit stacks are not scanned again)."""
     mse = (prediction.double() - target.double()).pow(2).flatten(1).mean(dim=1)
     return (10.0 * torch.log10(1.0 / mse.clamp(min=10 ** (-PSNR_CAP_DB / 10)))).float()
 
@@ -210,7 +215,11 @@ def relight_srgb(material, lights=None) -> torch.Tensor:
         material: A `Material` or a mapping of `[B, C, H, W]` maps, as `evaluate` takes.
         lights: The lights (default: `relit_lights()`).
     """
-    maps = _as_maps(material, "material")
+    return _relight(_as_maps(material, "material"), lights)
+
+
+def _relight(maps: Mapping[str, torch.Tensor], lights=None) -> torch.Tensor:
+    """`relight_srgb` of maps already checked by `_as_maps`."""
     lights = relit_lights() if lights is None else lights
     radiance = render(maps["basecolor"], maps["normal"], maps["roughness"], maps["metalness"], lights)
     return linear_to_srgb(radiance).flatten(0, 1)
@@ -251,8 +260,8 @@ def evaluate(
     elif lpips is not False and not isinstance(lpips, LPIPS):
         raise ValueError(f"`lpips` must be an `LPIPS`, None, True or False, got {type(lpips).__name__}.")
     pairs = {key: (pred[key], truth[key]) for key in EVALUATED_MAPS}
-    pred_relit = relight_srgb(pred, lights)
-    truth_relit = relight_srgb(truth, lights) if ground_truth_relit is None else ground_truth_relit
+    pred_relit = _relight(pred, lights)
+    truth_relit = _relight(truth, lights) if ground_truth_relit is None else ground_truth_relit
     if not isinstance(truth_relit, torch.Tensor) or truth_relit.shape != pred_relit.shape:
         shape = tuple(truth_relit.shape) if isinstance(truth_relit, torch.Tensor) else type(truth_relit).__name__
         raise ValueError(
@@ -262,7 +271,7 @@ def evaluate(
     pairs["relit"] = (pred_relit, truth_relit)
     results: dict[str, float | str] = {}
     for key, (p, t) in pairs.items():
-        results[f"{key}/psnr"] = psnr(p.clamp(0, 1), t.clamp(0, 1)).mean().item()
+        results[f"{key}/psnr"] = _psnr(p.clamp(0, 1), t.clamp(0, 1)).mean().item()  # maps checked by `_as_maps`
         if lpips is False:
             continue
         if lpips.available:

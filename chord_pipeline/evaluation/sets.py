@@ -11,7 +11,7 @@ from collections.abc import Sequence
 
 from ..materials import Material
 from ..procedural import FAMILIES
-from .benchmark import TEST_SEEDS, procedural_test_set
+from .benchmark import TEST_SEEDS, check_names, procedural_test_set
 from .unseen import UNSEEN_KINDS, unseen_test_set
 
 TEST_SETS: tuple[str, ...] = ("procedural", "unseen", "all")
@@ -44,17 +44,8 @@ def benchmark_materials(
     Returns:
         The procedural materials (`<family>_<seed>`), then the unseen ones (`<kind>_<seed>`).
     """
-    names = set_groups(test_set)
-    if groups is None:
-        groups = names
-    if isinstance(groups, str) or not isinstance(groups, Sequence) or not groups:
-        raise ValueError(f"`groups` must be None or a non-empty sequence of names, got {groups!r}.")
-    unknown = [group for group in groups if group not in names]
-    if unknown:
-        raise ValueError(
-            f"`groups` has names {unknown} outside the {test_set!r} test set; expected names from {names}."
-        )
-    families = [group for group in dict.fromkeys(groups) if group not in UNSEEN_KINDS]
-    kinds = [group for group in dict.fromkeys(groups) if group in UNSEEN_KINDS]
+    groups = check_names(groups, set_groups(test_set), "groups")
+    families = [group for group in groups if group not in UNSEEN_KINDS]
+    kinds = [group for group in groups if group in UNSEEN_KINDS]
     materials = procedural_test_set(size, seeds, families) if families else []
     return materials + (unseen_test_set(size, seeds, kinds) if kinds else [])

@@ -47,7 +47,7 @@ from ..procedural.noise import (
     smoothstep,
     worley,
 )
-from .benchmark import TEST_SEEDS, check_seeds
+from .benchmark import TEST_SEEDS, check_names, check_seeds
 
 
 class Surface(NamedTuple):
@@ -242,7 +242,7 @@ def crackle_glaze(size: tuple[int, int], generator: torch.Generator) -> Surface:
     crack = smoothstep(1.6, 0.2, crazing.edge * crack_px)
     tone = _noise(u, v, 3, g, octaves=3)
     glaze = _srgb(GLAZE_COLORS[params["color"]]) * (0.95 + 0.05 * tone) * (1.0 - 0.45 * crack)
-    roughness = params["roughness"] + 0.02 * tone + 0.2 * crack
+    roughness = params["roughness"] + 0.01 * tone + 0.2 * crack
     height = 0.25 * _noise(u, v, 2, g, octaves=3) - 0.2 * crack
     metal = torch.zeros(size, dtype=torch.bool)
     caption = f"glossy {params['color']} crackle-glazed ceramic"
@@ -256,7 +256,7 @@ def concrete(size: tuple[int, int], generator: torch.Generator) -> Surface:
     params = {
         "grey": _uniform(g, 0.42, 0.6),
         "warmth": _uniform(g, 0.0, 0.04),
-        "roughness": _uniform(g, 0.8, 0.9),
+        "roughness": _uniform(g, 0.78, 0.86),
         "pores": _integer(g, 10, 16),
     }
     pore_cells = aspect_cells(params["pores"], size)
@@ -283,7 +283,7 @@ def sand_ripples(size: tuple[int, int], generator: torch.Generator) -> Surface:
         "color": _choice(g, tuple(SAND_COLORS)),
         "ripples": _integer(g, 5, 9),
         "skew": _integer(g, 0, 2),
-        "roughness": _uniform(g, 0.85, 0.93),
+        "roughness": _uniform(g, 0.84, 0.9),
     }
     wu, wv = domain_warp(u, v, g, amount=0.05, cells=3)
     # Integer wave numbers along both axes keep the ripples periodic; the noise makes them meander.
@@ -339,7 +339,7 @@ def chipped_paint_wall(size: tuple[int, int], generator: torch.Generator) -> Sur
         "color": _choice(g, tuple(PAINT_COLORS)),
         "chipped": _uniform(g, 0.08, 0.2),
         "paint_roughness": _uniform(g, 0.4, 0.55),
-        "plaster_roughness": _uniform(g, 0.82, 0.92),
+        "plaster_roughness": _uniform(g, 0.8, 0.9),
         "patches": _integer(g, 3, 6),
     }
     plaster_relief = _noise(u, v, 16, g)
@@ -461,11 +461,8 @@ def unseen_test_set(
         `(name, material)` pairs, kinds in the given order, seeds within each kind (see `unseen_material`).
     """
     check_seeds(seeds)
-    if kinds is None:
-        kinds = tuple(UNSEEN_KINDS)
-    if isinstance(kinds, str) or not isinstance(kinds, Sequence) or not kinds:
-        raise ValueError(f"`kinds` must be None or a non-empty sequence of kind names, got {kinds!r}.")
-    unknown = [kind for kind in kinds if kind not in UNSEEN_KINDS]
-    if unknown:
-        raise ValueError(f"`kinds` has unknown names {unknown}; expected names from {tuple(UNSEEN_KINDS)}.")
-    return [(f"{kind}_{seed}", unseen_material(kind, size, seed)) for kind in dict.fromkeys(kinds) for seed in seeds]
+    return [
+        (f"{kind}_{seed}", unseen_material(kind, size, seed))
+        for kind in check_names(kinds, tuple(UNSEEN_KINDS), "kinds")
+        for seed in seeds
+    ]
