@@ -5,7 +5,9 @@ Each material is rendered by the reference renderer under Chord's light as the e
 compared with the exact ground truth (`run_benchmark`). Prints, for each test set, the paper's table (PSNR per map,
 relit under nine lights, normal error) and the roughness/metalness table (roughness MAE against the best constant,
 false metal on dielectrics, metal IoU), then the per-kind roughness/metalness rows of the unseen set, as Markdown
-ready for the README. A few minutes on two CPU cores at 256 px.
+ready for the README. At 256 px with both seeds (38 materials, 114 estimates) it costs about 7-12 CPU minutes,
+most of it in the renderer and the grid search (measured on two shared cores: 10-13 minutes of wall time under a
+load of 4); `--seeds 1000` halves it.
 
     python benchmarks/classic_quality.py                      # 256 px, seeds 1000 1001
     python benchmarks/classic_quality.py --size 128 --out quality.md

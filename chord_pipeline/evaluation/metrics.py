@@ -29,13 +29,6 @@ METAL_THRESHOLD = 0.5
 # A material is a dielectric (scored by its false metal) below this fraction of truly metal pixels, and a metal
 # (scored by the IoU of its metal) from it on.
 METAL_FRACTION = 0.01
-# The keys `evaluate` adds for roughness and metalness (see `roughness_metalness_scores`).
-ROUGHNESS_METALNESS_KEYS: tuple[str, ...] = (
-    "roughness/mae",
-    "roughness/mae_best_constant",
-    "metalness/false_metal",
-    "metalness/iou",
-)
 
 
 def _check_pair(prediction: torch.Tensor, target: torch.Tensor, channels: int | None = None) -> None:
@@ -115,7 +108,9 @@ def true_metal_fraction(target: torch.Tensor) -> torch.Tensor:
     return (target > METAL_THRESHOLD).flatten(1).double().mean(dim=1)
 
 
-def roughness_metalness_scores(predicted: Mapping[str, torch.Tensor], truth: Mapping[str, torch.Tensor]) -> dict:
+def roughness_metalness_scores(
+    predicted: Mapping[str, torch.Tensor], truth: Mapping[str, torch.Tensor]
+) -> dict[str, float]:
     """The roughness and metalness figures of issue 12 for batched maps, each averaged over the batch.
 
     Returns:
