@@ -19,13 +19,16 @@ TEST_SEED = 2000
 SIZE = 96
 
 
-def _render(material: Material, azimuth: float = 135.0) -> torch.Tensor:
+def _render(material: Material, azimuth: float = 135.0, view: str = "perspective") -> torch.Tensor:
+    """The reference renderer's image; `view="orthographic"` keeps a periodic material's image periodic (the
+    perspective camera's highlight moves across the image, so that image does not tile)."""
     radiance = render(
         material.basecolor[None],
         material.normal[None],
         material.roughness[None],
         material.metalness[None],
         chord_light(azimuth),
+        view=view,
     )
     return linear_to_srgb(radiance[:, 0])
 
@@ -96,8 +99,9 @@ def test_outputs_tile_and_large_inputs_are_processed_downscaled(test_set) -> Non
     [
         ({"processing_resolution": -1}, "processing_resolution"),
         ({"output_type": "jpg"}, "output_type"),
-        ({"grid_search_view": "fisheye"}, "grid_search_view"),
         ({"light_direction": torch.zeros(2)}, "light_direction"),
+        ({"tileable": "yes"}, "tileable"),
+        ({"ambient_occlusion_strength": -1.0}, "ambient_occlusion_strength"),
     ],
 )
 def test_bad_arguments_name_themselves(test_set, kwargs, argument) -> None:
@@ -105,3 +109,71 @@ def test_bad_arguments_name_themselves(test_set, kwargs, argument) -> None:
         ClassicChordEstimator()(test_set[0][1], **kwargs)
     with pytest.raises(ValueError, match="`light`"):
         ClassicChordEstimator(light="sun")
+
+
+def test_takes_no_grid_search_view(test_set) -> None:
+    # The classic steps search no per-pixel grid, so the argument is not accepted-and-ignored.
+    with pytest.raises(TypeError, match="grid_search_view"):
+        ClassicChordEstimator()(test_set[0][1], grid_search_view="orthographic")
+
+
+@pytest.mark.parametrize("family", ["bricks", "metal_plates", "hammered_copper"])
+def test_circular_shift_gives_the_shifted_maps(family) -> None:
+    """No step knows where a pixel sits: estimating a shifted tileable image gives the shifted maps."""
+    material = generate_material(family, SIZE, seed=TEST_SEED)
+    image = _render(material)
+    shift = (37, 53)
+    estimator = ClassicChordEstimator()
+    output = estimator(image, output_type="pt")
+    shifted = estimator(image.roll(shift, dims=(-2, -1)), output_type="pt")
+    for name in ("basecolor", "normal", "height", "ambient_occlusion"):
+        expected = getattr(output, name).roll(shift, dims=(-2, -1))
+        assert (getattr(shifted, name) - expected).abs().max() <= 2e-3, name
+    roughness = output.roughness.roll(shift, dims=(-2, -1))
+    assert (shifted.roughness - roughness).abs().mean() <= 0.01
+    metal = output.metalness.roll(shift, dims=(-2, -1))
+    assert (shifted.metalness == metal).float().mean() >= 0.995
+
+
+def test_every_map_of_a_tileable_input_tiles() -> None:
+    from chord_pipeline import seam_score
+
+    for family in ("cobblestones", "metal_plates", "gold_ornament"):
+        image = _render(generate_material(family, SIZE, seed=TEST_SEED), view="orthographic")
+        assert seam_score(image).item() <= 1.5, family
+        output = ClassicChordEstimator()(image, output_type="pt")
+        for name in (*MAPS, "ambient_occlusion"):
+            value = getattr(output, name)
+            if value.std() > 1e-3:  # a constant map has no seam to measure
+                assert seam_score(value).item() <= 1.5, (family, name)
+
+
+def test_metal_only_with_evidence() -> None:
+    """Metal where the image shows it (highlight-dominated relief, a metal's untinted grey), none on dielectrics."""
+    from chord_pipeline.evaluation.unseen import unseen_material
+
+    rusty = unseen_material("rusty_metal_plate", SIZE, seed=TEST_SEED)
+    predicted = ClassicChordEstimator()(_render(rusty), output_type="pt").metalness[0] > 0.5
+    truth = rusty.metalness > 0.5
+    assert (predicted & truth).sum() / (predicted | truth).sum() >= 0.5
+    copper = generate_material("hammered_copper", SIZE, seed=TEST_SEED)
+    assert ClassicChordEstimator()(_render(copper), output_type="pt").metalness.mean() >= 0.9
+    for family in ("bricks", "tiles", "rock_ground", "leather"):
+        output = ClassicChordEstimator()(_render(generate_material(family, SIZE, seed=TEST_SEED)), output_type="pt")
+        assert output.metalness.mean() <= 0.02, family
+
+
+def test_basecolor_loses_the_shading_and_the_highlights() -> None:
+    """De-lit: the basecolor of a dielectric is closer to the truth than the image is, and a metal's is brighter
+    than its rendering (a metal has no diffuse term: what the image shows is its ambient term)."""
+    from chord_pipeline.evaluation import psnr
+
+    for family in ("wood_planks", "tiles", "cobblestones"):
+        material = generate_material(family, SIZE, seed=TEST_SEED)
+        image = _render(material)
+        basecolor = ClassicChordEstimator()(image, output_type="pt").basecolor
+        assert psnr(basecolor, material.basecolor[None]) > psnr(image, material.basecolor[None]) + 1.0, family
+    copper = generate_material("hammered_copper", SIZE, seed=TEST_SEED)
+    image = _render(copper)
+    basecolor = ClassicChordEstimator()(image, output_type="pt").basecolor
+    assert basecolor.mean() > image.mean() + 0.1

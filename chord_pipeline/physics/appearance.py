@@ -1,0 +1,88 @@
+"""What a single texture image shows of its material: shading, highlights and their statistics.
+
+The classic estimator (`chord_pipeline.pipelines.classic`) reads the material from these measurements, without a
+network. Every function here is position-independent: it depends on a pixel's neighbourhood, never on where the
+pixel sits in the image, so estimating a circularly shifted tileable image gives the shifted maps. Neighbourhoods
+wrap around the borders (`periodic=True`, for tileable inputs) or are mirrored (`periodic=False`).
+
+Under one directional light and the reference renderer (`chord_pipeline.physics.render`), a pixel's linear radiance
+is `b * (a + (1 - F) E cos(N, L) / pi) + specular` for a dielectric, and `a b + specular(F0 = b)` for a metal
+(`a = 0.3`, the reference's ambient). Two consequences drive the estimator:
+
+- Lambertian shading of relief is roughly symmetric around its local mean and darkens cavities, so the
+  high-pass log-luminance of a dielectric leans negative (skewness below about 0.3 on the procedural set). A
+  metal has no diffuse term: its relief shows only through specular highlights, sparse and bright, so its
+  high-pass log-luminance is strongly positively skewed (2.4 to 5 on the procedural metals).
+- A highlight is a narrow bright excess over the albedo times the diffuse shading; a de-lit basecolor must not
+  keep it.
+"""
+
+from __future__ import annotations
+
+import torch
+
+from ..utils.image_ops import gaussian_blur, luminance
+from .render import Lights, render
+
+LOG_FLOOR = 1e-4
+
+
+def diffuse_shading(normal: torch.Tensor, light_direction: torch.Tensor) -> torch.Tensor:
+    """Radiance of a white, fully rough dielectric on `normal` under one directional light, `[B, 3, H, W]`.
+
+    The reference renderer (ambient included) with an orthographic view, so the shading depends on the normal and
+    the light only. Dividing a linear image by it removes the shading the normal explains.
+
+    Args:
+        normal: `[B, 3, H, W]` encoded normal map (DirectX).
+        light_direction: `[B, 3]` light vectors in the renderer's (row, col, z) frame, used as given.
+    """
+    ones = torch.ones_like(normal[:, :1])
+    lights = Lights.directional(light_direction[:, None, :], normalize=False)
+    return render(torch.ones_like(normal), normal, ones, torch.zeros_like(ones), lights, view="orthographic")[:, 0]
+
+
+def log_luminance_detail(linear: torch.Tensor, sigma: float, periodic: bool = True) -> torch.Tensor:
+    """High-pass log-luminance `log Y - blur(log Y, sigma)`, `[B, 1, H, W]`: relative brightness detail at scales
+    below `sigma` pixels, independent of the image's exposure."""
+    log_y = torch.log(luminance(linear).clamp(min=LOG_FLOOR))
+    return log_y - gaussian_blur(log_y, sigma, periodic)
+
+
+def local_skewness(detail: torch.Tensor, sigma: float, periodic: bool = True) -> torch.Tensor:
+    """Skewness of a zero-mean detail image over Gaussian windows of `sigma` pixels, `[B, 1, H, W]`:
+    `E[d^3] / E[d^2]^(3/2)`, 0 where the window holds no detail."""
+    second = gaussian_blur(detail**2, sigma, periodic)
+    third = gaussian_blur(detail**3, sigma, periodic)
+    return third / second.clamp(min=1e-10) ** 1.5
+
+
+def suppress_highlights(
+    albedo: torch.Tensor, sigma: float, tolerance: float, periodic: bool = True
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Removes narrow bright excesses from a linear albedo estimate.
+
+    A pixel whose luminance exceeds the geometric mean of its neighbourhood (Gaussian window of `sigma` pixels) by
+    more than the factor `1 + tolerance` is scaled down to that bound, its chromaticity kept. Albedo detail within
+    the tolerance is untouched.
+
+    Returns:
+        `(albedo, excess)`: the albedo without the highlights `[B, 3, H, W]`, and the removed relative excess
+        `Y / bound - 1` where positive (else 0), `[B, 1, H, W]`.
+    """
+    y = luminance(albedo).clamp(min=LOG_FLOOR)
+    bound = torch.exp(gaussian_blur(torch.log(y), sigma, periodic)) * (1.0 + tolerance)
+    kept = torch.minimum(y, bound)
+    return albedo * (kept / y), (y / bound - 1.0).clamp(min=0.0)
+
+
+def saturation(rgb: torch.Tensor) -> torch.Tensor:
+    """HSV saturation `(max - min) / max` of `[B, 3, H, W]`, `[B, 1, H, W]` (0 where the pixel is black)."""
+    high, low = rgb.amax(dim=1, keepdim=True), rgb.amin(dim=1, keepdim=True)
+    return (high - low) / high.clamp(min=1e-3)
+
+
+def region_vote(mask: torch.Tensor, sigma: float, periodic: bool = True) -> torch.Tensor:
+    """Majority vote of a binary map over Gaussian windows of `sigma` pixels: isolated picks vanish and regions
+    keep smooth borders."""
+    return (gaussian_blur(mask.float(), sigma, periodic) > 0.5).float()
