@@ -7,6 +7,7 @@ import gradio as gr
 import torch
 
 from chord_pipeline.materials import Material
+from chord_pipeline.pipelines.classic import MAP_NOTES
 
 from .context import AppContext, CancelToken, connect_job, progress_step
 from .examples import example_textures
@@ -38,11 +39,12 @@ def estimate_material(
     progress_step(progress, 0.1, "Estimating the material")
     material = estimator.estimate(tensor, {"source": Path(image).name, "name": Path(image).stem[:48] or "material"})
     height, width = material.size
-    note = result_note(
-        "Estimated material",
-        describe_estimator(estimator),
-        {"size": f"{width}x{height}", "processing resolution": resolution or "native"},
-    )
+    details = {"size": f"{width}x{height}", "processing resolution": resolution or "native"}
+    tiling = material.metadata.get("tiling", {})
+    if "input_seam_score" in tiling:
+        verdict = "tiles" if material.tileable else "does not tile (estimated without wrap-around)"
+        details["input"] = f"{verdict}, seam score {tiling['input_seam_score']:.2f}"
+    note = result_note("Estimated material", describe_estimator(estimator), details)
     return material, note, tensor
 
 
@@ -50,6 +52,8 @@ def build(context: AppContext) -> None:
     """Lays out the tab in the current Blocks context."""
     gr.Markdown(DESCRIPTION)
     backend = gr.Markdown(f"Estimator: {context.models.estimator_label()}", elem_id="estimate-backend")
+    with gr.Accordion("What the classic estimator's maps are good for", open=False):
+        gr.Markdown("\n".join(f"- **{name.replace('_', ' ')}**: {note}" for name, note in MAP_NOTES.items()))
     with gr.Row():
         with gr.Column(scale=1):
             image = image_upload(

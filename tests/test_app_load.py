@@ -18,7 +18,7 @@ httpx = pytest.importorskip("httpx")
 from app_support import AppProcess  # noqa: E402
 
 from chord_pipeline.io.images import load_image, save_image  # noqa: E402
-from chord_pipeline.pipelines.classic import ClassicChordEstimator  # noqa: E402
+from chord_pipeline.loading import classic_estimator  # noqa: E402
 from demo.examples import EXAMPLE_MATERIALS  # noqa: E402
 
 CONTROLS = (135.0, 45.0, "directional", "sphere", "gltf", "8-bit")
@@ -54,13 +54,13 @@ def test_burst_of_concurrent_estimates(app, tmp_path):
 
     # Five different 512x512 textures, so a mixed-up response would show.
     inputs, expected = [], []
-    estimator = ClassicChordEstimator()
+    # What the app runs: the classic estimator through `LoadedEstimator.estimate`, which judges each input's tiling.
+    estimator = classic_estimator("the load test", processing_resolution=SIZE)
     for family, seed in EXAMPLE_MATERIALS:
         image = render_training_image(generate_material(family, SIZE, seed=seed + 10), Lights.directional())[0]
         path = save_image(tmp_path / f"{family}.png", image[0])
         inputs.append(path)
-        basecolor = estimator(load_image(path), processing_resolution=SIZE, output_type="pt").basecolor[0]
-        expected.append(basecolor)
+        expected.append(estimator.estimate(load_image(path), {}).basecolor)
 
     client = gradio_client.Client(app.url, verbose=False)
     server = psutil.Process(app.process.pid)

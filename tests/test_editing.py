@@ -175,7 +175,9 @@ def test_edit_material_keeps_the_material_outside_the_mask(generator):
     material = result.material
     for name, value in source.material.maps.items():
         assert torch.equal(material.maps[name][:, outside], value[:, outside]), name
-        if name != "metalness":  # binary: the classic estimate of a random texture may be all 0 before and after
+        # Metalness is binary and the classic roughness a per-region level: the classic estimate of a random
+        # texture may be all 0 (metalness) or the dielectric level (roughness) before and after.
+        if name not in ("metalness", "roughness"):
             assert not torch.equal(material.maps[name][:, inside], value[:, inside]), name
     assert set(material.metalness.unique().tolist()) <= {0.0, 1.0}
     texture = torch.from_numpy(np.array(result.texture)).permute(2, 0, 1)

@@ -1,3 +1,3 @@
-from .estimator import ClassicChordEstimator, ClassicSettings
+from .estimator import MAP_NOTES, ClassicChordEstimator, ClassicSettings
 
-__all__ = ["ClassicChordEstimator", "ClassicSettings"]
+__all__ = ["MAP_NOTES", "ClassicChordEstimator", "ClassicSettings"]

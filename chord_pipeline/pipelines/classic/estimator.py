@@ -52,6 +52,16 @@ from ..chord.pipeline_chord import ChordPipelineOutput, check_estimation_argumen
 
 MODEL_NAME = "classic (no weights)"
 LIGHT_SOURCES: tuple[str, ...] = ("chord", "estimate")
+# What each map of the classic estimator is good for (the README's benchmark gives the figures); the app shows it.
+MAP_NOTES: dict[str, str] = {
+    "basecolor": "de-lit: shading and highlights removed; usable",
+    "normal": "from shading and luminance detail; usable for relief that the light shows",
+    "height": "integrated from the normal; tiles",
+    "roughness": "a per-region level: flat glossy and flat rough dielectrics look alike under one light, so both "
+    "read as the typical level; glossier where highlights dominate",
+    "metalness": "only where the image shows metal (highlight-dominated relief, or a metal's untinted grey)",
+    "ambient_occlusion": "computed from the height, not estimated",
+}
 
 
 @dataclass
