@@ -8,12 +8,12 @@ not be tuned or used to make materials (use `ClassicChordEstimator` for that).
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import torch
 
 from ..maps import TARGETS, pack_rou_met
+from ..physics.appearance import shading_height
 from ..physics.color import linear_to_srgb, srgb_to_linear
 from ..physics.grid_search import search_roughness_metalness
 from ..physics.height import height_to_normal
@@ -148,21 +148,9 @@ class PreviousClassicEstimator:
         return linear_to_srgb(albedo.clamp(0, 1))
 
     def _normal(self, linear: torch.Tensor, light: torch.Tensor, periodic: bool) -> torch.Tensor:
-        """Closed-form least squares on the torus: `min |D_l h + l_z S|^2 + mu |h - h_lum|^2`."""
+        """`shading_height` of the unscaled luminance detail, on the torus whatever `periodic` (as released)."""
         s = self.settings
-        height, width = linear.shape[-2:]
         log_luminance = torch.log(image_ops.luminance(linear).clamp(min=1e-4))  # [B,1,H,W]
         detail = log_luminance - gaussian_blur(log_luminance, s.detail_sigma, periodic)
-        unit = torch.nn.functional.normalize(light, dim=-1)  # [B,3] in (row, col, z)
-        l_row, l_col, l_z = (unit[:, i].view(-1, 1, 1) for i in range(3))
-        # Forward-difference symbols, the discretisation of `height_to_normal`.
-        w_row = torch.fft.fftfreq(height, dtype=torch.float64)[:, None] * 2 * math.pi
-        w_col = torch.fft.rfftfreq(width, dtype=torch.float64)[None, :] * 2 * math.pi
-        d_row, d_col = torch.exp(1j * w_row) - 1, torch.exp(1j * w_col) - 1  # [H,1], [1,W']
-        d_light = l_row * d_row + l_col * d_col  # [B,H,W']
-        target = torch.fft.rfft2((-(l_z * s.shading_weight)[:, None] * detail).double())  # [B,1,H,W']
-        prior = torch.fft.rfft2((s.luminance_height * detail).double())
-        numerator = s.shading_weight * d_light.conj()[:, None] * target + s.prior_weight * prior
-        denominator = s.shading_weight**2 * (d_light.abs() ** 2)[:, None] + s.prior_weight
-        solved = torch.fft.irfft2(numerator / denominator, s=(height, width)).float()  # [B,1,H,W] pixel units
+        solved = shading_height(detail, light, s.shading_weight, s.prior_weight, s.luminance_height).float()
         return height_to_normal(solved * s.normal_strength, strength=1.0)

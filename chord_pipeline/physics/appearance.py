@@ -19,6 +19,8 @@ is `b * (a + (1 - F) E cos(N, L) / pi) + specular` for a dielectric, and `a b + 
 
 from __future__ import annotations
 
+import math
+
 import torch
 
 from ..utils.image_ops import gaussian_blur, luminance
@@ -86,3 +88,41 @@ def region_vote(mask: torch.Tensor, sigma: float, periodic: bool = True) -> torc
     """Majority vote of a binary map over Gaussian windows of `sigma` pixels: isolated picks vanish and regions
     keep smooth borders."""
     return (gaussian_blur(mask.float(), sigma, periodic) > 0.5).float()
+
+
+def shading_height(
+    detail: torch.Tensor,
+    light_direction: torch.Tensor,
+    shading_weight: float = 1.0,
+    prior_weight: float = 0.3,
+    luminance_height: float = 1.0,
+) -> torch.Tensor:
+    """The height whose shading explains a log-luminance detail image, in closed form on the torus.
+
+    First-order Lambertian shading makes the relative brightness detail `S` the slope along the light:
+    `N.l / N0.l - 1 = -(dh/dl) / l_z`. Along the light that fixes `h`; across it, nothing does, so a prior pulls `h`
+    toward `luminance_height * S` ("dark is low"):
+    `min_h |D_l h + l_z S|^2 * shading_weight^2 + prior_weight |h - luminance_height S|^2`, solved per frequency
+    with the forward-difference symbols of `chord_pipeline.physics.height.height_to_normal` (so the height's
+    normal is exactly what the fit saw). Periodic by construction; mirror-extend `detail` for an image that does not
+    tile.
+
+    Args:
+        detail: `[B, 1, H, W]` high-pass log-luminance (`log_luminance_detail`).
+        light_direction: `[B, 3]` light vectors in the renderer's (row, col, z) frame (normalised here).
+
+    Returns:
+        `[B, 1, H, W]` height in pixel units (for a normal of strength 1), in `detail`'s dtype.
+    """
+    height, width = detail.shape[-2:]
+    unit = torch.nn.functional.normalize(light_direction, dim=-1)  # [B,3] in (row, col, z)
+    l_row, l_col, l_z = (unit[:, i].view(-1, 1, 1) for i in range(3))
+    w_row = torch.fft.fftfreq(height, dtype=torch.float64)[:, None] * 2 * math.pi
+    w_col = torch.fft.rfftfreq(width, dtype=torch.float64)[None, :] * 2 * math.pi
+    d_row, d_col = torch.exp(1j * w_row) - 1, torch.exp(1j * w_col) - 1  # [H,1], [1,W']
+    d_light = l_row * d_row + l_col * d_col  # [B,H,W']
+    target = torch.fft.rfft2((-(l_z * shading_weight)[:, None] * detail).double())  # [B,1,H,W']
+    prior = torch.fft.rfft2((luminance_height * detail).double())
+    numerator = shading_weight * d_light.conj()[:, None] * target + prior_weight * prior
+    denominator = shading_weight**2 * (d_light.abs() ** 2)[:, None] + prior_weight
+    return torch.fft.irfft2(numerator / denominator, s=(height, width)).to(detail.dtype)

@@ -14,7 +14,9 @@ maps, and every map of a tileable input tiles. The steps follow the chain:
    ("dark is low"), solved in closed form in the Fourier domain on the torus (or on the mirror extension of an
    input that does not tile);
 3. metalness, decided per region from the skewness of the high-pass log-luminance
-   (`chord_pipeline.physics.appearance`): a metal shows its relief through sparse bright highlights only;
+   (`chord_pipeline.physics.appearance`): a metal shows its relief through sparse bright highlights only; or from
+   an untinted grey (the reference renderer tints a dielectric's diffuse term with the light's warm colour, not a
+   metal's ambient term);
 4. basecolor de-lit: the image over the diffuse shading of the estimated normal (or, on metal, over the ambient
    term, a metal having no diffuse reflection), without the low-frequency light falloff, highlights suppressed;
 5. roughness: a level read from how highlight-dominated the image is (sharp, sparse highlights: glossy), per
@@ -25,7 +27,6 @@ maps, and every map of a tileable input tiles. The steps follow the chain:
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import torch
@@ -37,6 +38,7 @@ from ...physics.appearance import (
     log_luminance_detail,
     region_vote,
     saturation,
+    shading_height,
     suppress_highlights,
 )
 from ...physics.color import linear_to_srgb, srgb_to_linear
@@ -202,11 +204,13 @@ class ClassicChordEstimator:
         elif light_direction is None:
             flat = torch.tensor([0.5, 0.5, 1.0]).view(1, 3, 1, 1).expand_as(image)
             first = self._delit(linear, flat, chord_light().vectors, s.light_search_sigma, periodic)
-            light_direction = estimate_light_direction(approximate_irradiance(image, linear_to_srgb(first)))
+            light_direction = estimate_light_direction(
+                approximate_irradiance(image, linear_to_srgb(first.clamp(0, 1)))
+            )
         light_direction = light_direction.expand(image.shape[0], -1)
         # 2. Normal from shading and luminance detail, under that light.
         normal = self._normal(linear, light_direction, periodic, scale)
-        # 3. Metal regions: highlight-dominated detail.
+        # 3. Metal regions: highlight-dominated detail, or a metal's untinted grey.
         detail = log_luminance_detail(linear, s.metal_detail_sigma * scale, periodic)
         skewness = local_skewness(detail, s.metal_window * scale, periodic)  # [B,1,H,W]
         neutral = saturation(gaussian_blur(image, s.metal_color_sigma * scale, periodic)) < s.metal_saturation
@@ -263,26 +267,14 @@ class ClassicChordEstimator:
         return albedo / low.clamp(min=1e-3) ** s.low_frequency_strength
 
     def _normal(self, linear: torch.Tensor, light: torch.Tensor, periodic: bool, scale: float) -> torch.Tensor:
-        """Closed-form least squares `min |D_l h + l_z S|^2 + mu |h - h_lum|^2` on the torus, or on the mirror
-        extension of an input that does not tile (so its borders carry no wrap-around slope)."""
+        """The normal of `shading_height` on the torus, or on the mirror extension of an input that does not tile
+        (so its borders carry no wrap-around slope)."""
         s = self.settings
         log_luminance = torch.log(image_ops.luminance(linear).clamp(min=1e-4))  # [B,1,H,W]
         detail = log_luminance - gaussian_blur(log_luminance, s.detail_sigma * scale, periodic)
         if not periodic:
             detail = torch.cat([detail, detail.flip(-1)], dim=-1)
             detail = torch.cat([detail, detail.flip(-2)], dim=-2)
-        height, width = detail.shape[-2:]
-        unit = torch.nn.functional.normalize(light, dim=-1)  # [B,3] in (row, col, z)
-        l_row, l_col, l_z = (unit[:, i].view(-1, 1, 1) for i in range(3))
-        # Forward-difference symbols, the discretisation of `height_to_normal`.
-        w_row = torch.fft.fftfreq(height, dtype=torch.float64)[:, None] * 2 * math.pi
-        w_col = torch.fft.rfftfreq(width, dtype=torch.float64)[None, :] * 2 * math.pi
-        d_row, d_col = torch.exp(1j * w_row) - 1, torch.exp(1j * w_col) - 1  # [H,1], [1,W']
-        d_light = l_row * d_row + l_col * d_col  # [B,H,W']
-        target = torch.fft.rfft2((-(l_z * s.shading_weight)[:, None] * detail).double())  # [B,1,H,W']
-        prior = torch.fft.rfft2((s.luminance_height * detail).double())
-        numerator = s.shading_weight * d_light.conj()[:, None] * target + s.prior_weight * prior
-        denominator = s.shading_weight**2 * (d_light.abs() ** 2)[:, None] + s.prior_weight
-        solved = torch.fft.irfft2(numerator / denominator, s=(height, width)).to(linear.dtype)  # pixel units
+        solved = shading_height(detail, light, s.shading_weight, s.prior_weight, s.luminance_height)  # pixel units
         normal = height_to_normal(solved * s.normal_strength, strength=1.0)
         return normal[..., : linear.shape[-2], : linear.shape[-1]]
