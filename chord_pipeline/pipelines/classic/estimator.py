@@ -103,7 +103,7 @@ class ClassicSettings:
         roughness_sigma: Smoothing of that local term.
     """
 
-    low_frequency_sigma: float = 0.15
+    low_frequency_sigma: float = 0.3
     light_search_sigma: float = 0.3
     low_frequency_strength: float = 1.0
     detail_sigma: float = 6.0
