@@ -59,9 +59,7 @@ def local_skewness(detail: torch.Tensor, sigma: float, periodic: bool = True) ->
     return third / second.clamp(min=1e-10) ** 1.5
 
 
-def suppress_highlights(
-    albedo: torch.Tensor, sigma: float, tolerance: float, periodic: bool = True
-) -> tuple[torch.Tensor, torch.Tensor]:
+def suppress_highlights(albedo: torch.Tensor, sigma: float, tolerance: float, periodic: bool = True) -> torch.Tensor:
     """Removes narrow bright excesses from a linear albedo estimate.
 
     A pixel whose luminance exceeds the geometric mean of its neighbourhood (Gaussian window of `sigma` pixels) by
@@ -69,13 +67,11 @@ def suppress_highlights(
     the tolerance is untouched.
 
     Returns:
-        `(albedo, excess)`: the albedo without the highlights `[B, 3, H, W]`, and the removed relative excess
-        `Y / bound - 1` where positive (else 0), `[B, 1, H, W]`.
+        The albedo without the highlights, `[B, 3, H, W]`.
     """
     y = luminance(albedo).clamp(min=LOG_FLOOR)
     bound = torch.exp(gaussian_blur(torch.log(y), sigma, periodic)) * (1.0 + tolerance)
-    kept = torch.minimum(y, bound)
-    return albedo * (kept / y), (y / bound - 1.0).clamp(min=0.0)
+    return albedo * (torch.minimum(y, bound) / y)
 
 
 def saturation(rgb: torch.Tensor) -> torch.Tensor:

@@ -19,9 +19,9 @@ maps, and every map of a tileable input tiles. The steps follow the chain:
    metal's ambient term);
 4. basecolor de-lit: the image over the diffuse shading of the estimated normal (or, on metal, over the ambient
    term, a metal having no diffuse reflection), without the low-frequency light falloff, highlights suppressed;
-5. roughness: a level read from how highlight-dominated the image is (sharp, sparse highlights: glossy), per
-   region, with a little spatial variation from the highlights themselves; ambiguous regions fall back to the
-   level instead of per-pixel noise;
+5. roughness: a level per region (metal or dielectric), lowered where highlights dominate (sharp, sparse
+   highlights: glossy); where the image shows no highlight the region keeps the typical level instead of
+   per-pixel noise;
 6. height by periodic integration of the normal, ambient occlusion from the height (as for Chord).
 """
 
@@ -99,8 +99,6 @@ class ClassicSettings:
         roughness_slope: Roughness lost per unit of positive skewness (highlight-dominated regions are glossier).
         roughness_range: The roughness level's bounds.
         roughness_window: Window (Gaussian sigma) over which the level is read.
-        roughness_highlight: Roughness lost per unit of suppressed highlight excess (local gloss).
-        roughness_sigma: Smoothing of that local term.
     """
 
     low_frequency_sigma: float = 0.3
@@ -124,8 +122,6 @@ class ClassicSettings:
     roughness_slope: float = 0.05
     roughness_range: tuple[float, float] = (0.25, 0.9)
     roughness_window: float = 32.0
-    roughness_highlight: float = 0.0
-    roughness_sigma: float = 4.0
 
 
 class ClassicChordEstimator:
@@ -217,29 +213,27 @@ class ClassicChordEstimator:
         metalness = region_vote((skewness > s.metal_skewness) | neutral, s.metal_window * scale, periodic)
         # 4. Basecolor: de-lit, highlights suppressed; a metal's visible colour is its ambient term alone.
         albedo = self._delit(linear, normal, light_direction, s.low_frequency_sigma, periodic)
-        albedo, excess = suppress_highlights(albedo, s.highlight_sigma * scale, s.highlight_tolerance, periodic)
+        albedo = suppress_highlights(albedo, s.highlight_sigma * scale, s.highlight_tolerance, periodic)
         shading = diffuse_shading(normal, light_direction)
         metal_albedo = albedo * shading / REFERENCE_AMBIENT
         basecolor = linear_to_srgb(torch.lerp(albedo, metal_albedo, metalness).clamp(0, 1))
-        # 5. Roughness: the level the regional skewness reads, and the local gloss of the highlights.
-        roughness = self._roughness(skewness, metalness, excess, periodic, scale)
+        # 5. Roughness: the level the regional skewness and metalness read.
+        roughness = self._roughness(skewness, metalness, periodic, scale)
         rou_met = pack_rou_met(roughness, metalness)
         return {"basecolor": basecolor, "normal": normal, "rou_met": rou_met, "light_direction": light_direction}
 
     def _roughness(
-        self, skewness: torch.Tensor, metalness: torch.Tensor, excess: torch.Tensor, periodic: bool, scale: float
+        self, skewness: torch.Tensor, metalness: torch.Tensor, periodic: bool, scale: float
     ) -> torch.Tensor:
-        """Roughness from the regional skewness and metalness (the level) and the suppressed highlights (local
-        gloss)."""
+        """Roughness per region: the metal's or the dielectric's level, lowered where the regional skewness says
+        highlights dominate."""
         s = self.settings
         regional = gaussian_blur(skewness, s.roughness_window * scale, periodic)
         base = torch.lerp(
             torch.full_like(metalness, s.roughness_level), torch.full_like(metalness, s.metal_roughness), metalness
         )
         low, high = s.roughness_range
-        level = (base - s.roughness_slope * regional.clamp(min=0)).clamp(low, high)
-        gloss = gaussian_blur(excess, s.roughness_sigma * scale, periodic)
-        return (level - s.roughness_highlight * gloss).clamp(0, 1)
+        return (base - s.roughness_slope * regional.clamp(min=0)).clamp(low, high)
 
     def _delit(
         self,
