@@ -37,6 +37,7 @@ from PIL import Image
 from ..materials import MAP_NAMES, REQUIRED_MAPS, SIDECAR_NAME, Material, find_map_files
 from ..physics.normals import NORMAL_CONVENTIONS
 from ..procedural import FAMILIES, generate_material, sample_params
+from ..utils.validation import check_bool
 from .augment import random_crop, random_dihedral, resize
 from .rendering import render_training_image
 
@@ -86,12 +87,6 @@ def _check_crop_size(name: str, value: object, minimum: int = 1) -> tuple[int, i
     ):
         raise ValueError(f"`{name}` must be an integer >= {minimum} or a (height, width) pair of them, got {value!r}.")
     return int(value[0]), int(value[1])
-
-
-def _check_bool(name: str, value: object) -> bool:
-    if not isinstance(value, bool):
-        raise ValueError(f"`{name}` must be a bool, got {value!r}.")
-    return value
 
 
 def _normalize_index(index: object, length: int) -> int:
@@ -168,7 +163,7 @@ class ProceduralMaterialDataset(torch.utils.data.Dataset):
                 + (f" (unknown: {unknown!r})." if unknown else ".")
             )
         self.families = families
-        self.augment = _check_bool("augment", augment)
+        self.augment = check_bool("augment", augment)
         self.render_size = self.size if render_size is None else _check_crop_size("render_size", render_size, 16)
         if self.render_size[0] < self.size[0] or self.render_size[1] < self.size[1]:
             raise ValueError(f"`render_size` {self.render_size} must be at least `size` {self.size}.")
@@ -301,13 +296,13 @@ class MaterialFolderDataset(torch.utils.data.Dataset):
             raise ValueError(f"`root` {str(self.root)!r} is not an existing folder.")
         self.size = _check_crop_size("size", size)
         self.seed = _check_int("seed", seed, 0)
-        self.augment = _check_bool("augment", augment)
+        self.augment = check_bool("augment", augment)
         if scale is not None and (
             not isinstance(scale, (int, float)) or isinstance(scale, bool) or not math.isfinite(scale) or scale <= 0
         ):
             raise ValueError(f"`scale` must be a positive number or None, got {scale!r}.")
         self.scale = None if scale is None else float(scale)
-        self.wrap = _check_bool("wrap", wrap)
+        self.wrap = check_bool("wrap", wrap)
         self.defaults = {"metalness": 0.0} if defaults is None else dict(defaults)
         for name, value in self.defaults.items():
             if name not in MAP_NAMES or not isinstance(value, (int, float)) or not 0.0 <= value <= 1.0:
@@ -317,7 +312,7 @@ class MaterialFolderDataset(torch.utils.data.Dataset):
         if normal_convention not in NORMAL_CONVENTIONS:
             raise ValueError(f"`normal_convention` must be one of {NORMAL_CONVENTIONS}, got {normal_convention!r}.")
         self.normal_convention = normal_convention
-        self.verify_headers = _check_bool("verify_headers", verify_headers)
+        self.verify_headers = check_bool("verify_headers", verify_headers)
 
         self.skipped: list[tuple[Path, str]] = []
         self.folders: list[Path] = []

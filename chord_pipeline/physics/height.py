@@ -31,7 +31,7 @@ from typing import Literal
 
 import torch
 
-from ..utils.validation import check_image_tensor
+from ..utils.validation import check_bool, check_image_tensor
 from .normals import NORMAL_CONVENTIONS, NormalConvention, decode_normal, encode_normal
 
 IntegrationMode = Literal["periodic", "mirror"]
@@ -60,11 +60,6 @@ def _check_min_normal_z(value: object) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0.0 < value <= 1.0:
         raise ValueError(f"`min_normal_z` must be a number in (0, 1], got {value!r}.")
     return float(value)
-
-
-def _check_bool(name: str, value: object) -> None:
-    if not isinstance(value, bool):
-        raise ValueError(f"`{name}` must be a bool, got {value!r}.")
 
 
 def normal_to_gradients(
@@ -222,7 +217,7 @@ def normal_to_height(
     check_image_tensor("normal", normal, channels=3, min_size=2)
     _check_choice("mode", mode, INTEGRATION_MODES)
     _check_choice("normal_convention", normal_convention, NORMAL_CONVENTIONS)
-    _check_bool("normalize", normalize)
+    check_bool("normalize", normalize)
     strength = _check_positive_finite("strength", strength)
     _check_choice("sampling", sampling, GRADIENT_SAMPLINGS)
     min_normal_z = _check_min_normal_z(min_normal_z)
@@ -274,7 +269,7 @@ def height_to_normal(
     check_image_tensor("height", height, channels=1, value_range=None, min_size=2)
     strength = _check_positive_finite("strength", strength)
     _check_choice("normal_convention", normal_convention, NORMAL_CONVENTIONS)
-    _check_bool("wrap", wrap)
+    check_bool("wrap", wrap)
     if wrap:
         dh_dcol = torch.roll(height, shifts=-1, dims=-1) - height
         dh_drow = torch.roll(height, shifts=-1, dims=-2) - height

@@ -28,7 +28,7 @@ import math
 
 import torch
 
-from ..utils.validation import check_image_tensor
+from ..utils.validation import check_bool, check_image_tensor
 
 __all__ = [
     "DEFAULT_AMBIENT_OCCLUSION_STRENGTH",
@@ -64,11 +64,6 @@ def _check_directions(directions: object) -> int:
     if not isinstance(directions, int) or isinstance(directions, bool) or directions < 2 or directions % 2:
         raise ValueError(f"`directions` must be an even integer >= 2, got {directions!r}.")
     return directions
-
-
-def _check_bool(name: str, value: object) -> None:
-    if not isinstance(value, bool):
-        raise ValueError(f"`{name}` must be a bool, got {value!r}.")
 
 
 def default_radius(height: int, width: int) -> float:
@@ -152,7 +147,7 @@ def horizon_occlusion(
         flows through it.
     """
     check_image_tensor("height", height, channels=1, value_range=None, min_size=2)
-    _check_bool("periodic", periodic)
+    check_bool("periodic", periodic)
     height = height.detach()  # the march writes into preallocated buffers, which autograd cannot follow
     rows, cols = height.shape[-2:]
     if radius is None:

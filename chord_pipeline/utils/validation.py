@@ -7,6 +7,13 @@ from collections.abc import Sequence
 import torch
 
 
+def check_bool(name: str, value: object) -> bool:
+    """`value` itself if it is a bool (not merely truthy); else a `ValueError` naming `name`."""
+    if not isinstance(value, bool):
+        raise ValueError(f"`{name}` must be a bool, got {value!r}.")
+    return value
+
+
 def check_image_tensor(
     name: str,
     value: object,
