@@ -7,10 +7,17 @@ missing model the same way.
 
 from __future__ import annotations
 
+import concurrent.futures
+import dataclasses
 import os
+import threading
+import time
+import urllib.error
+import urllib.request
 from pathlib import Path
 
 __all__ = [
+    "AVAILABILITY_STATES",
     "CHECKPOINT_ENV",
     "DEFAULT_IP_ADAPTER",
     "DEFAULT_SDXL_MODEL",
@@ -18,13 +25,19 @@ __all__ = [
     "ESTIMATOR_CHOICES",
     "IP_ADAPTER_SUBFOLDER",
     "IP_ADAPTER_WEIGHTS",
+    "PROBE_TIMEOUT",
+    "PROBE_TTL",
     "SDXL_MODEL_ENV",
+    "Availability",
     "ModelLoadError",
+    "hub_endpoint",
     "hub_load_errors",
+    "hub_reachable",
     "in_hub_cache",
     "is_local_reference",
     "is_offline",
     "missing_weights_message",
+    "model_availability",
     "unavailable_help",
 ]
 
@@ -44,6 +57,10 @@ DOWNLOAD_SIZES: dict[str, str] = {
     "lora": "a LoRA: usually 10-400 MB",
 }
 _TRUE = ("1", "true", "yes", "on")
+# The hub probe: how long one may take, and how long its answer is remembered (per endpoint).
+PROBE_TIMEOUT = 1.0
+PROBE_TTL = 300.0
+AVAILABILITY_STATES = ("local", "downloadable", "unavailable")
 
 
 class ModelLoadError(RuntimeError):
@@ -80,6 +97,109 @@ def in_hub_cache(reference: str, filename: str) -> bool:
         return isinstance(try_to_load_from_cache(repo_id, inner), str)
     except HFValidationError:
         return False
+
+
+def hub_endpoint() -> str:
+    """The hub's base URL as `huggingface_hub` downloads from it (`HF_ENDPOINT`, default the public hub)."""
+    from huggingface_hub import constants
+
+    return constants.ENDPOINT.rstrip("/")
+
+
+_probes: dict[str, tuple[float, bool]] = {}  # endpoint -> (when it was probed, whether it answered)
+_probe_lock = threading.Lock()
+
+
+def _answers(url: str, timeout: float) -> bool:
+    """Whether an HTTP server answers a HEAD request for `url` (any status counts: the hub is there)."""
+    try:
+        with urllib.request.urlopen(urllib.request.Request(url, method="HEAD"), timeout=timeout):
+            return True
+    except urllib.error.HTTPError:  # 401, 404, 429...: reachable, the request itself was refused
+        return True
+    except (OSError, ValueError):  # refused, unresolvable, timed out, a proxy that fails, a malformed URL
+        return False
+
+
+def hub_reachable(timeout: float = PROBE_TIMEOUT, refresh: bool = False) -> bool:
+    """Whether the Hugging Face hub answers within `timeout` seconds, decided once and remembered.
+
+    Under `HF_HUB_OFFLINE` this is `False` without touching the network. Otherwise one HEAD request goes to
+    `hub_endpoint()` (proxies from the environment apply, as for `huggingface_hub`), bounded by `timeout` even when
+    name resolution hangs; its answer is kept for `PROBE_TTL` seconds. `refresh=True` checks again. A machine
+    behind a firewall therefore waits at most about `timeout` once, instead of sitting in `huggingface_hub`'s
+    retries on every request.
+    """
+    if is_offline():
+        return False
+    if not isinstance(timeout, (int, float)) or isinstance(timeout, bool) or timeout <= 0:
+        raise ValueError(f"`timeout` must be a positive number of seconds, got {timeout!r}.")
+    endpoint = hub_endpoint()
+    with _probe_lock:
+        probed = _probes.get(endpoint)
+        if probed is not None and not refresh and time.monotonic() - probed[0] < PROBE_TTL:
+            return probed[1]
+        # A daemon thread, so that a resolver that ignores the socket timeout cannot hold the caller.
+        executor = concurrent.futures.ThreadPoolExecutor(max_workers=1, thread_name_prefix="hub-probe")
+        future = executor.submit(_answers, endpoint + "/api/models?limit=1", timeout)
+        executor.shutdown(wait=False)
+        try:
+            reachable = future.result(timeout=timeout + 0.25)
+        except concurrent.futures.TimeoutError:
+            reachable = False
+        _probes[endpoint] = (time.monotonic(), reachable)
+        return reachable
+
+
+@dataclasses.dataclass(frozen=True)
+class Availability:
+    """Where a model stands for this process.
+
+    Args:
+        state (`str`): `"local"` (a local path, or in the hub cache), `"downloadable"` (the hub answers and
+            downloads are allowed: it is fetched on first use; a gated repository may still refuse) or
+            `"unavailable"`.
+        reason (`str`): Why, in a few words a user can act on.
+    """
+
+    state: str
+    reason: str
+
+    @property
+    def usable(self) -> bool:
+        """Whether loading it is worth trying (it is local, or can be downloaded)."""
+        return self.state != "unavailable"
+
+
+def model_availability(
+    reference: str,
+    filename: str,
+    allow_downloads: bool | None = None,
+    timeout: float = PROBE_TIMEOUT,
+    refresh: bool = False,
+) -> Availability:
+    """Whether the model `reference` (a local path, `owner/repo` or `owner/repo/file`) can be loaded, without
+    loading or downloading it: the file `filename` of the repository is looked up in the local cache, then the hub
+    is probed once (`hub_reachable`).
+
+    Args:
+        reference: The model, as the loaders take it.
+        filename: A file the model's repository must have (`"model_index.json"` for a diffusers pipeline).
+        allow_downloads: Whether a missing model may be downloaded (default: unless `HF_HUB_OFFLINE` is set).
+        timeout, refresh: As `hub_reachable`.
+    """
+    if in_hub_cache(reference, filename):
+        return Availability("local", "found locally")
+    if is_local_reference(reference):
+        return Availability("unavailable", f"there is no file or folder at {reference!r}")
+    if is_offline():
+        return Availability("unavailable", "not in the local cache, and HF_HUB_OFFLINE is set")
+    if allow_downloads is False:
+        return Availability("unavailable", "not in the local cache, and downloads are off")
+    if not hub_reachable(timeout, refresh):
+        why = f"not in the local cache, and the hub ({hub_endpoint()}) did not answer within {timeout:g} s"
+        return Availability("unavailable", why)
+    return Availability("downloadable", "not in the local cache; downloaded on first use")
 
 
 def hub_load_errors() -> tuple[type[BaseException], ...]:
