@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import zipfile
 
@@ -14,7 +15,13 @@ from random_materials import random_material
 from chord_pipeline.io.images import load_image
 from chord_pipeline.materials import Material
 from chord_pipeline.materials import export as export_module
-from chord_pipeline.materials.export import EXPORT_PROFILES, export_material, zip_material
+from chord_pipeline.materials.export import (
+    EXPORT_PROFILES,
+    export_manifest,
+    export_material,
+    export_readme,
+    zip_material,
+)
 from chord_pipeline.materials.gltf import load_glb
 
 H, W = 16, 20
@@ -190,12 +197,85 @@ def test_zip_contains_the_profile_files(tmp_path):
     material = make_material()
     path = zip_material(material, tmp_path / "bricks.zip", profile="unity", name="mat")
     with zipfile.ZipFile(path) as archive:
-        assert archive.namelist() == EXPECTED_FILES["unity"]
+        assert archive.namelist() == [*EXPECTED_FILES["unity"], "material.json", "README.txt"]
         archive.extractall(tmp_path / "unzipped")
     exported = export_material(material, tmp_path / "direct", profile="unity", name="mat")
     for file in exported:
         assert (tmp_path / "unzipped" / file.name).read_bytes() == file.read_bytes()
     assert sorted(os.listdir(tmp_path)) == ["bricks.zip", "direct", "unzipped"]
+
+
+EXPECTED_NORMAL_CONVENTIONS = {"gltf": "opengl", "unreal": "directx", "unity": "opengl", "blender": "opengl"}
+ENGINE_WORDS = {"gltf": "glTF", "unreal": "Unreal", "unity": "Unity", "blender": "Blender"}
+
+
+@pytest.mark.parametrize("profile", sorted(EXPECTED_FILES))
+def test_zip_explains_itself(tmp_path, profile):
+    metadata = {"name": "Red bricks", "seed": 3, "normal_from_height": True, "normal_strength": 4.0}
+    path = zip_material(
+        make_material(metadata=metadata, tileable=True), tmp_path / "m.zip", profile=profile, name="mat"
+    )
+    with zipfile.ZipFile(path) as archive:
+        names = archive.namelist()
+        manifest = json.loads(archive.read("material.json"))
+        readme = archive.read("README.txt").decode("utf-8")
+        archive.extractall(tmp_path / "unzipped")
+    assert names == [*EXPECTED_FILES[profile], "material.json", "README.txt"]
+    assert [entry["file"] for entry in manifest["files"]] == names
+    assert (manifest["format"], manifest["profile"], manifest["name"]) == ("chord_pipeline.export", profile, "mat")
+    assert manifest["metadata"] == metadata and manifest["tileable"] is True
+    assert manifest["size"] == {"width": W, "height": H}
+    convention = EXPECTED_NORMAL_CONVENTIONS[profile]
+    assert manifest["normal_convention"] == convention
+    textures = {entry["texture"]: entry for entry in manifest["files"] if "texture" in entry}
+    assert textures["normal"]["normal_convention"] == convention
+    # Only the base colour is sRGB; every other texture is data (linear / "Non-Color").
+    for texture, entry in textures.items():
+        assert entry["srgb"] is (texture == "basecolor"), texture
+        assert entry["color_space"] in (("srgb",) if texture == "basecolor" else ("linear", "non-color")), texture
+        # The recorded bit depth is the file's.
+        bits = _raw(tmp_path / "unzipped" / entry["file"]).dtype.itemsize * 8
+        assert bits == entry["bit_depth"] == (16 if texture == "height" else 8), texture
+    packed = textures.get("orm") or textures.get("metallic_smoothness")
+    if profile in ("gltf", "unreal"):
+        assert packed["channels"] == {"R": packed["channels"]["R"], "G": "roughness", "B": "metalness"}
+        assert packed["channels"]["R"].startswith("ambient occlusion")
+    elif profile == "unity":
+        assert packed["channels"]["A"] == "smoothness = 1 - roughness"
+    height = manifest["height_map"]
+    assert height["file"] == textures["height"]["file"] and height["range"] == [0.0, 1.0]
+    assert "normal map was computed from it" in height["source"]
+    assert height["normal_relief"] == {"pixels": 4.0, "fraction_of_width": 4.0 / W}
+    # The readme says the same for a person: the engine, the convention, each file, how to import.
+    assert ENGINE_WORDS[profile] in readme and "tile seamlessly" in readme
+    assert ("green down" if convention == "directx" else "green up") in readme
+    assert all(name in readme for name in names)
+    assert f"How to import into {manifest['engine']}" in readme
+
+
+def test_zip_of_an_estimated_material_says_the_height_is_integrated(tmp_path):
+    path = zip_material(make_material(metadata={"model": "x"}), tmp_path / "m.zip", profile="unreal")
+    with zipfile.ZipFile(path) as archive:
+        manifest = json.loads(archive.read("material.json"))
+        readme = archive.read("README.txt").decode("utf-8")
+    assert "integrated from the normal map" in manifest["height_map"]["source"]
+    assert manifest["height_map"]["normal_relief"] is None and manifest["tileable"] is False
+    assert "not made to tile" in readme and "not known" in readme
+
+
+def test_zip_manifest_matches_export_manifest_and_needs_serialisable_metadata(tmp_path):
+    material = make_material()
+    path = zip_material(material, tmp_path / "m.zip", profile="blender", name="mat")
+    with zipfile.ZipFile(path) as archive:
+        assert json.loads(archive.read("material.json")) == export_manifest(material, "blender", name="mat")
+        assert archive.read("README.txt").decode("utf-8") == export_readme(
+            export_manifest(material, "blender", name="mat")
+        )
+    with pytest.raises(ValueError, match="`material.metadata` must be JSON-serialisable"):
+        zip_material(make_material(metadata={"bad": {1, 2}}), tmp_path / "bad.zip")
+    assert sorted(os.listdir(tmp_path)) == ["m.zip"]
+    with pytest.raises(ValueError, match="`manifest`"):
+        export_readme({"format": "other"})
 
 
 def test_zip_is_atomic(tmp_path, monkeypatch):
