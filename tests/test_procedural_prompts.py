@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from chord_pipeline.procedural import FAMILIES
-from chord_pipeline.procedural.prompts import FAMILY_KEYWORDS, match_prompt, material_from_prompt
+from chord_pipeline.procedural import FAMILIES, generate_material
+from chord_pipeline.procedural.prompts import FAMILY_KEYWORDS, SURFACE_WORDS, match_prompt, material_from_prompt
 
 
 @pytest.mark.parametrize(
@@ -53,3 +53,52 @@ def test_material_records_the_match():
 def test_errors_name_the_argument(kwargs, argument):
     with pytest.raises(ValueError, match=argument):
         match_prompt(**kwargs)
+
+
+@pytest.mark.parametrize(
+    "word, family, params",
+    [
+        ("moss", "cobblestones", {"moss": 0.7}),
+        ("rust", "metal_plates", {"rust": 0.7}),
+        ("dirt", "rock_ground", {"soil_color": "brown"}),
+        ("cracks", "rock_ground", {"rock_cover": 0.8}),
+        ("mud", "rock_ground", {"soil_color": "dark brown"}),
+        ("sand", "rock_ground", {"soil_color": "sandy"}),
+        ("grass", "cobblestones", {"moss": 0.9}),
+        ("puddle", "rock_ground", {"soil_color": "dark brown"}),
+        ("scratches", "metal_plates", {"rust": 0.0}),
+        ("stains", "bricks", {"weathering": 0.9}),
+        ("paint", "metal_plates", {"paint": "white"}),
+        ("snow", "cobblestones", {"stone_color": "pale limestone"}),
+    ],
+)
+def test_surface_words_of_the_edit_tab_select_a_family(word, family, params):
+    match = match_prompt(word)
+    assert match.matched and match.family == family
+    assert match.params.items() >= params.items()
+    assert match.keywords == (word,)
+    assert f"'{family}'" in match.describe() and repr(word) in match.describe()
+
+
+def test_surface_words_keep_family_keywords_and_palette_words_first():
+    # A family keyword decides; a surface word then sets only what that family has.
+    assert match_prompt("mossy bricks").params == {}
+    assert match_prompt("muddy cobblestones").params == {"dirt_color": "dark brown"}
+    assert match_prompt("cracked bark").params == {"fissure_depth": 1.0}
+    # Without one, the first surface word decides, and later ones add what that family has.
+    assert match_prompt("moss and dirt").params == {"moss": 0.7, "dirt_color": "brown"}
+    # A palette word wins over a surface word's default, and the surface word still counts as used.
+    red_paint = match_prompt("red paint")
+    assert (red_paint.family, red_paint.params, red_paint.keywords) == (
+        "metal_plates",
+        {"paint": "red"},
+        ("red", "paint"),
+    )
+
+
+@pytest.mark.parametrize("word", sorted(SURFACE_WORDS))
+def test_every_surface_word_sets_real_parameters_of_its_family(word):
+    match = match_prompt(word)
+    assert match.matched and match.family == SURFACE_WORDS[word] and match.params
+    material = generate_material(match.family, 16, seed=0, **match.params)  # raises on unknown or invalid values
+    assert material.metadata["params"].items() >= match.params.items()

@@ -2,8 +2,10 @@
 
 `match_prompt("old red brick wall")` picks the family whose keywords the prompt names (`bricks`), the palette
 entries it names (`brick_color="red"`) and wear words (`"old"`: `weathering=0.7`), and `material_from_prompt` builds
-it. Matching is plain keyword lookup, so the result is predictable and the caller can
-say which words were understood; a prompt that names no family gets the family named by `fallback`.
+it. A prompt that names no family but a surface ("moss", "rust", "mud", "cracks", ...: `SURFACE_WORDS`) gets the
+family that can show it, with the parameters that do (`"moss"`: cobblestones with `moss=0.7`). Matching is plain
+keyword lookup, so the result is predictable and the caller can say which words were understood; a prompt that
+names neither gets the family named by `fallback`.
 """
 
 from __future__ import annotations
@@ -16,7 +18,7 @@ from ..materials import Material
 from . import families as _families
 from . import generate_material
 
-__all__ = ["FAMILY_KEYWORDS", "PromptMatch", "match_prompt", "material_from_prompt"]
+__all__ = ["FAMILY_KEYWORDS", "SURFACE_WORDS", "PromptMatch", "match_prompt", "material_from_prompt"]
 
 # Words (singular stems; a trailing "s" or "es" also matches) that select each family, most specific first.
 FAMILY_KEYWORDS: dict[str, tuple[str, ...]] = {
@@ -28,7 +30,7 @@ FAMILY_KEYWORDS: dict[str, tuple[str, ...]] = {
     "wood_planks": ("wood", "wooden", "plank", "floorboard", "parquet", "timber", "oak", "walnut", "pine"),
     "cobblestones": ("cobble", "cobblestone", "paving", "pavement", "cobbled", "flagstone"),
     "woven_fabric": ("fabric", "cloth", "textile", "woven", "weave", "linen", "canvas", "denim", "wool"),
-    "rock_ground": ("rock", "rocky", "ground", "gravel", "pebble", "soil", "dirt", "stone", "terrain"),
+    "rock_ground": ("rock", "rocky", "ground", "gravel", "pebble", "soil", "stone", "terrain"),
     "leather": ("leather", "hide", "suede"),
     "bark": ("bark", "tree", "trunk"),
 }
@@ -48,14 +50,82 @@ _PALETTE_PARAMETERS: dict[str, dict[str, tuple[str, ...]]] = {
     "hammered_copper": {"metal": ("copper", "brass", "silver")},
 }
 
-# Words that set a wear-like amount, per family: word -> (parameter, value).
-_AMOUNT_WORDS: dict[str, dict[str, tuple[str, Any]]] = {
-    "cobblestones": {"mossy": ("moss", 0.7), "moss": ("moss", 0.7)},
-    "metal_plates": {"rusty": ("rust", 0.7), "rusted": ("rust", 0.7), "clean": ("rust", 0.0)},
-    "bricks": {"weathered": ("weathering", 0.7), "old": ("weathering", 0.7), "new": ("weathering", 0.0)},
-    "bark": {"lichen": ("lichen", 0.5), "mossy": ("lichen", 0.5)},
-    "hammered_copper": {"tarnished": ("tarnish", 0.8), "shiny": ("tarnish", 0.0)},
-    "gold_ornament": {"worn": ("wear", 0.8), "pristine": ("wear", 0.1)},
+# Words that set parameters of a family (wear, coverage, what fills the gaps), per family: word (a singular stem, as
+# in FAMILY_KEYWORDS) -> parameters. A word sets only the parameters that the palette words and earlier words of this
+# table left unset.
+_MOSS, _GRASS = {"moss": 0.7}, {"moss": 0.9}
+_RUST, _BARE = {"rust": 0.7}, {"rust": 0.0}
+_MUD_SOIL = {"soil_color": "dark brown", "rock_cover": 0.1}
+_SAND_SOIL = {"soil_color": "sandy", "rock_cover": 0.1}
+_SNOW_STONES = {"stone_color": "pale limestone", "dirt_color": "grey"}
+_AMOUNT_WORDS: dict[str, dict[str, dict[str, Any]]] = {
+    "cobblestones": {
+        "mossy": _MOSS,
+        "moss": _MOSS,
+        "grass": _GRASS,
+        "grassy": _GRASS,
+        "dirt": {"dirt_color": "brown"},
+        "mud": {"dirt_color": "dark brown"},
+        "muddy": {"dirt_color": "dark brown"},
+        "sand": {"dirt_color": "sandy"},
+        "sandy": {"dirt_color": "sandy"},
+        "snow": _SNOW_STONES,
+        "snowy": _SNOW_STONES,
+    },
+    "metal_plates": {
+        "rusty": _RUST,
+        "rusted": _RUST,
+        "rust": _RUST,
+        "corroded": _RUST,
+        "clean": _BARE,
+        "scratch": _BARE,
+        "scratched": _BARE,
+        "paint": {"paint": "white"},
+        "painted": {"paint": "white"},
+    },
+    "bricks": {
+        "weathered": {"weathering": 0.7},
+        "old": {"weathering": 0.7},
+        "new": {"weathering": 0.0},
+        "stain": {"weathering": 0.9},
+        "stained": {"weathering": 0.9},
+        "dirty": {"weathering": 0.8},
+        "dirt": {"weathering": 0.8},
+    },
+    "rock_ground": {
+        "dirt": {"soil_color": "brown", "rock_cover": 0.2},
+        "mud": _MUD_SOIL,
+        "muddy": _MUD_SOIL,
+        # Standing water is beyond the families: the nearest is bare, dark, wet-looking soil without rock.
+        "puddle": {"soil_color": "dark brown", "rock_cover": 0.0, "pebble_density": 0.2},
+        "sand": _SAND_SOIL,
+        "sandy": _SAND_SOIL,
+        # No family has a crack parameter; rock_ground's bare rock is split by cracks, so more rock shows more.
+        "crack": {"rock_cover": 0.8},
+        "cracked": {"rock_cover": 0.8},
+    },
+    "bark": {
+        "lichen": {"lichen": 0.5},
+        "mossy": {"lichen": 0.5},
+        "moss": {"lichen": 0.5},
+        "crack": {"fissure_depth": 1.0},
+        "cracked": {"fissure_depth": 1.0},
+    },
+    "hammered_copper": {"tarnished": {"tarnish": 0.8}, "shiny": {"tarnish": 0.0}},
+    "gold_ornament": {"worn": {"wear": 0.8}, "pristine": {"wear": 0.1}},
+}
+
+# Surface words that name no family, and the family that can show each (with its `_AMOUNT_WORDS` parameters), for
+# prompts that name no family: the first such word of the prompt decides. Moss and grass grow between cobblestones
+# (the only green cover of the families), snow is approximated by pale stones.
+SURFACE_WORDS: dict[str, str] = {
+    **dict.fromkeys(("moss", "mossy", "grass", "grassy", "snow", "snowy"), "cobblestones"),
+    **dict.fromkeys(
+        ("rust", "rusty", "rusted", "corroded", "scratch", "scratched", "paint", "painted"), "metal_plates"
+    ),
+    **dict.fromkeys(("stain", "stained", "dirty"), "bricks"),
+    **dict.fromkeys(("dirt", "mud", "muddy", "sand", "sandy", "crack", "cracked", "puddle"), "rock_ground"),
+    "lichen": "bark",
 }
 
 _WORD = re.compile(r"[a-z][a-z-]*")
@@ -69,15 +139,21 @@ def _stem_matches(word: str, keyword: str) -> bool:
     return word == keyword or word == keyword + "s" or word == keyword + "es"
 
 
+def _surface_family(word: str) -> str | None:
+    """The family `SURFACE_WORDS` gives a prompt word, or None."""
+    return next((family for keyword, family in SURFACE_WORDS.items() if _stem_matches(word, keyword)), None)
+
+
 @dataclasses.dataclass(frozen=True)
 class PromptMatch:
     """What `match_prompt` understood.
 
     Args:
         family: The procedural family chosen.
-        params: Family parameters the prompt set (palette entries, wear amounts).
+        params: Family parameters the prompt set (palette entries, wear amounts, surface cover).
         keywords: The prompt words that were used, in prompt order.
-        matched: Whether a family keyword was found (`False` means the fallback family was used).
+        matched: Whether a family keyword or a surface word (`SURFACE_WORDS`) was found (`False` means the fallback
+            family was used).
     """
 
     family: str
@@ -103,7 +179,9 @@ def match_prompt(prompt: str, fallback: str = "rock_ground") -> PromptMatch:
 
     Returns:
         A `PromptMatch`. The family is the one whose keyword appears first in `FAMILY_KEYWORDS` order (so
-        "hammered copper" beats "metal"); palette words are matched against that family's palettes only.
+        "hammered copper" beats "metal"); without one, the family of the prompt's first surface word
+        (`SURFACE_WORDS`: "moss" gives cobblestones, "rust" metal plates, "mud" rocky ground). Palette words and
+        wear or cover words ("rusty", "mossy", "cracked") are matched against that family's parameters only.
     """
     if not isinstance(prompt, str):
         raise ValueError(f"`prompt` must be a str, got {type(prompt).__name__}.")
@@ -116,6 +194,10 @@ def match_prompt(prompt: str, fallback: str = "rock_ground") -> PromptMatch:
         if found:
             family, used = candidate, found
             break
+    else:
+        surface = next((word for word in words if _surface_family(word) is not None), None)
+        if surface is not None:
+            family, used = _surface_family(surface), [surface]
     matched = bool(used)
     text = " ".join(words)
     params: dict[str, Any] = {}
@@ -126,10 +208,12 @@ def match_prompt(prompt: str, fallback: str = "rock_ground") -> PromptMatch:
                 params[parameter] = choice
                 used.extend(choice.split())
                 break
-    for word, (parameter, value) in _AMOUNT_WORDS.get(family, {}).items():
-        if word in words and parameter not in params:
-            params[parameter] = value
-            used.append(word)
+    for keyword, settings in _AMOUNT_WORDS.get(family, {}).items():
+        found = [word for word in words if _stem_matches(word, keyword)]
+        unset = {name: value for name, value in settings.items() if name not in params}
+        if found and unset:
+            params.update(unset)
+            used.extend(found)
     ordered = tuple(dict.fromkeys(word for word in words if word in set(used)))
     return PromptMatch(family=family, params=params, keywords=ordered, matched=matched)
 
