@@ -43,11 +43,14 @@ from .utils.hub import (
     DEFAULT_IP_ADAPTER,
     DEFAULT_SDXL_MODEL,
     ESTIMATOR_CHOICES,
+    IP_ADAPTER_FILE,
     IP_ADAPTER_SUBFOLDER,
     IP_ADAPTER_WEIGHTS,
+    LORA_WEIGHTS,
     SDXL_MODEL_ENV,
     ModelLoadError,
     hub_load_errors,
+    hub_load_kwargs,
     missing_weights_message,
 )
 from .utils.tiling import TILEABLE_CHOICES, check_tileable_setting, decide_tiling
@@ -374,6 +377,13 @@ def resolve_sdxl_model(model: str | None = None) -> str:
     return model or os.environ.get(SDXL_MODEL_ENV) or DEFAULT_SDXL_MODEL
 
 
+def _lora_kwargs(lora: str) -> dict[str, Any]:
+    """`hub_load_kwargs` for a LoRA; one read from the cache only is named by its file (found there), since diffusers
+    cannot list a repository's files offline."""
+    how = hub_load_kwargs("the LoRA", lora, LORA_WEIGHTS, "lora")
+    return {**how, "weight_name": LORA_WEIGHTS} if how else how
+
+
 def load_generator(
     model: str | None = None,
     estimator: MaterialEstimator | None = None,
@@ -398,6 +408,11 @@ def load_generator(
         device, dtype: `"auto"` or a device / dtype.
         progress_bar: Show the diffusers progress bars.
 
+    Every model is checked before any is loaded (`chord_pipeline.utils.hub.hub_load_kwargs`: the local cache, then
+    one hub probe bounded by about a second): one that is neither local nor downloadable fails at once, naming it,
+    instead of sitting in the hub's retries or after gigabytes of the others were read; cached ones load from the
+    cache when the hub does not answer.
+
     Raises:
         ModelLoadError: A model could not be loaded; the message says why and how to get it.
     """
@@ -410,10 +425,16 @@ def load_generator(
         variant = None
     if loras and importlib.util.find_spec("peft") is None:
         raise ModelLoadError("LoRAs need the peft package (pip install peft).")
+    how = hub_load_kwargs("the SDXL model", model, "model_index.json", "sdxl")
+    lora_how = [_lora_kwargs(lora) for lora in loras]
+    if controlnet:
+        hub_load_kwargs("the ControlNet", controlnet, "config.json", "controlnet")
+    if ip_adapter is not None:
+        hub_load_kwargs("the IP-Adapter", ip_adapter, IP_ADAPTER_FILE, "ip_adapter")
     controlnet_model = load_controlnet(controlnet, dtype=dtype) if controlnet else None
     errors = hub_load_errors()
     try:
-        extra = {"variant": variant} if variant else {}
+        extra = {"variant": variant, **how} if variant else how
         generator = ChordMaterialGenerator.from_pretrained(
             model, estimator=estimator, controlnet=controlnet_model, torch_dtype=dtype, **extra
         )
@@ -422,10 +443,10 @@ def load_generator(
     base = generator.base
     if loras:
         names = []
-        for index, lora in enumerate(loras):
+        for index, (lora, lora_kwargs) in enumerate(zip(loras, lora_how, strict=True)):
             name = f"lora_{index}"
             try:
-                base.load_lora_weights(lora, adapter_name=name)
+                base.load_lora_weights(lora, adapter_name=name, **lora_kwargs)
             except errors as err:
                 raise ModelLoadError(missing_weights_message("the LoRA", lora, "lora", err)) from err
             names.append(name)

@@ -355,6 +355,7 @@ def test_existing_local_file_is_returned(tmp_path):
     ],
 )
 def test_hub_reference(monkeypatch, tmp_path, reference, repo_id, filename):
+    monkeypatch.setattr("chord_pipeline.utils.hub.hub_reachable", lambda *args, **kwargs: True)  # the hub answers
     calls = []
 
     def download(**kwargs):

@@ -23,6 +23,7 @@ from pathlib import Path
 
 import torch
 
+from ..utils.hub import is_local_reference, is_offline, model_availability, reads_cache_only
 from .configs import CHORD_CHECKPOINT_FILENAME, CHORD_HUB_REPO
 
 OFFICIAL_PREFIX = "model.sd."
@@ -56,6 +57,12 @@ def weights_help(reference: str) -> str:
 def resolve_checkpoint(checkpoint: str | os.PathLike | None = None) -> Path:
     """Local path of a Chord checkpoint, downloading it from the hub if needed.
 
+    Whether the file is local or downloadable is decided first (`chord_pipeline.utils.hub.model_availability`: the
+    local cache, then one hub probe bounded by about a second, remembered): a file that is not in the cache while
+    the hub does not answer fails at once instead of sitting in `huggingface_hub`'s retries, and a cached file is
+    read from the cache without asking the hub. Where the hub answers, the download (or the cache's update check)
+    runs as usual.
+
     Args:
         checkpoint: A local `.safetensors` file; or a hub reference `"owner/repo"` (file `chord_v1.safetensors`)
             or `"owner/repo/path/in/repo.safetensors"`; `None` means the official repository. Downloads go
@@ -76,20 +83,30 @@ def resolve_checkpoint(checkpoint: str | os.PathLike | None = None) -> Path:
             f"`checkpoint` must be a local .safetensors file or a hub reference 'owner/repo[/file]', got "
             f"{reference!r}. " + weights_help(reference)
         )
+    found = model_availability(reference, CHORD_CHECKPOINT_FILENAME)
+    if not found.usable and not is_offline():  # offline, `hf_hub_download` says so itself without the network
+        if is_local_reference(reference):
+            message = f"No checkpoint at {reference!r}: {found.reason}. "
+            raise ChordWeightsNotFoundError(message + weights_help(reference))
+        raise ChordWeightsNotFoundError(
+            f"The hub could not be reached: the file is {found.reason}. "
+            + weights_help(reference)
+            + " Behind a firewall or proxy that blocks the hub, set HF_HUB_OFFLINE=1 so that it is not tried."
+        )
     repo_id, filename = "/".join(parts[:2]), "/".join(parts[2:]) or CHORD_CHECKPOINT_FILENAME
     from huggingface_hub import hf_hub_download
     from huggingface_hub.errors import GatedRepoError, HfHubHTTPError, LocalEntryNotFoundError, RepositoryNotFoundError
 
+    cache_only = {"local_files_only": True} if reads_cache_only(reference, found) else {}
     try:
-        return Path(hf_hub_download(repo_id=repo_id, filename=filename))
+        return Path(hf_hub_download(repo_id=repo_id, filename=filename, **cache_only))
     except GatedRepoError as error:
         raise ChordWeightsNotFoundError(f"Access to '{repo_id}' is gated. " + weights_help(reference)) from error
     except LocalEntryNotFoundError as error:
-        offline = os.environ.get("HF_HUB_OFFLINE", "").lower() in ("1", "true", "yes", "on")
         why = (
             "HF_HUB_OFFLINE is set and the file is not in the local cache. "
-            if offline
-            else ("The hub could not be reached and the file is not in the local cache. ")
+            if is_offline()
+            else "The hub could not be reached and the file is not in the local cache. "
         )
         raise ChordWeightsNotFoundError(why + weights_help(reference)) from error
     except RepositoryNotFoundError as error:

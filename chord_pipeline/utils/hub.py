@@ -7,7 +7,6 @@ missing model the same way.
 
 from __future__ import annotations
 
-import concurrent.futures
 import dataclasses
 import os
 import threading
@@ -15,6 +14,7 @@ import time
 import urllib.error
 import urllib.request
 from pathlib import Path
+from typing import Any
 
 __all__ = [
     "AVAILABILITY_STATES",
@@ -23,22 +23,28 @@ __all__ = [
     "DEFAULT_SDXL_MODEL",
     "DOWNLOAD_SIZES",
     "ESTIMATOR_CHOICES",
+    "IP_ADAPTER_FILE",
     "IP_ADAPTER_SUBFOLDER",
     "IP_ADAPTER_WEIGHTS",
+    "LORA_WEIGHTS",
     "PROBE_TIMEOUT",
     "PROBE_TTL",
     "SDXL_MODEL_ENV",
     "Availability",
     "ModelLoadError",
+    "endpoint_answers",
     "hub_endpoint",
     "hub_load_errors",
+    "hub_load_kwargs",
     "hub_reachable",
     "in_hub_cache",
     "is_local_reference",
     "is_offline",
     "missing_weights_message",
     "model_availability",
+    "reads_cache_only",
     "unavailable_help",
+    "unavailable_message",
 ]
 
 # The models the front ends load by default, and the variables that name others.
@@ -49,6 +55,8 @@ DEFAULT_SDXL_MODEL = "stabilityai/stable-diffusion-xl-base-1.0"
 DEFAULT_IP_ADAPTER = "h94/IP-Adapter"
 IP_ADAPTER_SUBFOLDER = "sdxl_models"
 IP_ADAPTER_WEIGHTS = "ip-adapter_sdxl.safetensors"
+IP_ADAPTER_FILE = f"{IP_ADAPTER_SUBFOLDER}/{IP_ADAPTER_WEIGHTS}"  # in its repository: what the cache is asked for
+LORA_WEIGHTS = "pytorch_lora_weights.safetensors"  # the file diffusers loads from a LoRA repository by default
 # Approximate download sizes, said when weights are missing.
 DOWNLOAD_SIZES: dict[str, str] = {
     "sdxl": "SDXL base: ~6.9 GB of fp16 weights (UNet, VAE, two text encoders)",
@@ -110,15 +118,31 @@ _probes: dict[str, tuple[float, bool]] = {}  # endpoint -> (when it was probed, 
 _probe_lock = threading.Lock()
 
 
-def _answers(url: str, timeout: float) -> bool:
-    """Whether an HTTP server answers a HEAD request for `url` (any status counts: the hub is there)."""
+def endpoint_answers(url: str, timeout: float) -> bool:
+    """Whether an HTTP server answers a HEAD request for `url` within `timeout` seconds (a socket timeout).
+
+    Any answer below 500 counts, a refusal included (401, 404, 429...: the hub is there, it refused this request);
+    a 5xx is what a proxy says when it cannot reach the hub itself (502, 504), so it counts as no answer.
+    """
     try:
         with urllib.request.urlopen(urllib.request.Request(url, method="HEAD"), timeout=timeout):
             return True
-    except urllib.error.HTTPError:  # 401, 404, 429...: reachable, the request itself was refused
-        return True
+    except urllib.error.HTTPError as error:
+        return error.code < 500
     except (OSError, ValueError):  # refused, unresolvable, timed out, a proxy that fails, a malformed URL
         return False
+
+
+def _probe(url: str, timeout: float) -> bool:
+    """`endpoint_answers` waited for at most a little over `timeout`: in a daemon thread, so that a name resolution
+    that ignores the socket timeout holds neither the caller nor the interpreter's exit."""
+    answered: list[bool] = []
+    thread = threading.Thread(
+        target=lambda: answered.append(endpoint_answers(url, timeout)), name="hub-probe", daemon=True
+    )
+    thread.start()
+    thread.join(timeout + 0.25)
+    return bool(answered) and answered[0]
 
 
 def hub_reachable(timeout: float = PROBE_TIMEOUT, refresh: bool = False) -> bool:
@@ -128,7 +152,7 @@ def hub_reachable(timeout: float = PROBE_TIMEOUT, refresh: bool = False) -> bool
     `hub_endpoint()` (proxies from the environment apply, as for `huggingface_hub`), bounded by `timeout` even when
     name resolution hangs; its answer is kept for `PROBE_TTL` seconds. `refresh=True` checks again. A machine
     behind a firewall therefore waits at most about `timeout` once, instead of sitting in `huggingface_hub`'s
-    retries on every request.
+    retries on every request. Concurrent callers share one probe.
     """
     if is_offline():
         return False
@@ -139,14 +163,7 @@ def hub_reachable(timeout: float = PROBE_TIMEOUT, refresh: bool = False) -> bool
         probed = _probes.get(endpoint)
         if probed is not None and not refresh and time.monotonic() - probed[0] < PROBE_TTL:
             return probed[1]
-        # A daemon thread, so that a resolver that ignores the socket timeout cannot hold the caller.
-        executor = concurrent.futures.ThreadPoolExecutor(max_workers=1, thread_name_prefix="hub-probe")
-        future = executor.submit(_answers, endpoint + "/api/models?limit=1", timeout)
-        executor.shutdown(wait=False)
-        try:
-            reachable = future.result(timeout=timeout + 0.25)
-        except concurrent.futures.TimeoutError:
-            reachable = False
+        reachable = _probe(endpoint + "/api/models?limit=1", timeout)
         _probes[endpoint] = (time.monotonic(), reachable)
         return reachable
 
@@ -160,10 +177,12 @@ class Availability:
             downloads are allowed: it is fetched on first use; a gated repository may still refuse) or
             `"unavailable"`.
         reason (`str`): Why, in a few words a user can act on.
+        hint (`str`, *optional*): For an unavailable model, what to do about it (one sentence).
     """
 
     state: str
     reason: str
+    hint: str = ""
 
     @property
     def usable(self) -> bool:
@@ -191,15 +210,68 @@ def model_availability(
     if in_hub_cache(reference, filename):
         return Availability("local", "found locally")
     if is_local_reference(reference):
-        return Availability("unavailable", f"there is no file or folder at {reference!r}")
+        return Availability("unavailable", f"there is no file or folder at {reference!r}", "Check the path.")
+    local_copy = "or give a local copy (a file or folder, or a hub cache filled on a machine with access)."
     if is_offline():
-        return Availability("unavailable", "not in the local cache, and HF_HUB_OFFLINE is set")
+        hint = f"Unset HF_HUB_OFFLINE (or run once with network access) to download it, {local_copy}"
+        return Availability("unavailable", "not in the local cache, and HF_HUB_OFFLINE is set", hint)
     if allow_downloads is False:
-        return Availability("unavailable", "not in the local cache, and downloads are off")
+        hint = f"Allow downloads (CHORD_ALLOW_DOWNLOADS=1) to fetch it, {local_copy}"
+        return Availability("unavailable", "not in the local cache, and downloads are off", hint)
     if not hub_reachable(timeout, refresh):
         why = f"not in the local cache, and the hub ({hub_endpoint()}) did not answer within {timeout:g} s"
-        return Availability("unavailable", why)
+        hint = (
+            "Check the network or the proxy (HF_ENDPOINT, HTTPS_PROXY); behind a firewall that blocks the hub, set "
+            f"HF_HUB_OFFLINE=1 so that it is not tried, {local_copy}"
+        )
+        return Availability("unavailable", why, hint)
     return Availability("downloadable", "not in the local cache; downloaded on first use")
+
+
+def reads_cache_only(reference: str, availability: Availability) -> bool:
+    """Whether loading `reference` should read the local cache only (`local_files_only=True`): it is a hub model
+    found in the cache (`availability.state == "local"`) and the hub does not answer now (or `HF_HUB_OFFLINE`).
+
+    Without it `huggingface_hub` would first ask the hub whether the cached copy is current, and sit in its retries
+    before falling back to the cache. When the hub answers, loads check for updates as usual.
+    """
+    return availability.state == "local" and not is_local_reference(reference) and not hub_reachable()
+
+
+def unavailable_message(what: str, reference: str, size_key: str | None, availability: Availability) -> str:
+    """A multi-line message for a model that is neither local nor downloadable (a command's error): which, why,
+    how big it is, and what to do."""
+    lines = [f"could not load {what} {reference!r}: {availability.reason}."]
+    if size_key is not None and not is_local_reference(reference):
+        lines.append(
+            f"  it downloads {DOWNLOAD_SIZES[size_key]} (approximate; other models vary) on first use, into the hub "
+            "cache (HF_HOME, default ~/.cache/huggingface)."
+        )
+    if availability.hint:
+        lines.append(f"  {availability.hint}")
+    return "\n".join(lines)
+
+
+def hub_load_kwargs(
+    what: str, reference: str, filename: str, size_key: str | None, allow_downloads: bool | None = None
+) -> dict[str, Any]:
+    """Decides, before a `from_pretrained`-style load and without loading or downloading, whether `reference` can
+    load (`model_availability`), and how: the keyword arguments for the loader (`{"local_files_only": True}` when
+    it must read the cache only, see `reads_cache_only`; else none).
+
+    Args:
+        what: How messages name the model (`"the SDXL model"`).
+        reference, filename, allow_downloads: As `model_availability`.
+        size_key: Its entry in `DOWNLOAD_SIZES` (`None`: no size said).
+
+    Raises:
+        ModelLoadError: The model is neither local nor downloadable; the message names it and says why (the hub
+            did not answer, `HF_HUB_OFFLINE`, downloads off, a missing path) and what to do.
+    """
+    found = model_availability(reference, filename, allow_downloads)
+    if not found.usable:
+        raise ModelLoadError(unavailable_message(what, reference, size_key, found))
+    return {"local_files_only": True} if reads_cache_only(reference, found) else {}
 
 
 def hub_load_errors() -> tuple[type[BaseException], ...]:
