@@ -53,63 +53,38 @@ _PALETTE_PARAMETERS: dict[str, dict[str, tuple[str, ...]]] = {
 # Words that set parameters of a family (wear, coverage, what fills the gaps), per family: word (a singular stem, as
 # in FAMILY_KEYWORDS) -> parameters. A word sets only the parameters that the palette words and earlier words of this
 # table left unset.
-_MOSS, _GRASS = {"moss": 0.7}, {"moss": 0.9}
-_RUST, _BARE = {"rust": 0.7}, {"rust": 0.0}
-_MUD_SOIL = {"soil_color": "dark brown", "rock_cover": 0.1}
-_SAND_SOIL = {"soil_color": "sandy", "rock_cover": 0.1}
-_SNOW_STONES = {"stone_color": "pale limestone", "dirt_color": "grey"}
 _AMOUNT_WORDS: dict[str, dict[str, dict[str, Any]]] = {
     "cobblestones": {
-        "mossy": _MOSS,
-        "moss": _MOSS,
-        "grass": _GRASS,
-        "grassy": _GRASS,
+        **dict.fromkeys(("mossy", "moss"), {"moss": 0.7}),
+        **dict.fromkeys(("grass", "grassy"), {"moss": 0.9}),
         "dirt": {"dirt_color": "brown"},
-        "mud": {"dirt_color": "dark brown"},
-        "muddy": {"dirt_color": "dark brown"},
-        "sand": {"dirt_color": "sandy"},
-        "sandy": {"dirt_color": "sandy"},
-        "snow": _SNOW_STONES,
-        "snowy": _SNOW_STONES,
+        **dict.fromkeys(("mud", "muddy"), {"dirt_color": "dark brown"}),
+        **dict.fromkeys(("sand", "sandy"), {"dirt_color": "sandy"}),
+        **dict.fromkeys(("snow", "snowy"), {"stone_color": "pale limestone", "dirt_color": "grey"}),
     },
     "metal_plates": {
-        "rusty": _RUST,
-        "rusted": _RUST,
-        "rust": _RUST,
-        "corroded": _RUST,
-        "clean": _BARE,
-        "scratch": _BARE,
-        "scratched": _BARE,
-        "paint": {"paint": "white"},
-        "painted": {"paint": "white"},
+        **dict.fromkeys(("rusty", "rusted", "rust", "corroded"), {"rust": 0.7}),
+        **dict.fromkeys(("clean", "scratch", "scratched"), {"rust": 0.0}),
+        **dict.fromkeys(("paint", "painted"), {"paint": "white"}),
     },
     "bricks": {
-        "weathered": {"weathering": 0.7},
-        "old": {"weathering": 0.7},
+        **dict.fromkeys(("weathered", "old"), {"weathering": 0.7}),
         "new": {"weathering": 0.0},
-        "stain": {"weathering": 0.9},
-        "stained": {"weathering": 0.9},
-        "dirty": {"weathering": 0.8},
-        "dirt": {"weathering": 0.8},
+        **dict.fromkeys(("stain", "stained"), {"weathering": 0.9}),
+        **dict.fromkeys(("dirty", "dirt"), {"weathering": 0.8}),
     },
     "rock_ground": {
         "dirt": {"soil_color": "brown", "rock_cover": 0.2},
-        "mud": _MUD_SOIL,
-        "muddy": _MUD_SOIL,
+        **dict.fromkeys(("mud", "muddy"), {"soil_color": "dark brown", "rock_cover": 0.1}),
         # Standing water is beyond the families: the nearest is bare, dark, wet-looking soil without rock.
         "puddle": {"soil_color": "dark brown", "rock_cover": 0.0, "pebble_density": 0.2},
-        "sand": _SAND_SOIL,
-        "sandy": _SAND_SOIL,
+        **dict.fromkeys(("sand", "sandy"), {"soil_color": "sandy", "rock_cover": 0.1}),
         # No family has a crack parameter; rock_ground's bare rock is split by cracks, so more rock shows more.
-        "crack": {"rock_cover": 0.8},
-        "cracked": {"rock_cover": 0.8},
+        **dict.fromkeys(("crack", "cracked"), {"rock_cover": 0.8}),
     },
     "bark": {
-        "lichen": {"lichen": 0.5},
-        "mossy": {"lichen": 0.5},
-        "moss": {"lichen": 0.5},
-        "crack": {"fissure_depth": 1.0},
-        "cracked": {"fissure_depth": 1.0},
+        **dict.fromkeys(("lichen", "mossy", "moss"), {"lichen": 0.5}),
+        **dict.fromkeys(("crack", "cracked"), {"fissure_depth": 1.0}),
     },
     "hammered_copper": {"tarnished": {"tarnish": 0.8}, "shiny": {"tarnish": 0.0}},
     "gold_ornament": {"worn": {"wear": 0.8}, "pristine": {"wear": 0.1}},
