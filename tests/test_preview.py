@@ -5,6 +5,10 @@ import torch
 
 from chord_pipeline import seam_score, tile_preview
 from chord_pipeline.examples import example_maps
+from chord_pipeline.physics.lighting import Lights
+from chord_pipeline.physics.render import relight
+from chord_pipeline.procedural import generate_material
+from chord_pipeline.utils.preview import inner_seam_score, relit_tiling
 
 
 def _grid(height: int, width: int) -> tuple[torch.Tensor, torch.Tensor]:
@@ -55,5 +59,62 @@ def test_tile_preview_repeats_the_map() -> None:
     ],
 )
 def test_bad_arguments_name_themselves(call, argument: str) -> None:
+    with pytest.raises(ValueError, match=f"`{argument}`"):
+        call()
+
+
+# --- the relit tiled preview -----------------------------------------------------------------------------------------
+
+DIRECTIONAL = Lights.from_angles(135.0, 45.0)
+POINT = Lights.point(DIRECTIONAL.vectors * 8.0)  # as the app places its point light
+
+
+def test_inner_seam_score_finds_a_border_that_does_not_tile() -> None:
+    rows, cols = _grid(24, 32)
+    periodic = torch.sin(2 * math.pi * 2 * cols / 32) + torch.cos(2 * math.pi * rows / 24)
+    ramp = rows / 24 + cols / 32
+    scores = inner_seam_score(tile_preview(torch.stack([periodic, ramp])[:, None], 3), repeats=3)
+    assert scores.shape == (2,)
+    assert scores[0] < 1.2 and scores[1] > 20.0
+
+
+@pytest.mark.parametrize("lights", [DIRECTIONAL, POINT], ids=["directional", "point"])
+def test_relit_tiling_of_a_periodic_material_shows_no_seam(lights: Lights) -> None:
+    material = generate_material("hammered_copper", 64, seed=1)  # its maps tile exactly
+    assert max(material.seam_scores().values()) < 1.5
+    tiled = relit_tiling(material, lights, repeats=3, max_side=192)
+    assert tiled.shape == (1, 3, 192, 192)
+    assert 0.0 <= tiled.min() and tiled.max() <= 1.0
+    new = inner_seam_score(tiled, repeats=3).item()
+    assert new <= 1.5
+    # Repeating one relit tile (what the app did) repeats the light's falloff and highlight: a seam at each border.
+    old = inner_seam_score(tile_preview(relight(material, lights), 3), repeats=3).item()
+    assert old > 3.0 and old > 2.0 * new
+
+
+def test_relit_tiling_downscales_each_map_and_keeps_the_aspect_ratio() -> None:
+    material = generate_material("bricks", (64, 96), seed=2)
+    tiled = relit_tiling(material, POINT, repeats=3, max_side=144)
+    assert tiled.shape == (1, 3, 96, 144)  # tiles of 32 x 48
+    assert inner_seam_score(tiled, repeats=3).item() <= 1.5
+    # Any normal convention: the normal is converted before shading.
+    flipped = relit_tiling(material.with_normal_convention("opengl"), POINT, repeats=3, max_side=144)
+    torch.testing.assert_close(flipped, tiled)
+    # Two lights give two images.
+    both = relit_tiling(material, Lights.cat([DIRECTIONAL, POINT]), repeats=2, max_side=64)
+    assert both.shape == (2, 3, 42, 64)
+
+
+@pytest.mark.parametrize(
+    ("call", "argument"),
+    [
+        (lambda: relit_tiling("not a material"), "material"),
+        (lambda: relit_tiling(generate_material("tiles", 16), repeats=0), "repeats"),
+        (lambda: relit_tiling(generate_material("tiles", 16), repeats=3, max_side=2), "max_side"),
+        (lambda: inner_seam_score(torch.rand(1, 1, 30, 31), repeats=3), "image"),
+        (lambda: inner_seam_score(torch.rand(1, 1, 30, 30), repeats=1), "repeats"),
+    ],
+)
+def test_relit_tiling_arguments_name_themselves(call, argument: str) -> None:
     with pytest.raises(ValueError, match=f"`{argument}`"):
         call()
