@@ -19,6 +19,8 @@ from __future__ import annotations
 
 import importlib.util
 import os
+import threading
+import weakref
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -69,6 +71,7 @@ __all__ = [
     "LoadedEstimator",
     "ModelLoadError",
     "classic_estimator",
+    "estimation_lock",
     "estimation_options",
     "load_controlnet",
     "load_estimator",
@@ -80,6 +83,24 @@ __all__ = [
 # The padding a seamless `ChordPipeline` switches to for one input that does not tile (the reference demo's: the
 # UNet and the VAE encoder's hand pad do not wrap around).
 NON_PERIODIC_PADDING = "zeros"
+
+_estimation_locks: weakref.WeakKeyDictionary[Any, threading.Lock] = weakref.WeakKeyDictionary()
+_estimation_locks_guard = threading.Lock()
+
+
+def estimation_lock(pipe: Any) -> threading.Lock:
+    """The lock every `LoadedEstimator` holds while it calls the Chord pipeline `pipe`: one per pipe, so it is shared
+    by every `LoadedEstimator` over that pipe (`dataclasses.replace` copies included).
+
+    The switch to `NON_PERIODIC_PADDING` for an input that does not tile changes the pipe's convolutions in place; a
+    call on another thread meanwhile (the app running jobs side by side) would run with the wrong padding. Code that
+    calls `pipe` directly while estimators may run on other threads holds this lock too.
+    """
+    with _estimation_locks_guard:
+        lock = _estimation_locks.get(pipe)
+        if lock is None:
+            lock = _estimation_locks[pipe] = threading.Lock()
+        return lock
 
 
 class EstimatorLoadError(Exception):
@@ -165,18 +186,24 @@ class LoadedEstimator:
         return output.to_materials(tileable=periodic, metadata=metadata)[0]
 
     def _call(self, image: torch.Tensor, periodic: bool):
-        """The estimator on `image` with `call_kwargs`, without wrap-around unless `periodic`."""
+        """The estimator on `image` with `call_kwargs`, without wrap-around unless `periodic`.
+
+        A Chord pipeline is called under its `estimation_lock`, its padding read and switched inside it: calls from
+        several threads run one at a time, each with its own padding. The classic estimator takes the choice as a
+        per-call argument and changes nothing shared, so it needs no lock.
+        """
         kwargs = {**self.call_kwargs, "output_type": "pt"}
         if not isinstance(self.pipe, ChordPipeline):
             return self.pipe(image, **kwargs, tileable=periodic)  # the classic estimator's per-call override
-        padding = self.pipe.config.padding
-        if periodic or padding != "seamless":
-            return self.pipe(image, **kwargs)
-        self.pipe.set_padding(NON_PERIODIC_PADDING)
-        try:
-            return self.pipe(image, **kwargs)
-        finally:
-            self.pipe.set_padding(padding)
+        with estimation_lock(self.pipe):
+            padding = self.pipe.config.padding
+            if periodic or padding != "seamless":
+                return self.pipe(image, **kwargs)
+            self.pipe.set_padding(NON_PERIODIC_PADDING)
+            try:
+                return self.pipe(image, **kwargs)
+            finally:
+                self.pipe.set_padding(padding)
 
 
 def _check_choice(name: str, value: object, choices: Sequence[object]) -> None:

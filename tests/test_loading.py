@@ -1,0 +1,101 @@
+"""`chord_pipeline.loading.LoadedEstimator` across threads: the padding switch for an input that does not tile
+changes the shared Chord pipeline in place, so calls from two threads (the app with `CHORD_CONCURRENCY` > 1) must
+each run with their own padding. A tiny random Chord pipeline on the CPU."""
+
+from __future__ import annotations
+
+import dataclasses
+import threading
+import time
+
+import pytest
+import torch
+
+from chord_pipeline.loading import NON_PERIODIC_PADDING, LoadedEstimator, estimation_lock, estimation_options
+from chord_pipeline.pipelines.chord import ChordPipeline
+from chord_pipeline.training.initialization import random_components
+
+pytestmark = pytest.mark.usefixtures("one_thread")
+SIZE = 16
+
+
+@pytest.fixture(scope="module")
+def estimator() -> LoadedEstimator:
+    """A seamless tiny Chord pipeline (random weights, total stride 4) as `load_estimator` would wrap it."""
+    unet, vae, scheduler = random_components("tiny", seed=0)
+    pipe = ChordPipeline(unet=unet.eval(), vae=vae.eval(), scheduler=scheduler, padding="seamless")
+    pipe.set_progress_bar_config(disable=True)
+    settings = {
+        "processing_resolution": SIZE,
+        "padding": "seamless",
+        "tiled": False,
+        "dtype": "float32",
+        "device": "cpu",
+        "grid_search_view": "perspective",
+    }
+    return LoadedEstimator(
+        pipe=pipe,
+        name="chord",
+        why=None,
+        model={"name": "chord"},
+        settings=settings,
+        size_multiple=pipe.size_multiple,
+        tileable=True,
+        options=estimation_options(ambient_occlusion_strength=0.0),
+    )
+
+
+def maps_of(material) -> torch.Tensor:
+    return torch.cat([material.basecolor, material.normal, material.roughness, material.metalness])
+
+
+def test_a_periodic_and_a_non_periodic_call_on_two_threads_each_keep_their_padding(
+    estimator: LoadedEstimator, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    image = torch.rand(1, 3, SIZE, SIZE, generator=torch.Generator().manual_seed(0))
+    alone_periodic = maps_of(estimator.estimate(image, {}, tileable=True))
+    alone_flat = maps_of(estimator.estimate(image, {}, tileable=False))
+    assert (alone_periodic - alone_flat).abs().max() > 1e-3  # the two paddings give different maps
+    # The app's per-request copy: `dataclasses.replace` keeps the pipe, and so the lock.
+    periodic_copy = dataclasses.replace(estimator, settings={**estimator.settings})
+    assert estimation_lock(periodic_copy.pipe) is estimation_lock(estimator.pipe)
+
+    # Force the overlap: the non-periodic call, once switched, waits until the periodic thread has started its own
+    # call and then dawdles, so that call would run during the switch if nothing held it back.
+    flat_inside, periodic_started = threading.Event(), threading.Event()
+    real_call = ChordPipeline.__call__
+
+    def overlapping_call(self, *args, **kwargs):
+        if self.config.padding == NON_PERIODIC_PADDING:
+            flat_inside.set()
+            periodic_started.wait(10)
+            time.sleep(0.2)
+        return real_call(self, *args, **kwargs)
+
+    monkeypatch.setattr(ChordPipeline, "__call__", overlapping_call)
+    results: dict[str, torch.Tensor] = {}
+    errors: list[BaseException] = []
+
+    def run(name: str, job) -> None:
+        try:
+            results[name] = maps_of(job())
+        except BaseException as error:  # reported by the main thread
+            errors.append(error)
+
+    def periodic_job():
+        flat_inside.wait(10)
+        periodic_started.set()
+        return periodic_copy.estimate(image, {}, tileable=True)
+
+    threads = [
+        threading.Thread(target=run, args=("flat", lambda: estimator.estimate(image, {}, tileable=False))),
+        threading.Thread(target=run, args=("periodic", periodic_job)),
+    ]
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join(60)
+    assert not errors and flat_inside.is_set() and periodic_started.is_set()
+    torch.testing.assert_close(results["periodic"], alone_periodic, atol=1e-5, rtol=0)
+    torch.testing.assert_close(results["flat"], alone_flat, atol=1e-5, rtol=0)
+    assert estimator.pipe.config.padding == "seamless"  # restored
