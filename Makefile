@@ -11,7 +11,7 @@ CONSTRAINTS ?= constraints/latest.txt
 PYTEST_ARGS ?=
 LINT_PATHS := $(wildcard chord_pipeline tests benchmarks demo notebooks app.py)
 
-.PHONY: run test test-slow test-weights test-compat lint bench browser-deps clean
+.PHONY: run notebooks test test-slow test-weights test-compat lint bench browser-deps clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -25,6 +25,10 @@ $(VENV)/.installed-%: pyproject.toml $(CONSTRAINTS) | $(BIN)/python
 # The app (app.py): offline on the classic estimator and procedural materials until weights are available.
 run: $(VENV)/.installed-app
 	$(BIN)/python app.py
+
+# The tutorial notebooks in JupyterLab (installs the notebook extra first); they run offline on the embedded defaults.
+notebooks: $(VENV)/.installed-notebooks
+	$(BIN)/jupyter lab notebooks/
 
 test: $(VENV)/.installed-dev,app,notebooks
 	$(BIN)/ruff check $(LINT_PATHS)

@@ -9,7 +9,7 @@ from __future__ import annotations
 import gradio as gr
 
 from demo import edit, estimate, image_to_material, structure, text_to_material
-from demo.app_shell import HEADER, launch, prepare
+from demo.app_shell import HEADER, launch, models_panel, prepare
 from demo.context import AppContext
 
 TABS = (text_to_material, image_to_material, structure, edit, estimate)
@@ -21,6 +21,7 @@ def create_app(context: AppContext | None = None) -> gr.Blocks:
     ttl = context.settings.result_ttl  # Gradio's copies of results go when the results do
     with gr.Blocks(title="Chord: PBR materials", delete_cache=(ttl, ttl)) as demo:
         gr.Markdown(HEADER)
+        models_panel(context)
         with gr.Tabs():
             for tab in TABS:
                 with gr.Tab(tab.TITLE, id=tab.__name__.split(".")[-1]):

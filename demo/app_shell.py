@@ -8,6 +8,7 @@ from collections.abc import Callable
 import gradio as gr
 
 from .context import AppContext
+from .zerogpu import on_zerogpu
 
 HEADER = """# Chord: PBR materials from texture images
 Generate a tileable texture (SDXL, circular padding), then estimate its basecolor, normal, height, roughness and
@@ -16,8 +17,20 @@ embedded defaults: the classic estimator and procedural materials, labelled as s
 """
 
 
+def models_panel(context: AppContext) -> None:
+    """A closed panel listing the app's models and where each stands (decided once, quickly), with a button that
+    checks again (after a download, or once the network is back)."""
+    with gr.Accordion("Models on this server", open=False):
+        status = gr.Markdown(context.models.status_markdown(), elem_id="models-status")
+        again = gr.Button("Check again", size="sm", elem_id="models-recheck")
+    again.click(context.models.recheck, None, status, api_visibility="private")
+
+
 def prepare(demo: gr.Blocks, context: AppContext) -> gr.Blocks:
-    """Sets the queue: a size limit; jobs that run a model share one concurrency group (see `ACCELERATOR`)."""
+    """Sets the queue: a size limit; jobs that run a model share one concurrency group (see `ACCELERATOR`). On
+    ZeroGPU the available models are loaded now, at start-up, as ZeroGPU expects."""
+    if on_zerogpu():
+        context.models.preload()
     demo.queue(max_size=context.settings.queue_size, default_concurrency_limit=context.settings.concurrency)
     demo.chord_context = context  # for launch() and for tests
     return demo
@@ -29,6 +42,7 @@ def standalone(title: str, build: Callable[[AppContext], None], context: AppCont
     ttl = context.settings.result_ttl
     with gr.Blocks(title=f"Chord - {title}", delete_cache=(ttl, ttl)) as demo:
         gr.Markdown(f"# Chord - {title}")
+        models_panel(context)
         build(context)
     return prepare(demo, context)
 

@@ -15,6 +15,7 @@ import inspect
 import logging
 import shutil
 import threading
+import time
 from collections.abc import Callable
 from typing import Any
 
@@ -27,10 +28,19 @@ from .files import InputError, Workspace
 from .material_view import MaterialView, publish_material
 from .models import ModelManager, ModelUnavailable
 from .settings import Settings
+from .zerogpu import gpu_job
 
 logger = logging.getLogger(__name__)
 
 ACCELERATOR = "accelerator"  # the one concurrency group of every job that runs a model
+# How Cancel names each tab's job.
+JOB_NAMES = {
+    "estimate": "estimate",
+    "text": "text-to-material job",
+    "image": "image-to-material job",
+    "structure": "structure-to-material job",
+    "edit": "edit",
+}
 
 
 class Cancelled(Exception):
@@ -69,12 +79,25 @@ class CancelToken:
 Work = Callable[[CancelToken, "gr.Progress"], tuple[Material, str, torch.Tensor]]
 
 
+@dataclasses.dataclass
+class _Job:
+    """A running job, as Cancel names it."""
+
+    kind: str
+    token: CancelToken
+    started: float = dataclasses.field(default_factory=time.monotonic)
+
+
+ERROR_TOAST_SECONDS = 15  # error messages close by themselves after this long
+FAILED_NOTE = "**The last run failed** (the message said why). What is shown below, if anything, is an earlier result."
+
+
 class JobRunner:
     """Runs tab jobs with one cancellation token per browser session."""
 
     def __init__(self, workspace: Workspace):
         self.workspace = workspace
-        self._tokens: dict[str, CancelToken] = {}
+        self._jobs: dict[str, _Job] = {}
         self._lock = threading.Lock()
 
     @staticmethod
@@ -82,12 +105,18 @@ class JobRunner:
         return getattr(request, "session_hash", None) or "default"
 
     def cancel(self, request: gr.Request | None = None) -> str:
+        """Stops the session's running job, and says which job it was."""
+        session = self._session(request)
         with self._lock:
-            token = self._tokens.get(self._session(request))
-        if token is None:
+            job = self._jobs.get(session)
+        if job is None:
             return "Nothing is running."
-        token.cancel()
-        return "**Cancelled.** The job was stopped; nothing was saved. Change the settings and run again."
+        job.token.cancel()
+        seconds = time.monotonic() - job.started
+        return (
+            f"**Cancelled** the {JOB_NAMES.get(job.kind, job.kind)} after {seconds:.0f} s; nothing was saved. "
+            "Change the settings and run again."
+        )
 
     def run(
         self,
@@ -100,37 +129,51 @@ class JobRunner:
     ) -> list[Any]:
         """Runs `work(token, progress) -> (material, note, texture)` and returns the values of `view.outputs`."""
         session = self._session(request)
-        token = CancelToken()
+        job = _Job(kind, CancelToken())
+        token = job.token
         with self._lock:
-            self._tokens[session] = token
+            self._jobs[session] = job
         folder = None
         try:
             material, note, texture = work(token, progress)
             token.check()
+            progress_step(progress, 0.8, "Saving the maps")
             folder = self.workspace.new_result(kind)
             publish_material(material, folder, note, texture)
-            return view.show(folder, *controls, material=material)
+            progress_step(progress, 0.9, "Rendering the previews and the exports")
+            values = view.show(folder, *controls, material=material)
+            token.check()
+            return values
         except Cancelled:
+            if folder is not None:
+                shutil.rmtree(folder, ignore_errors=True)
             message = "**Cancelled.** The job was stopped; nothing was saved."
             return [gr.skip(), message, *[gr.skip()] * (len(view.outputs) - 2)]
         except InputError as err:
-            raise gr.Error(str(err), title="Please check the input", print_exception=False) from None
+            raise gr.Error(
+                str(err), title="Please check the input", duration=ERROR_TOAST_SECONDS, print_exception=False
+            ) from None
         except ModelUnavailable as err:
-            raise gr.Error(str(err), title="Model not available", duration=None, print_exception=False) from None
+            raise gr.Error(
+                str(err), title="Model not available", duration=ERROR_TOAST_SECONDS, print_exception=False
+            ) from None
         except torch.cuda.OutOfMemoryError:  # torch.OutOfMemoryError from torch 2.5 on; this name since 1.13
             raise gr.Error(
                 "The accelerator ran out of memory. Lower the resolution (or the number of steps) and try again.",
                 title="Out of memory",
+                duration=ERROR_TOAST_SECONDS,
             ) from None
         except Exception as err:
             if folder is not None:
                 shutil.rmtree(folder, ignore_errors=True)
             logger.exception("%s job failed", kind)
-            raise gr.Error(f"The job failed: {type(err).__name__}: {err}", title="Error") from None
+            raise gr.Error(
+                f"The job failed: {type(err).__name__}: {err}", title="Error", duration=ERROR_TOAST_SECONDS
+            ) from None
         finally:
             with self._lock:
-                if self._tokens.get(session) is token:
-                    del self._tokens[session]
+                if self._jobs.get(session) is job:
+                    del self._jobs[session]
             release_memory()
 
 
@@ -184,19 +227,21 @@ def connect_job(
     api_name: str,
 ) -> Any:
     """Wires a tab's Run and Cancel buttons: Run calls `work(context, *input values, token, progress)` through
-    `JobRunner.run` in the accelerator's concurrency group, and fills the material view; Cancel stops it.
+    `JobRunner.run` in the accelerator's concurrency group, and fills the material view; Cancel stops it and says
+    what it stopped; a failed run replaces the previous run's note. On ZeroGPU, `work` runs under `spaces.GPU`.
 
     The handler's signature names the inputs (`inputs` keys, then the view's controls), so the API page and
     `gradio_client` show them by name; Gradio passes the request and the progress tracker after them, by position.
     """
     names = (*inputs, *VIEW_CONTROL_NAMES)
+    gpu_work = gpu_job(work)
 
     def handler(*values: Any) -> list[Any]:
         own, controls = values[: len(inputs)], values[len(inputs) : len(names)]
         request, progress = values[len(names) :]
         return context.jobs.run(
             kind,
-            lambda token, progress: work(context, *own, token, progress),
+            lambda token, progress: gpu_work(context, *own, token, progress),
             view,
             controls,
             request,
@@ -204,6 +249,7 @@ def connect_job(
         )
 
     parameter = inspect.Parameter
+    handler.__annotations__ = {"request": gr.Request}  # Gradio finds the request by the annotation
     handler.__signature__ = inspect.Signature(
         [parameter(name, parameter.POSITIONAL_OR_KEYWORD) for name in names]
         + [
@@ -219,6 +265,7 @@ def connect_job(
         concurrency_id=ACCELERATOR,
         concurrency_limit=context.settings.concurrency,
     )
+    event.failure(lambda: FAILED_NOTE, None, view.note, api_visibility="private", queue=False)
     cancel.click(context.jobs.cancel, None, view.note, cancels=[event], api_visibility="private", queue=False)
     return event
 

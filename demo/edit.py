@@ -22,6 +22,7 @@ from .material_view import create_material_view, result_note
 from .models import describe_estimator
 from .text_to_material import check_prompt, check_seed
 
+NAME = "edit"
 TITLE = "Edit"
 BACKENDS = ("SDXL inpainting + Chord", "Procedural (offline)")
 SIZE_MULTIPLE = 8  # SDXL's VAE
@@ -105,7 +106,7 @@ def edit_region(
 
 
 def build(context: AppContext) -> None:
-    sdxl = context.models.sdxl_available() or context.settings.allow_downloads
+    sdxl = context.models.generation_ready()
     gr.Markdown(
         "Upload a texture, paint over the region to change, say what should be there. Only that region changes (the "
         "seam is feathered); every map outside it stays exactly as it was."
@@ -129,14 +130,14 @@ def build(context: AppContext) -> None:
                 seed = gr.Number(label="Seed (-1 = random)", value=-1, precision=0)
                 steps = gr.Slider(1, 100, value=context.settings.generation_steps, step=1, label="Steps")
             with gr.Row():
-                run = gr.Button("Regenerate region", variant="primary")
-                cancel = gr.Button("Cancel", variant="stop")
+                run = gr.Button("Regenerate region", variant="primary", elem_id=f"{NAME}-run")
+                cancel = gr.Button("Cancel", variant="stop", elem_id=f"{NAME}-cancel")
         with gr.Column(scale=3):
-            view = create_material_view(context.workspace, "edit")
+            view = create_material_view(context.workspace, NAME)
 
     connect_job(
         context,
-        "edit",
+        NAME,
         edit_region,
         {"editor": editor, "prompt": prompt, "backend": backend, "feather": feather, "seed": seed, "steps": steps},
         view,

@@ -13,8 +13,9 @@ from .context import AppContext, CancelToken, connect_job, progress_step
 from .examples import example_textures
 from .files import image_upload
 from .material_view import create_material_view, result_note
-from .models import describe_estimator
+from .models import describe_estimator, estimator_details
 
+NAME = "estimate"
 TITLE = "Estimate"
 DESCRIPTION = (
     "Upload a top-down, evenly lit texture (ideally tileable, lit from the top-left as Chord's generator makes them) "
@@ -44,24 +45,25 @@ def estimate_material(
     if "input_seam_score" in tiling:
         verdict = "tiles" if material.tileable else "does not tile (estimated without wrap-around)"
         details["input"] = f"{verdict}, seam score {tiling['input_seam_score']:.2f}"
-    note = result_note("Estimated material", describe_estimator(estimator), details)
+    note = result_note("Estimated material", describe_estimator(estimator), details, estimator_details(estimator))
     return material, note, tensor
 
 
 def build(context: AppContext) -> None:
     """Lays out the tab in the current Blocks context."""
     gr.Markdown(DESCRIPTION)
-    backend = gr.Markdown(f"Estimator: {context.models.estimator_label()}", elem_id="estimate-backend")
+    backend = gr.Markdown(f"Estimator: {context.models.estimator_label()}", elem_id=f"{NAME}-backend")
     with gr.Accordion("What the classic estimator's maps are good for", open=False):
         gr.Markdown("\n".join(f"- **{name.replace('_', ' ')}**: {note}" for name, note in MAP_NOTES.items()))
     with gr.Row():
         with gr.Column(scale=1):
             image = image_upload(
-                label="Texture",
+                context.settings,
+                "Texture",
                 type="filepath",
                 format="png",
                 sources=["upload", "clipboard"],
-                elem_id="estimate-input",
+                elem_id=f"{NAME}-input",
             )
             resolution = gr.Slider(
                 0,
@@ -71,25 +73,25 @@ def build(context: AppContext) -> None:
                 label="Processing resolution (0 = the image's own)",
             )
             with gr.Row():
-                run = gr.Button("Estimate material", variant="primary", elem_id="estimate-run")
-                cancel = gr.Button("Cancel", variant="stop")
+                run = gr.Button("Estimate material", variant="primary", elem_id=f"{NAME}-run")
+                cancel = gr.Button("Cancel", variant="stop", elem_id=f"{NAME}-cancel")
             gr.Examples(
                 [[str(path)] for path in example_textures(context.settings.examples_dir)],
                 inputs=[image],
                 label="Examples (procedural materials rendered under Chord's light)",
             )
         with gr.Column(scale=3):
-            view = create_material_view(context.workspace, "estimate")
+            view = create_material_view(context.workspace, NAME)
 
     event = connect_job(
         context,
-        "estimate",
+        NAME,
         estimate_material,
         {"image": image, "resolution": resolution},
         view,
         run,
         cancel,
-        "estimate",
+        NAME,
     )
     event.then(lambda: f"Estimator: {context.models.estimator_label()}", None, backend, api_visibility="private")
 

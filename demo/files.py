@@ -33,10 +33,53 @@ class InputError(ValueError):
 NOT_AN_IMAGE = "this file is not an image the app can read (PNG, JPEG, WebP, TIFF, BMP or EXR)."
 
 
-def image_upload(**kwargs) -> gr.Image:
-    """A `gr.Image` input whose failure to decode an upload (a text file renamed .png, a truncated file) reads as a
-    clear message naming the input, instead of Gradio's generic preprocessing error."""
-    component = gr.Image(**kwargs)
+MIN_SIDE = 8  # the smallest image side the app accepts, in pixels
+_EXTENSIONS = "PNG, JPEG, WebP, TIFF, BMP or EXR"
+
+
+def upload_limits(settings: Settings) -> str:
+    """The limits of an upload, as a label states them before anyone uploads."""
+    return f"{_EXTENSIONS}; up to {settings.max_resolution} px a side and {settings.max_file_mb} MB"
+
+
+def check_upload_file(path: Path, argument: str, settings: Settings) -> str | None:
+    """What is wrong with the uploaded file at `path` (a message naming `argument`, never the server's path), or
+    `None` when the app can use it."""
+    if path.stat().st_size > settings.max_file_size:
+        return f"{argument}: the file is over the {settings.max_file_mb} MB limit."
+    if path.suffix.lower() == ".exr":
+        return None
+    try:
+        with Image.open(path) as image:
+            width, height = image.size
+            image.verify()
+    except (OSError, ValueError, SyntaxError, Image.DecompressionBombError):
+        return f"{argument}: {NOT_AN_IMAGE}"
+    if min(width, height) < MIN_SIDE:
+        return f"{argument}: the image is {width}x{height} pixels; it must be at least {MIN_SIDE} px on each side."
+    if max(width, height) > settings.max_resolution:
+        return (
+            f"{argument}: the image is {width}x{height}; the largest side allowed here is {settings.max_resolution} "
+            "px. Resize it, or use the `chord estimate` command line (no limit, tiled mode)."
+        )
+    return None
+
+
+def _has_transparency(path: Path) -> bool:
+    try:
+        with Image.open(path) as image:
+            if image.mode in ("RGBA", "LA", "PA") or "transparency" in image.info:
+                return image.convert("RGBA").getchannel("A").getextrema()[0] < 255
+    except (OSError, ValueError):
+        return False
+    return False
+
+
+def image_upload(settings: Settings, label: str, **kwargs) -> gr.Image:
+    """A `gr.Image` input whose label states the limits, that checks an upload as soon as it arrives (a file that
+    is not an image, too small or too large is cleared with a message; dropped transparency is said), and whose
+    failure to decode at run time reads as a clear message naming the input instead of Gradio's generic error."""
+    component = gr.Image(label=f"{label} ({upload_limits(settings)})", **kwargs)
     preprocess = component.preprocess
 
     def checked_preprocess(payload):
@@ -44,18 +87,30 @@ def image_upload(**kwargs) -> gr.Image:
             return preprocess(payload)
         except FileNotFoundError:
             raise gr.Error(
-                f"{component.label}: the upload expired before the job ran (uploads are kept for a while only); "
+                f"{label}: the upload expired before the job ran (uploads are kept for a while only); "
                 "please upload it again.",
                 title="Please check the input",
                 print_exception=False,
             ) from None
         except (OSError, ValueError, Image.DecompressionBombError) as err:
-            logger.info("could not decode an upload for %r: %s", component.label, err)
-            raise gr.Error(
-                f"{component.label}: {NOT_AN_IMAGE}", title="Please check the input", print_exception=False
-            ) from None
+            logger.info("could not decode an upload for %r: %s", label, err)
+            raise gr.Error(f"{label}: {NOT_AN_IMAGE}", title="Please check the input", print_exception=False) from None
+
+    def on_upload(payload):
+        path = payload.get("path") if isinstance(payload, dict) else None
+        if not path or not Path(path).is_file():
+            return gr.skip()
+        problem = check_upload_file(Path(path), label, settings)
+        if problem is not None:
+            gr.Warning(problem, title="Please check the input", duration=15)
+            return None  # clears the upload box instead of showing a broken image
+        if _has_transparency(Path(path)):
+            gr.Info(f"{label}: the image has transparency; it is dropped (maps are estimated from the RGB colour).")
+        return gr.skip()
 
     component.preprocess = checked_preprocess
+    # Queued: Gradio shows `gr.Warning` and `gr.Info` only for queued events.
+    component.upload(on_upload, component, component, preprocess=False, api_visibility="private")
     return component
 
 
@@ -147,24 +202,16 @@ class Workspace:
         if path is None or path == "":
             raise InputError(f"{argument}: please upload an image.")
         resolved = self.check_readable(path, argument)
-        if resolved.stat().st_size > self.settings.max_file_size:
-            raise InputError(f"{argument}: the file is over the {self.settings.max_file_mb} MB limit.")
-        limit = self.settings.max_resolution
-        if resolved.suffix.lower() != ".exr":
-            try:
-                with Image.open(resolved) as image:
-                    width, height = image.size
-            except (OSError, Image.DecompressionBombError, ValueError):
-                raise InputError(f"{argument}: {NOT_AN_IMAGE}") from None
-            if max(width, height) > limit:
-                raise InputError(
-                    f"{argument}: the image is {width}x{height}; the largest side allowed here is {limit} px. "
-                    "Resize it, or use the `chord estimate` command line (no limit, tiled mode)."
-                )
+        problem = check_upload_file(resolved, argument, self.settings)
+        if problem is not None:
+            raise InputError(problem)
         try:
-            tensor = load_image(resolved, channels=channels, min_size=8)
+            tensor = load_image(resolved, channels=channels, min_size=MIN_SIDE)
         except (OSError, ValueError) as err:
-            raise InputError(f"{argument}: this file could not be read as an image ({err}).") from None
+            # The message may name the file; the user knows it by its name, never by the server's path.
+            reason = str(err).replace(str(resolved), resolved.name).replace(str(path), resolved.name)
+            raise InputError(f"{argument}: this file could not be read as an image ({reason}).") from None
+        limit = self.settings.max_resolution
         if max(tensor.shape[-2:]) > limit:
             raise InputError(f"{argument}: the largest side allowed here is {limit} px.")
         return tensor

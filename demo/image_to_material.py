@@ -1,27 +1,58 @@
 """Image to Material tab: a reference image guides SDXL (as an img2img start or through an IP-Adapter), and the
 tileable result is estimated. Needs SDXL (and the IP-Adapter for the style mode); the tab says how to get them.
-To estimate an existing texture as it is, use the Estimate tab."""
+
+Offline (no SDXL) the reference itself becomes the material: made tileable when it does not tile
+(`chord_pipeline.utils.tiling.make_tileable`, no weights) and estimated, so a phone photo of a wall gives a
+seamless material. To estimate an existing texture exactly as it is, use the Estimate tab."""
 
 import gradio as gr
 import torch
 
 from chord_pipeline.io.images import load_image
 from chord_pipeline.materials import Material
+from chord_pipeline.utils.tiling import make_tileable
 
 from .context import AppContext, CancelToken, connect_job, progress_step
 from .files import InputError, image_upload
 from .material_view import create_material_view, result_note
-from .models import describe_estimator
+from .models import describe_estimator, estimator_details
 from .text_to_material import check_seed
 
+NAME = "image"
 TITLE = "Image to Material"
+BACKENDS = ("SDXL + Chord", "Offline: the reference, made tileable")
 MODES = ("Variation (img2img)", "Style (IP-Adapter)")
+
+
+def reference_material(
+    context: AppContext, image: torch.Tensor, progress: gr.Progress | None = None
+) -> tuple[Material, str, torch.Tensor]:
+    """The offline path: the reference made tileable when it does not tile, then estimated."""
+    progress_step(progress, 0.05, "Loading the estimator")
+    estimator = context.models.estimator()
+    progress_step(progress, 0.1, "Making the reference tileable and estimating it")
+    material = estimator.estimate(image, {"name": "from_reference", "source": "reference"}, make_tileable=True)
+    tiling = material.metadata["tiling"]
+    texture = make_tileable(image) if tiling["made_tileable"] else image
+    what = "made tileable" if tiling["made_tileable"] else "already tileable"
+    note = result_note(
+        "Offline: the reference as a material",
+        describe_estimator(estimator),
+        {
+            "reference": f"{what} (seam score {tiling['input_seam_score']:.2f})",
+            "size": f"{image.shape[-1]}x{image.shape[-2]}",
+        },
+        "The offline path generates nothing: the reference itself was made seamless (its border strips "
+        "replaced by its centre along minimum-error cuts) and estimated. " + estimator_details(estimator),
+    )
+    return material, note, texture
 
 
 def image_to_material(
     context: AppContext,
     reference: str | None,
     prompt: str | None,
+    backend: str,
     mode: str,
     strength: float,
     seed: float | None,
@@ -30,6 +61,10 @@ def image_to_material(
     progress: gr.Progress | None = None,
 ) -> tuple[Material, str, torch.Tensor]:
     image = context.workspace.load_image(reference, "Reference image")
+    if backend not in BACKENDS:
+        raise InputError(f"Backend must be one of {BACKENDS}, got {backend!r}.")
+    if backend == BACKENDS[1]:
+        return reference_material(context, image, progress)
     if mode not in MODES:
         raise InputError(f"Mode must be one of {MODES}, got {mode!r}.")
     if not 0.0 < float(strength) <= 1.0:
@@ -62,6 +97,7 @@ def image_to_material(
         f"Material from a reference image ({mode})",
         f"SDXL `{generator.model_id}` + {describe_estimator(context.models.estimator())}",
         {"seed": result.seed, "strength": float(strength), "steps": int(steps), "size": f"{size}x{size}"},
+        estimator_details(context.models.estimator()),
     )
     return result.material, note, load_image(result.texture)[0]
 
@@ -69,29 +105,45 @@ def image_to_material(
 def build(context: AppContext) -> None:
     gr.Markdown(
         "Give a reference photo or texture: **Variation** starts SDXL from it (strength = how much changes), "
-        "**Style** keeps its look through an IP-Adapter (strength = adapter scale). The result tiles."
+        "**Style** keeps its look through an IP-Adapter (strength = adapter scale). **Offline**, the reference "
+        "itself is made tileable and estimated. The result tiles."
     )
+    ready = context.models.generation_ready()
     gr.Markdown(f"Generation: {context.models.generation_label()}")
     with gr.Row():
         with gr.Column(scale=1):
-            reference = image_upload(label="Reference image", type="filepath", format="png")
-            prompt = gr.Textbox(label="Prompt (optional)", placeholder="weathered oak planks")
-            mode = gr.Radio(list(MODES), value=MODES[0], label="Mode")
+            reference = image_upload(context.settings, "Reference image", type="filepath", format="png")
+            prompt = gr.Textbox("", label="Prompt (optional, SDXL)", placeholder="weathered oak planks")
+            backend = gr.Radio(
+                list(BACKENDS),
+                value=BACKENDS[0] if ready else BACKENDS[1],
+                label="Backend",
+                info=None if ready else "SDXL is not available here (see above); the offline path needs no weights.",
+            )
+            mode = gr.Radio(list(MODES), value=MODES[0], label="Mode (SDXL)")
             strength = gr.Slider(0.05, 1.0, value=0.75, step=0.05, label="Strength")
             with gr.Accordion("Settings", open=False):
                 seed = gr.Number(label="Seed (-1 = random)", value=-1, precision=0)
                 steps = gr.Slider(1, 100, value=context.settings.generation_steps, step=1, label="Steps")
             with gr.Row():
-                run = gr.Button("Generate material", variant="primary")
-                cancel = gr.Button("Cancel", variant="stop")
+                run = gr.Button("Generate material", variant="primary", elem_id=f"{NAME}-run")
+                cancel = gr.Button("Cancel", variant="stop", elem_id=f"{NAME}-cancel")
         with gr.Column(scale=3):
-            view = create_material_view(context.workspace, "image")
+            view = create_material_view(context.workspace, NAME)
 
     connect_job(
         context,
-        "image",
+        NAME,
         image_to_material,
-        {"reference": reference, "prompt": prompt, "mode": mode, "strength": strength, "seed": seed, "steps": steps},
+        {
+            "reference": reference,
+            "prompt": prompt,
+            "backend": backend,
+            "mode": mode,
+            "strength": strength,
+            "seed": seed,
+            "steps": steps,
+        },
         view,
         run,
         cancel,

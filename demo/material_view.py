@@ -16,21 +16,22 @@ import torch
 
 from chord_pipeline.io.images import save_image
 from chord_pipeline.maps import MAP_PROPERTIES
-from chord_pipeline.materials import MAP_NAMES, REQUIRED_MAPS, Material
+from chord_pipeline.materials import MAP_NAMES, Material
 from chord_pipeline.materials.export import EXPORT_PROFILES, zip_material
 from chord_pipeline.materials.gltf import export_glb
 from chord_pipeline.physics.lighting import CHORD_LIGHT_AZIMUTH
 from chord_pipeline.physics.render import Lights, relight
-from chord_pipeline.utils.preview import tile_preview
+from chord_pipeline.utils.preview import relit_tiling
 
 from .files import InputError, Workspace
 
 MATERIAL_DIR = "material"
 TEXTURE_FILE = "texture.png"
-# The gallery's captions: each map's label, with what a download needs to know about the normal and the height.
-MAP_LABELS = {name: MAP_PROPERTIES[name].label for name in REQUIRED_MAPS} | {
+# The gallery's captions: each map's label, with what a download needs to know about the normal, the height and AO.
+MAP_LABELS = {name: MAP_PROPERTIES[name].label for name in MAP_NAMES} | {
     "normal": "Normal (DirectX)",
     "height": f"Height ({MAP_PROPERTIES['height'].png_bit_depth}-bit)",
+    "ambient_occlusion": "AO (computed)",
 }
 LIGHT_KINDS = ("directional", "point")
 SHAPES = ("plane", "sphere")
@@ -57,13 +58,14 @@ def preview_lights(azimuth: float, elevation: float, kind: str) -> Lights:
 def render_preview(
     material: Material, azimuth: float, elevation: float, kind: str
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """The relit material `[3, H, W]` and its 3x3 tiling `[3, 3H', 3W']` (downscaled to `PREVIEW_SIDE`)."""
-    image = relight(material, preview_lights(azimuth, elevation, kind))[0].clamp(0, 1)
-    tiled = tile_preview(image[None], 3)[0]
-    side = max(tiled.shape[-2:])
-    if side > PREVIEW_SIDE:
-        size = [round(n * PREVIEW_SIDE / side) for n in tiled.shape[-2:]]
-        tiled = torch.nn.functional.interpolate(tiled[None], size=size, mode="area")[0]
+    """The relit material `[3, H, W]` and the 3x3 tiled material relit `[3, 3H', 3W']` (at most `PREVIEW_SIDE`).
+
+    The tiling is of the material, rendered once under the one light (`relit_tiling`), not of the relit picture: a
+    point light's or a perspective highlight then falls across the tiles as it would on a tiled floor, and a
+    material that tiles shows no seam."""
+    lights = preview_lights(azimuth, elevation, kind)
+    image = relight(material, lights)[0].clamp(0, 1)
+    tiled = relit_tiling(material, lights, repeats=3, max_side=PREVIEW_SIDE)[0].clamp(0, 1)
     return image, tiled
 
 
@@ -110,11 +112,15 @@ def export_zip(folder: Path, material: Material, profile: str, bits: str) -> str
     return str(path)
 
 
+def saved_maps(folder: Path) -> dict[str, Path]:
+    """The map PNGs the result in `folder` has (AO only when it was computed), by map name, in `MAP_NAMES` order."""
+    paths = {name: folder / MATERIAL_DIR / f"{name}.png" for name in MAP_NAMES}
+    return {name: path for name, path in paths.items() if path.is_file()}
+
+
 def map_files(folder: Path, glb: str) -> list[str]:
     """The single files offered for download: every map PNG of the result, and the `.glb` being previewed."""
-    material_dir = folder / MATERIAL_DIR
-    files = [material_dir / f"{name}.png" for name in MAP_NAMES if (material_dir / f"{name}.png").is_file()]
-    return [str(path) for path in files] + [glb]
+    return [str(path) for path in saved_maps(folder).values()] + [glb]
 
 
 def result_values(
@@ -131,7 +137,7 @@ def result_values(
     texture, the maps with captions, the tiled and relit previews, the glb of `shape`, the zip, the single files.
     `material` is the folder's material when the caller has it in memory already."""
     material = Material.load(folder / MATERIAL_DIR) if material is None else material
-    gallery = [(str(folder / MATERIAL_DIR / f"{name}.png"), label) for name, label in MAP_LABELS.items()]
+    gallery = [(str(path), MAP_LABELS[name]) for name, path in saved_maps(folder).items()]
     tiled, relit = relit_files(folder, material, azimuth, elevation, kind)
     glb = glb_file(folder, material, shape)
     return [
@@ -217,13 +223,16 @@ class MaterialView:
             except InputError as err:
                 raise gr.Error(str(err)) from None
 
-        light_inputs = [self.result, self.azimuth, self.elevation, self.light_kind]
-        for control in (self.azimuth, self.elevation):
-            control.release(
-                update_light, light_inputs, [self.tiled, self.relit], api_visibility="private", queue=False
-            )
-        self.light_kind.change(
-            update_light, light_inputs, [self.tiled, self.relit], api_visibility="private", queue=False
+        # `input` fires on every user change (dragging, typing a value and Enter, arrow keys); "always_last" renders
+        # only the latest light once the render in progress is done.
+        gr.on(
+            [self.azimuth.input, self.elevation.input, self.light_kind.change],
+            update_light,
+            [self.result, self.azimuth, self.elevation, self.light_kind],
+            [self.tiled, self.relit],
+            api_visibility="private",
+            queue=False,
+            trigger_mode="always_last",
         )
         self.shape.change(
             update_shape, [self.result, self.shape], [self.model3d, self.files], api_visibility="private", queue=False
@@ -249,14 +258,29 @@ def create_material_view(workspace: Workspace, name: str) -> MaterialView:
                 label="Texture (the image behind the maps)", type="filepath", interactive=False, height=256
             )
             maps = gr.Gallery(
-                label="Maps", columns=5, rows=1, height=220, object_fit="contain", elem_id=f"{name}-maps"
+                label="Maps (click one to see it large)",
+                columns=3,
+                height="auto",
+                object_fit="contain",
+                elem_id=f"{name}-maps",
             )
             with gr.Row():
-                tiled = gr.Image(label="3x3 tiled preview (relit)", type="filepath", interactive=False)
+                tiled = gr.Image(
+                    label="3x3 tiled preview (relit)", type="filepath", interactive=False, elem_id=f"{name}-tiled"
+                )
                 relit = gr.Image(label="Relit", type="filepath", interactive=False, elem_id=f"{name}-relit")
             with gr.Row():
-                azimuth = gr.Slider(0, 360, value=DEFAULT_AZIMUTH, step=5, label="Light azimuth (deg, 135 = top-left)")
-                elevation = gr.Slider(5, 90, value=DEFAULT_ELEVATION, step=5, label="Light elevation (deg)")
+                azimuth = gr.Slider(
+                    0,
+                    360,
+                    value=DEFAULT_AZIMUTH,
+                    step=5,
+                    label="Light azimuth (deg, 135 = top-left)",
+                    elem_id=f"{name}-azimuth",
+                )
+                elevation = gr.Slider(
+                    5, 90, value=DEFAULT_ELEVATION, step=5, label="Light elevation (deg)", elem_id=f"{name}-elevation"
+                )
                 light_kind = gr.Radio(
                     list(LIGHT_KINDS), value="directional", label="Light type", elem_id=f"{name}-light"
                 )
@@ -292,8 +316,9 @@ def create_material_view(workspace: Workspace, name: str) -> MaterialView:
     return view
 
 
-def result_note(title: str, backend: str, details: dict[str, Any] | None = None) -> str:
-    """The Markdown shown above a result: what ran, and the settings that matter."""
+def result_note(title: str, backend: str, details: dict[str, Any] | None = None, more: str | None = None) -> str:
+    """The Markdown shown above a result: what ran (one line), the settings that matter, and `more` (why this
+    backend, what it means) behind a disclosure."""
     lines = [f"**{title}** - {backend}"]
     if details:
         lines.append("")
@@ -303,4 +328,6 @@ def result_note(title: str, backend: str, details: dict[str, Any] | None = None)
                 for key, value in details.items()
             )
         )
+    if more:
+        lines += ["", "<details><summary>About this result</summary>", "", more, "", "</details>"]
     return "\n".join(lines)

@@ -5,16 +5,25 @@
   `chord estimate` pick the same model for the same settings.
 - SDXL is loaded once; img2img, inpainting and ControlNet pipelines derive from it with `from_pipe` (inside
   `ChordMaterialGenerator`), and ControlNets are loaded once per kind and swapped in.
-- Nothing touches the network before a tab needs a model, and nothing is downloaded when downloads are off
-  (`CHORD_ALLOW_DOWNLOADS=0` or `HF_HUB_OFFLINE=1`): the tab explains what is missing and how to get it.
+- Whether each model is available is decided once, quickly (`availability`: the local cache, `HF_HUB_OFFLINE`,
+  `CHORD_ALLOW_DOWNLOADS`, and one hub probe bounded by about a second, `chord_pipeline.utils.hub`), and
+  remembered until `recheck`. Tabs preselect the backend that works from it, and no request ever waits on hub
+  retries: an unreachable hub reads as "unavailable", with the reason.
+- Nothing is downloaded when downloads are off (`CHORD_ALLOW_DOWNLOADS=0` or `HF_HUB_OFFLINE=1`): the tab explains
+  what is missing and how to get it.
 """
 
 from __future__ import annotations
 
+import logging
 import threading
-from typing import Any
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import torch
 
 from chord_pipeline.loading import (
+    EstimatorLoadError,
     LoadedEstimator,
     classic_estimator,
     load_controlnet,
@@ -29,16 +38,29 @@ from chord_pipeline.utils.hub import (
     DOWNLOAD_SIZES,
     IP_ADAPTER_SUBFOLDER,
     IP_ADAPTER_WEIGHTS,
+    Availability,
     ModelLoadError,
-    in_hub_cache,
+    model_availability,
     unavailable_help,
 )
 
 from .settings import Settings
 
+logger = logging.getLogger(__name__)
+
 
 class ModelUnavailable(RuntimeError):
     """A model a tab needs is not available; the message says what it is and how to get it."""
+
+
+class ModelSource(NamedTuple):
+    """Where one of the app's models comes from, and how a user names another."""
+
+    reference: str  # hub id, `owner/repo/file` or local path
+    filename: str  # a file its repository holds (what the cache is asked for)
+    what: str  # how messages name it
+    size_key: str | None  # its entry in `DOWNLOAD_SIZES`
+    setting: str  # the environment variable that points elsewhere
 
 
 class ModelManager:
@@ -63,6 +85,7 @@ class ModelManager:
         self._generator = generator
         self._controlnets: dict[str, Any] = dict(controlnets or {})
         self._ip_adapter_loaded = False
+        self._availability: dict[str, Availability] = {}
         self._lock = threading.RLock()
         self._device = None
         self._dtype = None
@@ -87,11 +110,91 @@ class ModelManager:
             return self.settings.generation_size
         return 1024 if self.device.type != "cpu" else 512
 
+    # --- availability -------------------------------------------------------------------------------------------
+
+    def _source(self, model: str) -> ModelSource:
+        """Where `model` (`"chord"`, `"sdxl"`, `"ip_adapter"` or `"controlnet:<kind>"`) comes from."""
+        settings = self.settings
+        if model == "chord":
+            reference = settings.checkpoint or CHORD_HUB_REPO
+            return ModelSource(reference, CHORD_CHECKPOINT_FILENAME, "The Chord checkpoint", None, "CHORD_CHECKPOINT")
+        if model == "sdxl":
+            return ModelSource(settings.sdxl_model, "model_index.json", "The SDXL model", "sdxl", "CHORD_SDXL_MODEL")
+        if model == "ip_adapter":
+            weights = f"{IP_ADAPTER_SUBFOLDER}/{IP_ADAPTER_WEIGHTS}"
+            return ModelSource(settings.ip_adapter, weights, "The IP-Adapter", "ip_adapter", "CHORD_IP_ADAPTER")
+        kind = model.removeprefix("controlnet:")
+        if not model.startswith("controlnet:") or kind not in settings.controlnets:
+            raise ValueError(
+                "`model` must be 'chord', 'sdxl', 'ip_adapter' or 'controlnet:<kind>' with a kind in "
+                f"{tuple(settings.controlnets)}, got {model!r}."
+            )
+        setting = f"CHORD_CONTROLNET_{kind.upper()}"
+        return ModelSource(settings.controlnets[kind], "config.json", f"The {kind} ControlNet", "controlnet", setting)
+
+    def availability(self, model: str) -> Availability:
+        """Whether `model` (`"chord"`, `"sdxl"`, `"ip_adapter"`, `"controlnet:<kind>"`) is local, downloadable or
+        unavailable, decided on first ask and remembered (`recheck` asks again). Never loads or downloads."""
+        with self._lock:
+            if model not in self._availability:
+                self._availability[model] = self._decide(model)
+            return self._availability[model]
+
+    def _decide(self, model: str) -> Availability:
+        given = {"chord": self._estimator is not None and self._estimator.name == "chord"}
+        given["sdxl"] = given["ip_adapter"] = self._generator is not None
+        if given.get(model) or (model.startswith("controlnet:") and model.split(":", 1)[1] in self._controlnets):
+            return Availability("local", "loaded")
+        if model == "chord" and self.settings.estimator == "classic":
+            return Availability("unavailable", "CHORD_ESTIMATOR=classic")
+        source = self._source(model)
+        return model_availability(source.reference, source.filename, allow_downloads=self.settings.allow_downloads)
+
+    def recheck(self) -> str:
+        """Forgets the remembered availability and probes the hub again; returns the new `status_markdown`."""
+        from chord_pipeline.utils.hub import hub_reachable
+
+        with self._lock:
+            self._availability.clear()
+            if self.settings.allow_downloads:
+                hub_reachable(refresh=True)
+        return self.status_markdown()
+
+    def unavailable_message(self, model: str) -> str:
+        """Why `model` cannot be used here and how to enable it (one paragraph for a tab or an error)."""
+        source = self._source(model)
+        help_text = unavailable_help(source.what, source.reference, source.size_key, source.setting)
+        return f"{help_text} (Here: {self.availability(model).reason}.)"
+
+    def status_markdown(self) -> str:
+        """A short list of the app's models and where each stands, for the header's model panel."""
+        lines = []
+        for model, label in (("chord", "Chord weights"), ("sdxl", "SDXL"), ("ip_adapter", "IP-Adapter")):
+            found = self.availability(model)
+            lines.append(f"- **{label}**: {found.state} ({found.reason})")
+        for kind in self.settings.controlnets:
+            found = self.availability(f"controlnet:{kind}")
+            lines.append(f"- **{kind} ControlNet**: {found.state} ({found.reason})")
+        return "\n".join(lines)
+
+    def preload(self) -> None:
+        """Loads every model that is available now, on the accelerator (what ZeroGPU needs: models are moved to
+        `"cuda"` when the app starts, outside the GPU jobs). A model that fails to load is reported in the log and
+        left to the tab's own message."""
+        if self.settings.device == "auto":
+            self._device = torch.device("cuda")  # ZeroGPU defers the move until a job holds a GPU
+        try:
+            self.estimator()
+            if self.generation_ready():
+                self.generator()
+        except (ModelUnavailable, EstimatorLoadError, OSError, RuntimeError) as err:
+            logger.warning("preloading the models failed: %s", err)
+
     # --- the estimator --------------------------------------------------------------------------------------------
 
     def chord_weights_available(self) -> bool:
         """Whether Chord's weights are local (configured file or hub cache), without loading or downloading."""
-        return in_hub_cache(self.settings.checkpoint or CHORD_HUB_REPO, CHORD_CHECKPOINT_FILENAME)
+        return self.availability("chord").state == "local"
 
     def estimator(self) -> LoadedEstimator:
         """The estimator, loaded on first call (Chord when possible, else classic; `Estimator.model` says which)."""
@@ -109,11 +212,11 @@ class ModelManager:
 
         if choice == "classic":
             return classic("CHORD_ESTIMATOR=classic")
-        if not self.chord_weights_available() and not settings.allow_downloads:
+        found = self.availability("chord")
+        if not found.usable:
             if choice == "chord":
-                reference = settings.checkpoint or CHORD_HUB_REPO
-                raise ModelUnavailable(unavailable_help("The Chord checkpoint", reference, None, "CHORD_CHECKPOINT"))
-            return classic("no Chord weights on this server and downloads are off")
+                raise ModelUnavailable(self.unavailable_message("chord"))
+            return classic(f"no Chord weights: {found.reason}")
         try:
             estimator = load_estimator(
                 choice=choice,
@@ -132,33 +235,41 @@ class ModelManager:
         return estimator
 
     def estimator_label(self) -> str:
-        """One line for the UI: which estimator runs (or will run) and why."""
+        """One short line for the UI: which estimator runs (or will run) and why."""
         if self._estimator is not None:
             return describe_estimator(self._estimator)
         if self.settings.estimator == "classic":
             return "Classic estimator (CHORD_ESTIMATOR=classic)."
-        if self.chord_weights_available():
+        found = self.availability("chord")
+        if found.state == "local":
             return "Chord (weights found; loaded on first use)."
-        if self.settings.allow_downloads:
-            return "Chord if its weights can be downloaded on first use, else the classic estimator."
-        return "Classic estimator, the offline default (no Chord weights on this server). " + unavailable_help(
-            "The Chord checkpoint", self.settings.checkpoint or CHORD_HUB_REPO, None, "CHORD_CHECKPOINT"
-        )
+        if found.usable:
+            return "Chord, its weights downloaded on first use (else the classic estimator)."
+        return f"Classic estimator, the offline default (no weights): no Chord weights, {found.reason}."
 
     # --- SDXL -------------------------------------------------------------------------------------------------------
 
     def sdxl_available(self) -> bool:
-        return self._generator is not None or in_hub_cache(self.settings.sdxl_model, "model_index.json")
+        """Whether SDXL is loaded or local (no download needed)."""
+        return self.availability("sdxl").state == "local"
 
-    def generation_label(self) -> str:
-        if self._generator is not None or self.sdxl_available():
-            return f"SDXL `{self.settings.sdxl_model}` (loaded on first use)."
-        if self.settings.allow_downloads:
+    def generation_ready(self, controlnet: str | None = None) -> bool:
+        """Whether the SDXL backend (with the ControlNet of kind `controlnet`) can run: local, or downloadable."""
+        models = ["sdxl"] + ([f"controlnet:{controlnet}"] if controlnet else [])
+        return all(self.availability(model).usable for model in models)
+
+    def generation_label(self, controlnet: str | None = None) -> str:
+        """One line for a generation tab: what SDXL (and the ControlNet) will be, or why it cannot run here."""
+        models = ["sdxl"] + ([f"controlnet:{controlnet}"] if controlnet else [])
+        missing = [model for model in models if not self.availability(model).usable]
+        if missing:
+            return " ".join(self.unavailable_message(model) for model in missing)
+        if any(self.availability(model).state == "downloadable" for model in models):
             return (
                 f"SDXL `{self.settings.sdxl_model}` is downloaded on first use ({DOWNLOAD_SIZES['sdxl']}); that "
                 "takes a while once."
             )
-        return unavailable_help("The SDXL model", self.settings.sdxl_model, "sdxl", "CHORD_SDXL_MODEL")
+        return f"SDXL `{self.settings.sdxl_model}` (loaded on first use)."
 
     def generator(self, controlnet: str | None = None, ip_adapter: bool = False) -> Any:
         """The material generator, with the ControlNet of kind `controlnet` swapped in and/or the IP-Adapter loaded.
@@ -168,10 +279,8 @@ class ModelManager:
         """
         with self._lock:
             if self._generator is None:
-                if not self.sdxl_available() and not self.settings.allow_downloads:
-                    raise ModelUnavailable(
-                        unavailable_help("The SDXL model", self.settings.sdxl_model, "sdxl", "CHORD_SDXL_MODEL")
-                    )
+                if not self.availability("sdxl").usable:
+                    raise ModelUnavailable(self.unavailable_message("sdxl"))
                 try:
                     self._generator = load_generator(
                         self.settings.sdxl_model, estimator=self.estimator().pipe, device=self.device, dtype=self.dtype
@@ -189,16 +298,13 @@ class ModelManager:
         if kind not in self.settings.controlnets:
             raise ValueError(f"`controlnet` must be one of {tuple(self.settings.controlnets)}, got {kind!r}.")
         if kind not in self._controlnets:
-            reference = self.settings.controlnets[kind]
-            setting = f"CHORD_CONTROLNET_{kind.upper()}"
-            if not in_hub_cache(reference, "config.json") and not self.settings.allow_downloads:
-                raise ModelUnavailable(unavailable_help(f"The {kind} ControlNet", reference, "controlnet", setting))
+            if not self.availability(f"controlnet:{kind}").usable:
+                raise ModelUnavailable(self.unavailable_message(f"controlnet:{kind}"))
             try:
-                model = load_controlnet(reference, dtype=self.dtype)
+                model = load_controlnet(self.settings.controlnets[kind], dtype=self.dtype)
             except ModelLoadError as err:
                 raise ModelUnavailable(
-                    unavailable_help(f"The {kind} ControlNet", reference, "controlnet", setting)
-                    + f" (cause: {err.__cause__ or err})"
+                    self.unavailable_message(f"controlnet:{kind}") + f" (cause: {err.__cause__ or err})"
                 ) from err
             self._controlnets[kind] = model.to(self.device)
         return self._controlnets[kind]
@@ -207,26 +313,33 @@ class ModelManager:
         if self._ip_adapter_loaded or getattr(generator.base, "image_encoder", None) is not None:
             self._ip_adapter_loaded = True
             return
-        reference = self.settings.ip_adapter
-        if not in_hub_cache(reference, f"{IP_ADAPTER_SUBFOLDER}/{IP_ADAPTER_WEIGHTS}") and not (
-            self.settings.allow_downloads
-        ):
-            raise ModelUnavailable(unavailable_help("The IP-Adapter", reference, "ip_adapter", "CHORD_IP_ADAPTER"))
+        if not self.availability("ip_adapter").usable:
+            raise ModelUnavailable(self.unavailable_message("ip_adapter"))
         try:
-            load_ip_adapter(generator.base, reference)
+            load_ip_adapter(generator.base, self.settings.ip_adapter)
         except ModelLoadError as err:
-            raise ModelUnavailable(
-                unavailable_help("The IP-Adapter", reference, "ip_adapter", "CHORD_IP_ADAPTER")
-                + f" (cause: {err.__cause__ or err})"
-            ) from err
+            cause = f" (cause: {err.__cause__ or err})"
+            raise ModelUnavailable(self.unavailable_message("ip_adapter") + cause) from err
         generator.base.to(self.device)
         self._ip_adapter_loaded = True
 
 
 def describe_estimator(estimator: LoadedEstimator) -> str:
-    """The estimator as shown in the UI and recorded with results."""
+    """The estimator in one short line, as the UI shows it with results (`estimator_details` says more)."""
     model = estimator.model
     if model.get("name") == "classic":
-        return f"Classic estimator, the offline default (no weights): {model.get('why', '')}."
+        return "Classic estimator, the offline default (no weights)."
     source = model.get("checkpoint") or model.get("pretrained") or "Chord"
-    return f"Chord ({source})."
+    return f"Chord (`{Path(source).name if Path(source).is_absolute() else source}`)."
+
+
+def estimator_details(estimator: LoadedEstimator) -> str:
+    """Why this estimator runs, and what that means for the maps (for a disclosure under the result)."""
+    model = estimator.model
+    if model.get("name") == "classic":
+        return (
+            f"Chose the classic estimator: {model.get('why', '')}. It is an analytic estimate (no network): its maps "
+            "are a usable start, not Chord's quality; see the Estimate tab for what each map is good for. Chord needs "
+            "its weights: " + unavailable_help("The Chord checkpoint", CHORD_HUB_REPO, None, "CHORD_CHECKPOINT")
+        )
+    return f"Chord's chain of single-step predictions, settings {estimator.settings}."

@@ -1,7 +1,9 @@
 """Structure tab: a layout to follow (edges, line art or depth, made from an upload by the library's periodic
 preprocessors) drives SDXL through a ControlNet; the tileable result is estimated.
 
-The control preview works offline (the preprocessors need no weights); generating needs SDXL and the ControlNet.
+The control preview works offline (the preprocessors need no weights). Generating needs SDXL and the ControlNet;
+offline, the material is built from the control map itself (`procedural.structure.material_from_control`: depth or
+line art as height, normal from height, colours and roughness from the palette the prompt names).
 """
 
 import gradio as gr
@@ -10,14 +12,17 @@ import torch
 from chord_pipeline.io.images import load_image, save_image
 from chord_pipeline.materials import Material
 from chord_pipeline.pipelines.generation.control import CONTROL_KINDS, CONTROL_SIGNALS, control_image
+from chord_pipeline.procedural.structure import material_from_control
 
 from .context import AppContext, CancelToken, connect_job, progress_step
 from .files import InputError, image_upload
 from .material_view import create_material_view, result_note
-from .models import describe_estimator
+from .models import describe_estimator, estimator_details
 from .text_to_material import check_prompt, check_seed
 
+NAME = "structure"
 TITLE = "Structure"
+BACKENDS = ("SDXL + ControlNet + Chord", "Offline: from the control map")
 KIND_HELP = {kind: signal.description for kind, signal in CONTROL_SIGNALS.items()}
 
 
@@ -41,6 +46,7 @@ def structure_to_material(
     source: str | None,
     kind: str,
     prompt: str | None,
+    backend: str,
     scale: float,
     seed: float | None,
     steps: float,
@@ -49,8 +55,22 @@ def structure_to_material(
 ) -> tuple[Material, str, torch.Tensor]:
     prompt = check_prompt(prompt)
     seed_value = check_seed(seed)
+    if backend not in BACKENDS:
+        raise InputError(f"Backend must be one of {BACKENDS}, got {backend!r}.")
     size = context.models.generation_size
     control = make_control(context, source, kind, size)
+    if backend == BACKENDS[1]:
+        progress_step(progress, 0.1, f"Building the material from the {kind} map")
+        material = material_from_control(control, kind, prompt, seed=seed_value or 0)
+        material.metadata["name"] = f"structure_{kind}"
+        note = result_note(
+            f"Offline: a material from the {kind} map",
+            material.metadata.get("prompt_match", "procedural palette"),
+            {"size": f"{size}x{size}"},
+            f"No generation: the {kind} map is the height (normal from its slopes), and the colours and roughness "
+            "come from the procedural palette the prompt's words name. The texture shown is the control map.",
+        )
+        return material, note, control[0]
     progress_step(progress, 0.02, f"Loading SDXL and the {kind} ControlNet")
     generator = context.models.generator(controlnet=kind)
     token.check()
@@ -72,6 +92,7 @@ def structure_to_material(
         f"SDXL `{generator.model_id}` + ControlNet `{context.settings.controlnets[kind]}` + "
         f"{describe_estimator(context.models.estimator())}",
         {"seed": result.seed, "control scale": float(scale), "steps": int(steps), "size": f"{size}x{size}"},
+        estimator_details(context.models.estimator()),
     )
     return result.material, note, load_image(result.texture)[0]
 
@@ -81,23 +102,30 @@ def build(context: AppContext) -> None:
         "Upload a layout (a sketch, a photo, a height map), pick how to read it, check the control map, then generate "
         "a material that follows it. " + "; ".join(f"**{kind}**: {text}" for kind, text in KIND_HELP.items()) + "."
     )
-    gr.Markdown(f"Generation: {context.models.generation_label()}")
+    ready = context.models.generation_ready(controlnet=CONTROL_KINDS[0])
+    gr.Markdown(f"Generation: {context.models.generation_label(controlnet=CONTROL_KINDS[0])}")
     with gr.Row():
         with gr.Column(scale=1):
-            source = image_upload(label="Structure image", type="filepath", format="png")
-            kind = gr.Radio(list(CONTROL_KINDS), value="edges", label="Control type")
+            source = image_upload(context.settings, "Structure image", type="filepath", format="png")
+            kind = gr.Radio(list(CONTROL_KINDS), value=CONTROL_KINDS[0], label="Control type")
             preview_button = gr.Button("Preview control map")
             control = gr.Image(label="Control map (what the ControlNet sees)", type="filepath", interactive=False)
             prompt = gr.Textbox(label="Prompt", placeholder="ornate stone carving")
-            scale = gr.Slider(0.0, 2.0, value=0.8, step=0.05, label="Control strength")
+            backend = gr.Radio(
+                list(BACKENDS),
+                value=BACKENDS[0] if ready else BACKENDS[1],
+                label="Backend",
+                info=None if ready else "SDXL or the ControlNet is not available here (see above).",
+            )
+            scale = gr.Slider(0.0, 2.0, value=0.8, step=0.05, label="Control strength (SDXL)")
             with gr.Accordion("Settings", open=False):
                 seed = gr.Number(label="Seed (-1 = random)", value=-1, precision=0)
                 steps = gr.Slider(1, 100, value=context.settings.generation_steps, step=1, label="Steps")
             with gr.Row():
-                run = gr.Button("Generate material", variant="primary")
-                cancel = gr.Button("Cancel", variant="stop")
+                run = gr.Button("Generate material", variant="primary", elem_id=f"{NAME}-run")
+                cancel = gr.Button("Cancel", variant="stop", elem_id=f"{NAME}-cancel")
         with gr.Column(scale=3):
-            view = create_material_view(context.workspace, "structure")
+            view = create_material_view(context.workspace, NAME)
 
     def preview(source, kind):
         try:
@@ -109,9 +137,17 @@ def build(context: AppContext) -> None:
 
     connect_job(
         context,
-        "structure",
+        NAME,
         structure_to_material,
-        {"source": source, "kind": kind, "prompt": prompt, "scale": scale, "seed": seed, "steps": steps},
+        {
+            "source": source,
+            "kind": kind,
+            "prompt": prompt,
+            "backend": backend,
+            "scale": scale,
+            "seed": seed,
+            "steps": steps,
+        },
         view,
         run,
         cancel,

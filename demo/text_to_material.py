@@ -20,6 +20,7 @@ from .files import InputError
 from .material_view import create_material_view, result_note
 from .models import describe_estimator
 
+NAME = "text"
 TITLE = "Text to Material"
 BACKENDS = ("SDXL + Chord", "Procedural (offline)")
 MAX_SEED = 2**32 - 1
@@ -105,7 +106,7 @@ def text_to_material(
 
 
 def build(context: AppContext) -> None:
-    sdxl = context.models.sdxl_available() or context.settings.allow_downloads
+    sdxl = context.models.generation_ready()
     gr.Markdown(
         "Describe a material; SDXL (circular padding, so it tiles) paints a top-down texture lit from the top-left "
         "and Chord estimates its maps."
@@ -126,15 +127,15 @@ def build(context: AppContext) -> None:
                 steps = gr.Slider(1, 100, value=context.settings.generation_steps, step=1, label="Steps")
                 guidance = gr.Slider(0.0, 15.0, value=5.0, step=0.5, label="Guidance scale")
             with gr.Row():
-                run = gr.Button("Generate material", variant="primary")
-                cancel = gr.Button("Cancel", variant="stop")
+                run = gr.Button("Generate material", variant="primary", elem_id=f"{NAME}-run")
+                cancel = gr.Button("Cancel", variant="stop", elem_id=f"{NAME}-cancel")
             gr.Examples([[text] for text in EXAMPLE_PROMPTS], inputs=[prompt], label="Example prompts")
         with gr.Column(scale=3):
-            view = create_material_view(context.workspace, "text")
+            view = create_material_view(context.workspace, NAME)
 
     connect_job(
         context,
-        "text",
+        NAME,
         text_to_material,
         {
             "prompt": prompt,

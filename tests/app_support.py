@@ -101,9 +101,10 @@ def free_port() -> int:
 
 
 class AppProcess:
-    """`make run`'s command in a subprocess on a free port, offline, with its folders under `root`."""
+    """`make run`'s command in a subprocess on a free port, offline, with its folders under `root`. `env` adds
+    environment variables; a value of `None` removes one (e.g. `HF_HUB_OFFLINE=None`)."""
 
-    def __init__(self, root: Path, timeout: float = 240.0, **env: str):
+    def __init__(self, root: Path, timeout: float = 240.0, **env: str | None):
         import os
         import subprocess
         import threading
@@ -121,6 +122,7 @@ class AppProcess:
             "CHORD_ESTIMATOR": "classic",
             **env,
         }
+        environment = {name: value for name, value in environment.items() if value is not None}
         self.process = subprocess.Popen(
             make_run_command(),
             cwd=REPO_ROOT,

@@ -1,4 +1,6 @@
-"""A real browser on the app: Debian's headless Chromium, driven by Playwright's Python package.
+"""The app as `make run` starts it on a machine whose firewall blocks the hub (`HF_ENDPOINT` at a closed local port,
+no `HF_HUB_OFFLINE`, every setting at its default): called through `gradio_client` as a user's script would, and in
+a real browser (Debian's headless Chromium, driven by Playwright's Python package).
 
 The set-up (`.ci/run`, or `make browser-deps`) installs the system `chromium` package; Playwright's own browser
 download is never used (`executable_path` points at the system browser). Without Chromium the test skips with the
@@ -16,7 +18,7 @@ import pytest
 pytest.importorskip("gradio")
 sync_api = pytest.importorskip("playwright.sync_api")
 
-from app_support import AppProcess  # noqa: E402
+from app_support import AppProcess, free_port  # noqa: E402
 
 from chord_pipeline.data.rendering import render_training_image  # noqa: E402
 from chord_pipeline.io.images import save_image  # noqa: E402
@@ -50,15 +52,77 @@ def _chromium() -> str:
 
 @pytest.fixture(scope="module")
 def app(tmp_path_factory):
-    process = AppProcess(tmp_path_factory.mktemp("browser"), CHORD_PROCESSING_RESOLUTION="256")
+    process = AppProcess(
+        tmp_path_factory.mktemp("browser"),
+        HF_ENDPOINT=f"http://127.0.0.1:{free_port()}",  # nothing listens there
+        HF_HUB_OFFLINE=None,
+        CHORD_ESTIMATOR=None,
+        CHORD_ALLOW_DOWNLOADS=None,
+    )
     yield process
     process.stop()
 
 
+def rendered_texture(path: Path, family: str, size: int, seed: int = 3) -> Path:
+    material = generate_material(family, size, seed=seed)
+    return save_image(path, render_training_image(material, Lights.directional())[0][0])
+
+
+def test_every_tab_answers_with_the_hub_unreachable(app, tmp_path):
+    """Only the inputs a user gives (an image, a prompt), every other parameter at its default: each endpoint
+    returns a material, from the backend the app preselected because the hub does not answer."""
+    import time
+
+    gradio_client = pytest.importorskip("gradio_client")
+    client = gradio_client.Client(app.url, verbose=False)
+    image = gradio_client.handle_file(str(rendered_texture(tmp_path / "cobblestones.png", "cobblestones", 512)))
+    started = time.perf_counter()
+    note = client.predict(image=image, api_name="/estimate")[0]
+    first_estimate = time.perf_counter() - started
+    print(f"first 512x512 estimate answered in {first_estimate:.1f} s")  # the figure the README reports
+    assert "Classic estimator, the offline default" in note and "did not answer" in note
+    note, _, gallery = client.predict(prompt="mossy cobblestones", api_name="/text_to_material")[:3]
+    assert "procedural" in note.lower() and len(gallery) >= 5
+    note, _, gallery = client.predict(reference=image, api_name="/image_to_material")[:3]
+    assert note.startswith("**Offline: the reference as a material**") and len(gallery) >= 5
+    note, _, gallery = client.predict(source=image, prompt="carved stone", api_name="/structure_to_material")[:3]
+    assert note.startswith("**Offline: a material from the edges map**") and len(gallery) >= 5
+    log = "".join(app.lines)
+    assert "Retrying" not in log and "Traceback" not in log, log[-3000:]
+
+
+def preview_seam(page, element: str) -> float:
+    """The worst inner-border seam score of the 3x3 tiled preview image shown in `element`."""
+    import io
+
+    import numpy as np
+    import torch
+    from PIL import Image
+
+    from chord_pipeline.utils.preview import inner_seam_score
+
+    source = page.locator(f"{element} img").get_attribute("src")
+    image = np.asarray(Image.open(io.BytesIO(page.request.get(source).body())).convert("RGB"), dtype=np.float32)
+    return inner_seam_score(torch.from_numpy(image / 255).permute(2, 0, 1)[None], repeats=3).item()
+
+
+def wait_for_new_src(page, element: str, before: str | None) -> str:
+    page.wait_for_function(
+        "([element, before]) => document.querySelector(element + ' img')?.getAttribute('src') !== before",
+        arg=[element, before],
+        timeout=60_000,
+    )
+    return page.locator(f"{element} img").get_attribute("src")
+
+
 def test_estimate_tab_in_a_browser(app, tmp_path):
+    import torch
+
     executable = _chromium()
-    material = generate_material("cobblestones", 256, seed=3)
-    texture = save_image(tmp_path / "cobblestones.png", render_training_image(material, Lights.directional())[0][0])
+    texture = rendered_texture(tmp_path / "cobblestones.png", "cobblestones", 256)
+    one_pixel = save_image(tmp_path / "one_pixel.png", torch.rand(3, 1, 1))
+    large = torch.nn.functional.interpolate(torch.rand(1, 3, 64, 64), size=(2048, 2048), mode="bilinear")[0]
+    large = save_image(tmp_path / "large.png", large)  # takes the classic estimator seconds: time to cancel it
     with sync_api.sync_playwright() as playwright:
         browser = playwright.chromium.launch(
             executable_path=executable,
@@ -69,7 +133,15 @@ def test_estimate_tab_in_a_browser(app, tmp_path):
             page = browser.new_page(viewport={"width": 1400, "height": 1000})
             page.goto(app.url, wait_until="domcontentloaded", timeout=120_000)
             page.get_by_role("tab", name="Estimate").click()
-            page.locator("#estimate-input input[type=file]").set_input_files(str(texture))
+            upload = page.locator("#estimate-input input[type=file]")
+            # An upload the app cannot use is refused at once, by its name, without the server's upload path.
+            upload.set_input_files(str(one_pixel))
+            toast = page.get_by_text("the image is 1x1 pixels").first
+            toast.wait_for(timeout=60_000)
+            message = toast.inner_text()
+            assert "Texture" in message and "one_pixel" not in message and str(app.gradio_dir) not in message
+            assert "/" not in message.replace("a side", "")
+            upload.set_input_files(str(texture))
             page.locator("#estimate-input img").first.wait_for(timeout=60_000)  # the upload is shown
             page.locator("#estimate-run").click()
             maps = page.locator("#estimate-maps img")
@@ -87,21 +159,33 @@ def test_estimate_tab_in_a_browser(app, tmp_path):
             event.value.save_as(saved)
             assert saved.read_bytes()[:2] == b"PK"  # a zip archive
             assert "Classic estimator, the offline default" in page.locator("body").inner_text()
-            # The relight control re-renders the previews (an event the page calls, not the public API).
-            relit = page.locator("#estimate-relit img")
-            before = relit.get_attribute("src")
+            # The tiled preview of a material that tiles shows no seam between its tiles.
+            assert preview_seam(page, "#estimate-tiled") < 1.5
+            # Typing a light azimuth and pressing Enter relights (an event the page calls, not the public API).
+            before = page.locator("#estimate-relit img").get_attribute("src")
+            azimuth = page.locator("#estimate-azimuth input[type=number]")
+            azimuth.fill("45")
+            azimuth.press("Enter")
+            assert "_45_45" in wait_for_new_src(page, "#estimate-relit", before)
+            # A point light over the tiled material: one light over the whole floor, still no seam at the borders.
+            before = page.locator("#estimate-tiled img").get_attribute("src")
             page.locator("#estimate-light").get_by_text("point").click()
-            page.wait_for_function(
-                "before => document.querySelector('#estimate-relit img').getAttribute('src') !== before",
-                arg=before,
-                timeout=60_000,
-            )
-            assert "point" in relit.get_attribute("src")
+            assert "point" in wait_for_new_src(page, "#estimate-tiled", before)
+            assert preview_seam(page, "#estimate-tiled") < 1.5
             # The preview shape makes that mesh's .glb, offered with the single maps.
             page.locator("#estimate-shape").get_by_text("plane").click()
             page.wait_for_function(
                 "() => document.querySelector('#estimate-files').innerText.includes('plane')", timeout=60_000
             )
+            # Cancel during a running job says what it stopped.
+            upload.set_input_files(str(large))
+            page.wait_for_function(
+                "() => document.querySelector('#estimate-input img')?.src.includes('large')", timeout=60_000
+            )
+            page.locator("#estimate-run").click()
+            page.get_by_text("Estimating the material").first.wait_for(timeout=60_000)
+            page.locator("#estimate-cancel").click()
+            page.get_by_text("Cancelled the estimate after").first.wait_for(timeout=60_000)
         finally:
             browser.close()
     assert Path(tmp_path / "estimate.png").is_file()

@@ -10,7 +10,7 @@ import torch
 
 gr = pytest.importorskip("gradio")
 
-from app_support import classic_context, editor_value, texture, tiny_context, upload  # noqa: E402
+from app_support import classic_context, editor_value, free_port, texture, tiny_context, upload  # noqa: E402
 
 from chord_pipeline.io.images import load_image  # noqa: E402
 from chord_pipeline.materials import MAP_NAMES, Material  # noqa: E402
@@ -85,6 +85,7 @@ def test_job_publishes_everything_the_view_shows(classic):
         "Height (16-bit)",
         "Roughness",
         "Metalness",
+        "AO (computed)",  # shown because the material has one
     ]
     assert all(Path(image).is_file() for image, _ in gallery) and Path(shown).is_file()
     assert load_image(tiled).shape[-2:] == (96, 96) and load_image(relit).shape[-2:] == (32, 32)
@@ -196,7 +197,8 @@ def test_cancel_stops_the_job_and_saves_nothing(classic):
         session_hash = "abc"
 
     def work(token, progress):
-        assert classic.jobs.cancel(Request()).startswith("**Cancelled.**")  # the Cancel button, mid-job
+        message = classic.jobs.cancel(Request())  # the Cancel button, mid-job
+        assert message.startswith("**Cancelled** the estimate after ") and "nothing was saved" in message
         token.check()
         raise AssertionError("not reached")
 
@@ -256,7 +258,7 @@ def test_text_with_tiny_sdxl(tiny):
 def test_image_variation_with_tiny_sdxl(tiny):
     reference = upload(_root(tiny), "ref.png", texture(SIZE, seed=2))
     material, note, _ = image_to_material.image_to_material(
-        tiny, reference, "oak", image_to_material.MODES[0], 0.5, 3, 2, CancelToken()
+        tiny, reference, "oak", image_to_material.BACKENDS[0], image_to_material.MODES[0], 0.5, 3, 2, CancelToken()
     )
     assert material.metadata["mode"] == "img2img" and "Variation" in note
 
@@ -265,25 +267,55 @@ def test_image_style_needs_the_ip_adapter(tiny):
     reference = upload(_root(tiny), "ref.png", texture(SIZE, seed=2))
     with pytest.raises(ModelUnavailable, match="CHORD_IP_ADAPTER"):
         image_to_material.image_to_material(
-            tiny, reference, "oak", image_to_material.MODES[1], 0.5, 3, 2, CancelToken()
+            tiny, reference, "oak", image_to_material.BACKENDS[0], image_to_material.MODES[1], 0.5, 3, 2, CancelToken()
         )
     with pytest.raises(InputError, match="Strength"):
         image_to_material.image_to_material(
-            tiny, reference, "oak", image_to_material.MODES[0], 0.0, 3, 2, CancelToken()
+            tiny, reference, "oak", image_to_material.BACKENDS[0], image_to_material.MODES[0], 0.0, 3, 2, CancelToken()
         )
+
+
+def test_image_offline_makes_the_reference_tileable_and_estimates_it(classic):
+    from chord_pipeline.utils.preview import seam_score
+
+    ramp = torch.linspace(0, 1, 64)
+    photo = torch.stack([ramp[None, :].expand(64, 64), ramp[:, None].expand(64, 64), texture(64, seed=8)[2]])
+    reference = upload(_root(classic), "wall.png", photo)  # a gradient: its wrap-around edges step hard
+    material, note, shown = image_to_material.image_to_material(
+        classic, reference, "", image_to_material.BACKENDS[1], image_to_material.MODES[0], 0.5, -1, 2, CancelToken()
+    )
+    assert material.metadata["tiling"]["made_tileable"] and material.tileable
+    assert "made tileable" in note and "Classic estimator" in note
+    shown = shown.reshape(1, 3, 64, 64)
+    assert seam_score(photo[None]).item() > 2 and seam_score(shown).item() < 1.5  # what was estimated tiles
 
 
 def test_structure_preview_works_offline_and_generation_uses_the_controlnet(classic, tiny):
     source = upload(_root(classic), "layout.png", texture(64, seed=4))
     control = load_image(structure.preview_control(classic, source, "edges"))
     assert control.shape[-2:] == (SIZE, SIZE)
+    sdxl = structure.BACKENDS[0]
     with pytest.raises(ModelUnavailable, match="CHORD_SDXL_MODEL"):
-        structure.structure_to_material(classic, source, "depth", "stone", 0.8, 1, 2, CancelToken())
+        structure.structure_to_material(classic, source, "depth", "stone", sdxl, 0.8, 1, 2, CancelToken())
     source = upload(_root(tiny), "layout.png", texture(64, seed=4))
-    material, note, _ = structure.structure_to_material(tiny, source, "lineart", "stone", 0.8, 1, 2, CancelToken())
+    material, note, _ = structure.structure_to_material(
+        tiny, source, "lineart", "stone", sdxl, 0.8, 1, 2, CancelToken()
+    )
     assert material.metadata["mode"] == "controlnet" and "lineart" in note
     with pytest.raises(InputError, match="Control type"):
         structure.make_control(tiny, source, "normals", SIZE)
+
+
+def test_structure_offline_builds_the_material_from_the_control_map(classic):
+    source = upload(_root(classic), "layout.png", texture(64, seed=4))
+    material, note, shown = structure.structure_to_material(
+        classic, source, "depth", "clean steel", structure.BACKENDS[1], 0.8, 1, 2, CancelToken()
+    )
+    control = structure.make_control(classic, source, "depth", SIZE)
+    assert material.size == (SIZE, SIZE) and torch.equal(shown, control[0])
+    correlation = torch.corrcoef(torch.stack([material.height.flatten(), control[0, 0].flatten()]))[0, 1]
+    assert correlation > 0.5 and material.metalness.mean() > 0.5  # the depth is the height; steel is metal
+    assert "depth map" in note and "metal_plates" in note
 
 
 # --- Edit ----------------------------------------------------------------------------------------------------------
@@ -389,3 +421,75 @@ def test_publish_writes_the_result_and_the_view_makes_the_rest_on_demand(classic
     assert Path(glb_file(folder, material, "sphere")).is_file()
     with pytest.raises(InputError, match="Preview shape"):
         glb_file(folder, material, "cube")
+
+
+# --- uploads, models, ZeroGPU -------------------------------------------------------------------------------------
+
+
+def test_upload_messages_name_the_input_never_the_server_path(classic):
+    from demo.files import NOT_AN_IMAGE, check_upload_file, upload_limits
+
+    one_pixel = Path(upload(_root(classic), "one_pixel.png", torch.rand(3, 1, 1)))
+    expected = "Texture: the image is 1x1 pixels; it must be at least 8 px on each side."
+    assert check_upload_file(one_pixel, "Texture", classic.settings) == expected
+    with pytest.raises(InputError) as raised:
+        classic.workspace.load_image(str(one_pixel), "Texture")
+    assert str(raised.value) == expected and str(one_pixel.parent) not in str(raised.value)
+    fake = one_pixel.with_name("notes.png")
+    fake.write_text("not an image")
+    assert check_upload_file(fake, "Texture", classic.settings) == f"Texture: {NOT_AN_IMAGE}"
+    assert check_upload_file(Path(upload(_root(classic), "ok.png", texture(32))), "Texture", classic.settings) is None
+    assert upload_limits(classic.settings).endswith("up to 256 px a side and 64 MB")
+
+
+def test_model_manager_with_the_hub_unreachable(tmp_path, monkeypatch):
+    """Behind a firewall (downloads allowed, no HF_HUB_OFFLINE) every model reads as unavailable after one short
+    probe, the backends fall back, and nothing waits on download retries."""
+    import huggingface_hub
+    import huggingface_hub.constants
+
+    from demo.models import ModelManager
+
+    monkeypatch.delenv("HF_HUB_OFFLINE", raising=False)
+    monkeypatch.setattr(huggingface_hub.constants, "ENDPOINT", f"http://127.0.0.1:{free_port()}")  # nothing there
+    monkeypatch.setattr(huggingface_hub, "hf_hub_download", None)  # any download attempt would fail loudly
+    settings = Settings.from_env({}, workdir=tmp_path, allow_downloads=True, estimator="auto")
+    manager = ModelManager(settings)
+    status = manager.recheck()
+    assert "did not answer" in manager.availability("sdxl").reason and "**SDXL**: unavailable" in status
+    assert not manager.generation_ready() and not manager.generation_ready(controlnet="depth")
+    assert "CHORD_SDXL_MODEL" in manager.generation_label()
+    estimator = manager.estimator()
+    assert estimator.name == "classic" and "did not answer" in estimator.why
+    assert manager.estimator_label().startswith("Classic estimator, the offline default")
+
+
+def test_zerogpu_wraps_the_gpu_jobs_only_where_spaces_is_there(tmp_path, monkeypatch):
+    import sys
+    import types
+
+    import app as chord_app
+
+    wrapped: list[str] = []
+
+    def gpu(duration=None):
+        def decorate(function):
+            wrapped.append(function.__name__)
+            return function
+
+        return decorate
+
+    monkeypatch.setitem(sys.modules, "spaces", types.SimpleNamespace(GPU=gpu))
+    monkeypatch.setenv("SPACES_ZERO_GPU", "true")
+    context = classic_context(tmp_path / "zero")
+    preloaded = []
+    monkeypatch.setattr(context.models, "preload", lambda: preloaded.append(True))
+    chord_app.create_app(context)
+    jobs = ["text_to_material", "image_to_material", "structure_to_material", "edit_region", "estimate_material"]
+    assert sorted(wrapped) == sorted(jobs) and preloaded == [True]
+    wrapped.clear()
+    monkeypatch.setitem(sys.modules, "spaces", None)  # `import spaces` raises ImportError
+    context = classic_context(tmp_path / "plain")
+    monkeypatch.setattr(context.models, "preload", lambda: preloaded.append(False))
+    chord_app.create_app(context)
+    assert wrapped == [] and preloaded == [True]

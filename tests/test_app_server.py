@@ -54,7 +54,7 @@ def test_estimate_endpoint(served, tmp_path):
         gradio_client.handle_file(path), 0, *CONTROLS, api_name="/estimate"
     )
     assert "Classic estimator, the offline default" in note
-    assert len(gallery) == 5 and all(Path(item["image"]).is_file() for item in gallery)
+    assert len(gallery) == 6 and all(Path(item["image"]).is_file() for item in gallery)  # five maps and the AO
     torch.testing.assert_close(load_image(shown)[0], image, atol=1 / 255, rtol=0)
     assert load_image(gallery[0]["image"]).shape[-2:] == (64, 64)
     assert load_image(tiled).shape[-2:] == (192, 192) and Path(model3d).suffix == ".glb"
