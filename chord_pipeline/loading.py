@@ -24,7 +24,7 @@ import weakref
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import torch
 
@@ -33,11 +33,14 @@ from .models import official_checkpoint
 from .models.configs import CHORD_HUB_REPO
 from .models.official_checkpoint import ChordCheckpointError, ChordWeightsNotFoundError
 from .physics.occlusion import DEFAULT_AMBIENT_OCCLUSION_STRENGTH
-from .pipelines.chord import ChordPipeline, MaterialEstimator
-from .pipelines.chord.pipeline_chord import GRID_SEARCH_VIEWS, PADDING_MODES, check_ambient_occlusion_strength
+from .pipelines.chord.estimation import (
+    GRID_SEARCH_VIEWS,
+    PADDING_MODES,
+    MaterialEstimator,
+    check_ambient_occlusion_strength,
+)
 from .pipelines.classic import ClassicChordEstimator
 from .pipelines.classic.estimator import MODEL_NAME as CLASSIC_MODEL_NAME
-from .pipelines.generation import ChordMaterialGenerator
 from .pipelines.generation.loaders import load_controlnet, load_ip_adapter
 from .utils.devices import choose_device, resolve_dtype
 from .utils.hub import (
@@ -56,6 +59,10 @@ from .utils.hub import (
     missing_weights_message,
 )
 from .utils.tiling import TILEABLE_CHOICES, check_tileable_setting, decide_tiling
+
+if TYPE_CHECKING:
+    from .pipelines.chord import ChordPipeline
+    from .pipelines.generation import ChordMaterialGenerator
 
 __all__ = [
     "CHECKPOINT_ENV",
@@ -145,7 +152,7 @@ class LoadedEstimator:
             "processing_resolution": self.settings["processing_resolution"],
             "ambient_occlusion_strength": self.options["ambient_occlusion_strength"],
         }
-        if isinstance(self.pipe, ChordPipeline):
+        if self.name == "chord":
             kwargs["grid_search_view"] = self.settings["grid_search_view"]
         return {**kwargs, "tiled": True} if self.settings["tiled"] else kwargs
 
@@ -193,7 +200,7 @@ class LoadedEstimator:
         per-call argument and changes nothing shared, so it needs no lock.
         """
         kwargs = {**self.call_kwargs, "output_type": "pt"}
-        if not isinstance(self.pipe, ChordPipeline):
+        if self.name != "chord":
             return self.pipe(image, **kwargs, tileable=periodic)  # the classic estimator's per-call override
         with estimation_lock(self.pipe):
             padding = self.pipe.config.padding
@@ -370,6 +377,10 @@ def _load_chord(
     dtype: torch.dtype,
 ) -> tuple[ChordPipeline, dict[str, Any]]:
     """The Chord pipeline from a pretrained folder or a checkpoint, and its metadata record."""
+    # Imported here, not at the top: the pipeline imports diffusers and transformers (seconds), which the classic
+    # estimator needs neither of, so `chord estimate --estimator classic` (or `auto` without weights) starts fast.
+    from .pipelines.chord import ChordPipeline
+
     try:
         if pretrained is not None:
             folder = Path(pretrained).expanduser()
@@ -458,6 +469,9 @@ def load_generator(
         hub_load_kwargs("the ControlNet", controlnet, "config.json", "controlnet")
     if ip_adapter is not None:
         hub_load_kwargs("the IP-Adapter", ip_adapter, IP_ADAPTER_FILE, "ip_adapter")
+    # Imported here: SDXL's pipelines import diffusers and transformers (seconds), which estimating needs neither of.
+    from .pipelines.generation import ChordMaterialGenerator
+
     controlnet_model = load_controlnet(controlnet, dtype=dtype) if controlnet else None
     errors = hub_load_errors()
     try:

@@ -4,9 +4,11 @@ each run with their own padding. A tiny random Chord pipeline on the CPU."""
 
 from __future__ import annotations
 
+import ast
 import dataclasses
 import threading
 import time
+from pathlib import Path
 
 import pytest
 import torch
@@ -17,6 +19,7 @@ from chord_pipeline.training.initialization import random_components
 
 pytestmark = pytest.mark.usefixtures("one_thread")
 SIZE = 16
+REPO_ROOT = Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture(scope="module")
@@ -99,3 +102,73 @@ def test_a_periodic_and_a_non_periodic_call_on_two_threads_each_keep_their_paddi
     torch.testing.assert_close(results["periodic"], alone_periodic, atol=1e-5, rtol=0)
     torch.testing.assert_close(results["flat"], alone_flat, atol=1e-5, rtol=0)
     assert estimator.pipe.config.padding == "seamless"  # restored
+
+
+# ------------------------------------------------------------------------------------------ what an estimate imports
+
+
+def module_level_imports(path: Path, module: str) -> set[str]:
+    """The modules `module` (the file at `path`) imports when it is imported: its top-level imports, those in class
+    bodies, `try` and `if` blocks included; not those inside functions or under `if TYPE_CHECKING:`."""
+    package = module if path.name == "__init__.py" else module.rpartition(".")[0]
+    found: set[str] = set()
+
+    def visit(nodes: list[ast.stmt]) -> None:
+        for node in nodes:
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                continue
+            if isinstance(node, ast.If) and "TYPE_CHECKING" in ast.unparse(node.test):
+                visit(node.orelse)
+                continue
+            if isinstance(node, ast.Import):
+                found.update(alias.name for alias in node.names)
+            elif isinstance(node, ast.ImportFrom):
+                base = package.split(".")[: len(package.split(".")) - node.level + 1] if node.level else []
+                target = ".".join(base + ([node.module] if node.module else []))
+                found.add(target)
+                found.update(f"{target}.{alias.name}" for alias in node.names)  # kept below when a module
+            for field in ("body", "orelse", "finalbody", "handlers"):
+                visit(getattr(node, field, []))
+
+    visit(ast.parse(path.read_text(encoding="utf-8")).body)
+    return found
+
+
+def package_file(module: str) -> Path | None:
+    path = REPO_ROOT.joinpath(*module.split("."))
+    for candidate in (path / "__init__.py", path.with_suffix(".py")):
+        if candidate.is_file():
+            return candidate
+    return None
+
+
+@pytest.mark.parametrize(
+    ("root", "reached"),
+    [
+        ("chord_pipeline.loading", "chord_pipeline.pipelines.classic.estimator"),
+        ("chord_pipeline.cli", "chord_pipeline.cli.estimate"),
+        ("chord_pipeline.cli.writing", "chord_pipeline.materials.export"),
+    ],
+)
+def test_estimating_with_the_classic_estimator_imports_neither_diffusers_nor_transformers(
+    root: str, reached: str
+) -> None:
+    """What `chord estimate --estimator classic` (or `auto` without weights) imports, read from the sources: no
+    chain of import-time imports from these modules reaches diffusers or transformers (seconds at start-up), only
+    the Chord and SDXL loaders import them, when called."""
+    chains: dict[str, list[str]] = {}
+    pending = [[root]]
+    while pending:
+        chain = pending.pop()
+        parts = chain[-1].split(".")
+        for prefix in (".".join(parts[: index + 1]) for index in range(len(parts))):  # its packages run first
+            path = package_file(prefix)
+            if path is None or prefix in chains:
+                continue
+            chains[prefix] = chain
+            for target in module_level_imports(path, prefix):
+                if target.split(".")[0] in ("diffusers", "transformers"):
+                    raise AssertionError(f"{' -> '.join(chain)} ({prefix}) imports {target} at import time")
+                if target.startswith("chord_pipeline") and package_file(target) is not None:
+                    pending.append([*chain, target])
+    assert reached in chains  # the walk followed the imports

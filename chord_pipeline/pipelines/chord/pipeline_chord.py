@@ -3,18 +3,13 @@
 import math
 import os
 from collections.abc import Callable
-from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal, Protocol, runtime_checkable
 
-import numpy as np
-import PIL.Image
 import torch
 from diffusers import AutoencoderKL, DDIMScheduler, DiffusionPipeline
-from diffusers.utils import BaseOutput, logging, replace_example_docstring
+from diffusers.utils import logging, replace_example_docstring
 
-from ...maps import CHAIN_STEPS, SD2_PROMPT_TOKEN_IDS, TARGET_PROMPTS, TARGETS, pack_rou_met, split_rou_met
-from ...materials import Material
+from ...maps import CHAIN_STEPS, SD2_PROMPT_TOKEN_IDS, TARGET_PROMPTS, TARGETS, pack_rou_met
 from ...models.configs import (
     CHORD_SCHEDULER_CONFIG,
     PROMPT_LENGTH,
@@ -31,13 +26,25 @@ from ...models.official_checkpoint import (
     split_official_state_dict,
 )
 from ...physics.grid_search import search_roughness_metalness
-from ...physics.height import normal_to_height, normalize_height
 from ...physics.irradiance import approximate_irradiance
 from ...physics.lighting import estimate_light_direction
-from ...physics.normals import renormalize_normal
-from ...physics.occlusion import DEFAULT_AMBIENT_OCCLUSION_STRENGTH, ambient_occlusion
-from ...utils.seamless import ConvPaddingMode, set_conv_padding
-from ...utils.validation import check_light_direction
+from ...physics.occlusion import DEFAULT_AMBIENT_OCCLUSION_STRENGTH
+from ...utils.seamless import set_conv_padding
+
+# What both estimators share lives in `estimation` (no diffusers there, so the classic estimator starts fast); the
+# names stay importable from here.
+from .estimation import GRID_SEARCH_VIEWS as GRID_SEARCH_VIEWS
+from .estimation import OUTPUT_TYPES as OUTPUT_TYPES
+from .estimation import (
+    PADDING_MODES,
+    PADDING_PLAN,
+    ChordPipelineOutput,
+    PaddingMode,
+    check_ambient_occlusion_strength,
+    check_estimation_arguments,
+    finalize_chain_output,
+)
+from .estimation import MaterialEstimator as MaterialEstimator
 from .image_processor import ChordImageProcessor, PipelineImageInput
 
 logger = logging.get_logger(__name__)
@@ -55,91 +62,6 @@ Examples:
 >>> material.save("texture_material")
 ```
 """
-
-# The pipeline's `padding` option: a preset naming which of its networks pad circularly, not a convolution's
-# `ConvPaddingMode` ("zeros" and "circular" name the UNet's padding; the VAE pads circularly in all three).
-PaddingMode = Literal["seamless", "zeros", "circular"]
-OUTPUT_TYPES: tuple[str, ...] = ("pil", "np", "pt")
-GRID_SEARCH_VIEWS: tuple[str, ...] = ("perspective", "orthographic")
-
-# What each preset sets: (VAE convolutions, VAE encoder hand pad circular, UNet convolutions).
-_PADDING_PLAN: dict[str, tuple[ConvPaddingMode, bool, ConvPaddingMode]] = {
-    # Everything periodic: the chain is equivariant to circular shifts, so the maps tile.
-    "seamless": ("circular", True, "circular"),
-    # The reference demo/CLI: VAE convolutions circular, the hand pad constant, the UNet zero-padded.
-    "zeros": ("circular", False, "zeros"),
-    # The reference ComfyUI node: VAE and UNet convolutions circular, the hand pad constant.
-    "circular": ("circular", False, "circular"),
-}
-PADDING_MODES: tuple[str, ...] = tuple(_PADDING_PLAN)
-
-
-@dataclass
-class ChordPipelineOutput(BaseOutput):
-    """
-    Output of the Chord pipeline. With `output_type="pt"` each map is a `torch.Tensor` `[B, C, H, W]` with values in
-    [0, 1]; with `"np"` a `np.ndarray` `[B, H, W, C]`; with `"pil"` a list of `B` PIL images (8-bit).
-
-    Args:
-        basecolor: `C = 3`, sRGB.
-        normal: `C = 3`, encoded normal map (`2 * value - 1` is a unit vector), DirectX (Y-down) convention.
-        roughness: `C = 1`.
-        metalness: `C = 1`.
-        height: `C = 1`, integrated from the normal; periodic (tiles) with `padding="seamless"`; 0 lowest, 1 highest.
-        light_direction: `torch.Tensor` `[B, 3]`, the light used by the grid search, in the renderer's (row, col, z)
-            frame (see `chord_pipeline.physics.render`).
-        ambient_occlusion: `C = 1`, 1 = unoccluded, or `None` (asked for with strength 0). Computed from the
-            integrated height by horizon-based ambient occlusion (`chord_pipeline.physics.occlusion`), not estimated
-            by the network; periodic when the height is.
-    """
-
-    basecolor: np.ndarray | torch.Tensor | list[PIL.Image.Image]
-    normal: np.ndarray | torch.Tensor | list[PIL.Image.Image]
-    roughness: np.ndarray | torch.Tensor | list[PIL.Image.Image]
-    metalness: np.ndarray | torch.Tensor | list[PIL.Image.Image]
-    height: np.ndarray | torch.Tensor | list[PIL.Image.Image]
-    light_direction: torch.Tensor
-    ambient_occlusion: np.ndarray | torch.Tensor | list[PIL.Image.Image] | None = None
-
-    def to_materials(self, tileable: bool = True, metadata: dict[str, Any] | None = None) -> list:
-        """One `chord_pipeline.Material` per image (needs `output_type` "pt" or "np"), with the ambient occlusion
-        when the output has one."""
-        maps = {}
-        for name in ("basecolor", "normal", "height", "roughness", "metalness", "ambient_occlusion"):
-            value = getattr(self, name)
-            if value is None:
-                continue
-            if isinstance(value, np.ndarray):
-                value = torch.from_numpy(value).permute(0, 3, 1, 2)
-            elif not isinstance(value, torch.Tensor):
-                raise ValueError("`to_materials` needs the output of `output_type='pt'` or `'np'`, not PIL images.")
-            maps[name] = value.float().cpu()
-        return [
-            Material.from_batch(maps, index=index, metadata=dict(metadata or {}), tileable=tileable)
-            for index in range(maps["basecolor"].shape[0])
-        ]
-
-
-@runtime_checkable
-class MaterialEstimator(Protocol):
-    """What every material estimator implements (`ChordPipeline`, `ClassicChordEstimator`): one call from texture
-    images to a `ChordPipelineOutput`, so the CLI, the app and the generator take either.
-
-    `size_multiple` is the multiple a `processing_resolution` must be (1: any size). `ambient_occlusion_strength`
-    (0: no map) is the strength of the ambient occlusion computed from the integrated height (see
-    `finalize_chain_output`). Estimators may take further keyword arguments of their own (`ChordPipeline`:
-    `batch_size`, `tiled`, `tile_overlap`, `generator`).
-    """
-
-    size_multiple: int
-
-    def __call__(
-        self, image: PipelineImageInput, processing_resolution: int | None = 1024,
-        light_direction: torch.Tensor | None = None, grid_search_view: str | None = None,
-        output_type: str = "np", return_dict: bool = True,
-        ambient_occlusion_strength: float = DEFAULT_AMBIENT_OCCLUSION_STRENGTH,
-    ) -> ChordPipelineOutput | tuple: ...
-
 
 class ChordPipeline(DiffusionPipeline):
     r"""
@@ -195,7 +117,7 @@ class ChordPipeline(DiffusionPipeline):
         """Switches how the VAE and UNet convolutions pad (see the class docstring)."""
         if padding not in PADDING_MODES:
             raise ValueError(f"`padding` must be one of {PADDING_MODES}, got {padding!r}.")
-        vae_mode, hand_pad, unet_mode = _PADDING_PLAN[padding]
+        vae_mode, hand_pad, unet_mode = PADDING_PLAN[padding]
         set_conv_padding(self.vae, vae_mode, hand_pad=hand_pad)
         set_conv_padding(self.unet, unet_mode, hand_pad=False)
         self.register_to_config(padding=padding)
@@ -575,75 +497,6 @@ def chain_input(
         )  # [B,2,H,W]
         return {"approxRM": pack_rou_met(rm[:, 0:1], rm[:, 1:2])}  # [B,3,H,W]
     raise ValueError(f"`kind` must be an intermediate input of the chain ('approxIrr' or 'approxRM'), got {kind!r}.")
-
-
-def check_estimation_arguments(
-    image: PipelineImageInput,
-    processing_resolution: int,
-    light_direction: torch.Tensor | None,
-    output_type: str,
-    grid_search_view: str,
-) -> tuple[torch.Tensor, torch.Tensor | None]:
-    """The argument checks every estimator shares (`ChordPipeline`, the classic one): returns the images as
-    `[N, 3, H, W]` in [0, 1] and the light direction as `[N, 3]` (or `None`)."""
-    if not isinstance(processing_resolution, int) or processing_resolution < 0:
-        raise ValueError(
-            f"`processing_resolution` must be a non-negative integer (0 = native), got {processing_resolution!r}."
-        )
-    if output_type not in OUTPUT_TYPES:
-        raise ValueError(f"`output_type` must be one of {OUTPUT_TYPES}, got {output_type!r}.")
-    if grid_search_view not in GRID_SEARCH_VIEWS:
-        raise ValueError(f"`grid_search_view` must be one of {GRID_SEARCH_VIEWS}, got {grid_search_view!r}.")
-    images = ChordImageProcessor.to_tensor(image)  # [N,3,H,W]
-    if light_direction is not None:
-        light_direction = check_light_direction(light_direction, images.shape[0]).float()
-    return images, light_direction
-
-
-def check_ambient_occlusion_strength(ambient_occlusion_strength: object) -> float:
-    """Checks the estimators' `ambient_occlusion_strength` (a finite number >= 0) and returns it as a float."""
-    value = ambient_occlusion_strength
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
-        raise ValueError(f"`ambient_occlusion_strength` must be a finite number >= 0, got {value!r}.")
-    return float(value)
-
-
-def finalize_chain_output(
-    maps: dict[str, torch.Tensor],
-    periodic: bool,
-    output_type: str,
-    ambient_occlusion_strength: float = DEFAULT_AMBIENT_OCCLUSION_STRENGTH,
-) -> ChordPipelineOutput:
-    """Raw chain maps at the input's size (`basecolor`, `normal`, `rou_met`, `light_direction`) -> the output: normal
-    renormalised, roughness and metalness split out (reference section 8), height integrated from the normal
-    (Simchony et al. 1990; periodic for tileable inputs, mirrored otherwise), converted to `output_type`.
-
-    The ambient occlusion is computed, not estimated: horizon-based AO (Bavoil et al. 2008,
-    `chord_pipeline.physics.occlusion`) of the integrated height in pixel units (the normal read as strength 1, so the
-    occlusion follows the normal's real slopes, not the [0, 1] height's arbitrary scale), with the same borders as the
-    height. `ambient_occlusion_strength` is its exponent; 0 leaves the output's `ambient_occlusion` at `None`."""
-    strength = check_ambient_occlusion_strength(ambient_occlusion_strength)
-    normal = renormalize_normal(maps["normal"])  # [N,3,H,W]
-    roughness, metalness = split_rou_met(maps["rou_met"])
-    relief = normal_to_height(
-        normal, mode="periodic" if periodic else "mirror", normalize=False, sampling="centered"
-    )  # [N,1,H,W], zero mean, pixel units
-    result = {
-        "basecolor": maps["basecolor"],
-        "normal": normal,
-        "roughness": roughness,  # [N,1,H,W]
-        "metalness": metalness,
-        "height": normalize_height(relief),
-    }
-    if strength > 0:
-        result["ambient_occlusion"] = ambient_occlusion(relief, strength, periodic=periodic)  # [N,1,H,W]
-    if output_type == "np":
-        result = {name: ChordImageProcessor.to_numpy(value) for name, value in result.items()}
-    elif output_type == "pil":
-        result = {name: ChordImageProcessor.to_pil(value) for name, value in result.items()}
-    else:
-        result = {name: value.cpu() for name, value in result.items()}
-    return ChordPipelineOutput(**result, light_direction=maps["light_direction"].cpu())
 
 
 def _advance(progress) -> None:

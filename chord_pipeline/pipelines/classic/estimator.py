@@ -49,8 +49,8 @@ from ...physics.occlusion import DEFAULT_AMBIENT_OCCLUSION_STRENGTH
 from ...physics.render import REFERENCE_AMBIENT
 from ...utils import image_ops
 from ...utils.image_ops import gaussian_blur
+from ..chord.estimation import ChordPipelineOutput, check_estimation_arguments, finalize_chain_output
 from ..chord.image_processor import ChordImageProcessor, PipelineImageInput
-from ..chord.pipeline_chord import ChordPipelineOutput, check_estimation_arguments, finalize_chain_output
 
 MODEL_NAME = "classic (no weights)"
 LIGHT_SOURCES: tuple[str, ...] = ("chord", "estimate")

@@ -1,7 +1,12 @@
+"""Materials from SDXL textures (`ChordMaterialGenerator`), control signals, edits and prompts.
+
+`pipeline_generation` imports diffusers' SDXL pipelines and transformers (seconds), so its names are imported on
+first access; the rest does not, so that `chord_pipeline.loading` and the classic estimator's paths never import them.
+"""
+
 from .control import CONTROL_KINDS, control_image, depth_from_height, edge_map, lineart
 from .editing import composite_materials, edit_material, feather_mask
 from .outputs import GeneratedTexture, GenerationOutput
-from .pipeline_generation import GENERATION_MODES, ChordMaterialGenerator
 from .prompts import DEFAULT_NEGATIVE_PROMPT, TEXTURE_PROMPT_TEMPLATE, build_prompt
 
 __all__ = [
@@ -21,3 +26,11 @@ __all__ = [
     "feather_mask",
     "lineart",
 ]
+
+
+def __getattr__(name: str):
+    if name in ("GENERATION_MODES", "ChordMaterialGenerator"):
+        from . import pipeline_generation
+
+        return getattr(pipeline_generation, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -7,10 +7,9 @@ sitting in the hub's retries, and a cached one loads from the cache when the hub
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import torch
-from diffusers import ControlNetModel, DiffusionPipeline
 
 from ...utils.hub import (
     DEFAULT_IP_ADAPTER,
@@ -23,12 +22,18 @@ from ...utils.hub import (
     missing_weights_message,
 )
 
+if TYPE_CHECKING:
+    from diffusers import ControlNetModel, DiffusionPipeline
+
 __all__ = ["load_controlnet", "load_ip_adapter"]
 
 
 def load_controlnet(reference: str, dtype: torch.dtype | None = None) -> ControlNetModel:
     """An SDXL `ControlNetModel` from a hub id or local folder, on the CPU. Raises `ModelLoadError`."""
     how = hub_load_kwargs("the ControlNet", reference, "config.json", "controlnet")
+    # Imported here: diffusers takes seconds, and `chord_pipeline.loading` imports this module for any estimate.
+    from diffusers import ControlNetModel
+
     try:
         return ControlNetModel.from_pretrained(reference, torch_dtype=dtype, **how)
     except hub_load_errors() as err:
