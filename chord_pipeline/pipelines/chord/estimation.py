@@ -4,7 +4,7 @@ checks and the chain's last step (`finalize_chain_output`: height and ambient oc
 
 Kept apart from `pipeline_chord.py` so that the classic estimator, and `chord estimate --estimator classic` with it,
 never import diffusers and transformers (seconds at start-up). `ChordPipelineOutput` is therefore a plain dataclass
-rather than diffusers' `BaseOutput`, with the same `to_tuple()` and indexing. `pipeline_chord` re-exports every name.
+rather than diffusers' `BaseOutput` (its `to_tuple()` kept). `pipeline_chord` re-exports every name.
 """
 
 from __future__ import annotations
@@ -109,14 +109,6 @@ class ChordPipelineOutput:
         """The fields that are set, in order (the ambient occlusion last, only when computed): what the estimators
         return with `return_dict=False`."""
         return tuple(value for value in (getattr(self, f.name) for f in fields(self)) if value is not None)
-
-    def __getitem__(self, key: int | str) -> Any:
-        """A field by name (`output["normal"]`) or by position in `to_tuple()` (`output[0]`), as diffusers' outputs."""
-        if isinstance(key, str):
-            if key not in {f.name for f in fields(self)}:
-                raise KeyError(key)
-            return getattr(self, key)
-        return self.to_tuple()[key]
 
 
 @runtime_checkable
