@@ -228,3 +228,20 @@ def test_loaders_fail_fast_naming_the_model(closed_hub: str, monkeypatch: pytest
         load_ip_adapter(Pipeline(), "owner/ip-adapter")
     with pytest.raises(ModelLoadError, match="the SDXL model 'owner/sdxl'.*did not answer"):
         load_generator("owner/sdxl", device="cpu", dtype="float32")
+
+
+def test_a_cached_checkpoint_resolves_with_the_hub_closed(closed_hub: str, online: Path, monkeypatch) -> None:
+    """The cache keeps working with no network: the cached file comes back without a request to the hub."""
+    from huggingface_hub import file_download
+
+    from chord_pipeline.models.configs import CHORD_CHECKPOINT_FILENAME, CHORD_HUB_REPO
+    from chord_pipeline.models.official_checkpoint import ChordWeightsNotFoundError, resolve_checkpoint
+
+    def no_request(*args: object, **kwargs: object) -> None:
+        raise AssertionError("the hub may not be asked for a cached file when it does not answer")
+
+    monkeypatch.setattr(file_download, "get_hf_file_metadata", no_request)
+    cached = cache_file(online, CHORD_HUB_REPO, CHORD_CHECKPOINT_FILENAME)
+    assert resolve_checkpoint(None) == cached
+    with pytest.raises(ChordWeightsNotFoundError, match="could not be reached.*did not answer.*HF_HUB_OFFLINE=1"):
+        resolve_checkpoint("owner/elsewhere")
