@@ -19,8 +19,6 @@ from __future__ import annotations
 
 import importlib.util
 import os
-import threading
-import weakref
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -38,6 +36,7 @@ from .pipelines.chord.estimation import (
     PADDING_MODES,
     MaterialEstimator,
     check_ambient_occlusion_strength,
+    estimation_lock,
 )
 from .pipelines.classic import ClassicChordEstimator
 from .pipelines.classic.estimator import MODEL_NAME as CLASSIC_MODEL_NAME
@@ -90,24 +89,6 @@ __all__ = [
 # The padding a seamless `ChordPipeline` switches to for one input that does not tile (the reference demo's: the
 # UNet and the VAE encoder's hand pad do not wrap around).
 NON_PERIODIC_PADDING = "zeros"
-
-_estimation_locks: weakref.WeakKeyDictionary[Any, threading.Lock] = weakref.WeakKeyDictionary()
-_estimation_locks_guard = threading.Lock()
-
-
-def estimation_lock(pipe: Any) -> threading.Lock:
-    """The lock every `LoadedEstimator` holds while it calls the Chord pipeline `pipe`: one per pipe, so it is shared
-    by every `LoadedEstimator` over that pipe (`dataclasses.replace` copies included).
-
-    The switch to `NON_PERIODIC_PADDING` for an input that does not tile changes the pipe's convolutions in place; a
-    call on another thread meanwhile (the app running jobs side by side) would run with the wrong padding. Code that
-    calls `pipe` directly while estimators may run on other threads holds this lock too.
-    """
-    with _estimation_locks_guard:
-        lock = _estimation_locks.get(pipe)
-        if lock is None:
-            lock = _estimation_locks[pipe] = threading.Lock()
-        return lock
 
 
 class EstimatorLoadError(Exception):

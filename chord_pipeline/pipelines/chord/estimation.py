@@ -10,6 +10,8 @@ rather than diffusers' `BaseOutput` (its `to_tuple()` kept). `pipeline_chord` re
 from __future__ import annotations
 
 import math
+import threading
+import weakref
 from dataclasses import dataclass, fields
 from typing import TYPE_CHECKING, Any, Literal, Protocol, runtime_checkable
 
@@ -38,6 +40,7 @@ __all__ = [
     "PaddingMode",
     "check_ambient_occlusion_strength",
     "check_estimation_arguments",
+    "estimation_lock",
     "finalize_chain_output",
 ]
 
@@ -125,9 +128,13 @@ class MaterialEstimator(Protocol):
     size_multiple: int
 
     def __call__(
-        self, image: PipelineImageInput, processing_resolution: int | None = 1024,
-        light_direction: torch.Tensor | None = None, grid_search_view: str | None = None,
-        output_type: str = "np", return_dict: bool = True,
+        self,
+        image: PipelineImageInput,
+        processing_resolution: int | None = 1024,
+        light_direction: torch.Tensor | None = None,
+        grid_search_view: str | None = None,
+        output_type: str = "np",
+        return_dict: bool = True,
         ambient_occlusion_strength: float = DEFAULT_AMBIENT_OCCLUSION_STRENGTH,
     ) -> ChordPipelineOutput | tuple: ...
 
@@ -199,3 +206,22 @@ def finalize_chain_output(
     else:
         result = {name: value.cpu() for name, value in result.items()}
     return ChordPipelineOutput(**result, light_direction=maps["light_direction"].cpu())
+
+
+_estimation_locks: weakref.WeakKeyDictionary[Any, threading.Lock] = weakref.WeakKeyDictionary()
+_estimation_locks_guard = threading.Lock()
+
+
+def estimation_lock(pipe: Any) -> threading.Lock:
+    """The lock held around every call of the Chord pipeline `pipe` that may meet another thread's: one per pipe.
+
+    `LoadedEstimator` switches a seamless pipe's convolutions in place to `chord_pipeline.loading.NON_PERIODIC_PADDING`
+    for one input that does not tile; a call on another thread meanwhile (the app running jobs side by side) would run
+    with the wrong padding. So every `LoadedEstimator` over `pipe` (`dataclasses.replace` copies included) and
+    `ChordMaterialGenerator`'s estimates hold this lock while they call it.
+    """
+    with _estimation_locks_guard:
+        lock = _estimation_locks.get(pipe)
+        if lock is None:
+            lock = _estimation_locks[pipe] = threading.Lock()
+        return lock

@@ -24,6 +24,7 @@ import torch.nn.functional as F
 from ...materials import Material
 from ...physics.height import normal_to_height
 from ...utils.image_ops import gaussian_blur, to_image_tensor, to_mask_tensor, to_pil
+from ..chord.estimation import estimation_lock
 from .outputs import GenerationOutput
 
 if TYPE_CHECKING:
@@ -276,7 +277,8 @@ def edit_material(
     composite_texture = _blend(image, repainted, weight)
 
     estimator = generator.estimator
-    estimation = estimator(composite_texture, output_type="pt", **(estimator_kwargs or {}))
+    with estimation_lock(estimator):  # not while another thread switches its padding
+        estimation = estimator(composite_texture, output_type="pt", **(estimator_kwargs or {}))
     estimate = estimation.to_materials(tileable=material.tileable, metadata=generation.record())[0]
     composite = composite_materials(
         material,

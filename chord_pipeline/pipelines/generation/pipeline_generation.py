@@ -31,6 +31,7 @@ from diffusers import (
 from ...materials import Material
 from ...utils.image_ops import resize_periodic, to_image_tensor, to_mask_tensor, to_pil
 from ...utils.seamless import make_seamless
+from ..chord.estimation import estimation_lock
 from .editing import edit_material
 from .loaders import load_controlnet
 from .outputs import GeneratedTexture, GenerationOutput
@@ -399,14 +400,13 @@ class ChordMaterialGenerator:
         generation = self.generate_texture(prompt, output_type="pt", return_dict=True, **kwargs)
         image = generation.images.float().cpu().clamp(0, 1)  # [1, 3, H, W]
         estimator = self.estimator
-        estimation = estimator(image, output_type="pt", **(estimator_kwargs or {}))
+        with estimation_lock(estimator):  # not while another thread switches its padding
+            estimation = estimator(image, output_type="pt", **(estimator_kwargs or {}))
         metadata = {**generation.record(), "model": self.model_id, "estimator": _describe(estimator)}
         material = estimation.to_materials(tileable=generation.settings["seamless"], metadata=metadata)[0]
         return generation.output(to_pil(image[0]), material, metadata)
 
-    def edit(
-        self, material: Material, texture: Any, mask: Any, prompt: str, **kwargs: Any
-    ) -> GenerationOutput:
+    def edit(self, material: Material, texture: Any, mask: Any, prompt: str, **kwargs: Any) -> GenerationOutput:
         """Repaints the masked region of `material`'s texture with `prompt` and merges the re-estimated material in;
         away from the feathered mask every map stays bit-identical. Arguments as `edit_material` (`feather`,
         `estimator_kwargs`, and `generate_texture`'s `seed`, `num_inference_steps`, `strength`, ...)."""
