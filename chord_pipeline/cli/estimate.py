@@ -9,6 +9,15 @@ that does not). An input that does not tile is estimated without wrap-around and
 `"tileable": false`; `--make-tileable` makes it tileable first instead, so its material tiles. `--tileable yes|no`
 says for every input whether it tiles instead of measuring it.
 
+Several processes or GPUs: `accelerate launch [accelerate options] -m chord_pipeline estimate IMAGES --out DIR ...`
+(the usual accelerate config, e.g. `--multi_gpu --num_processes 4`, or several machines sharing the folders; on
+CPUs `ACCELERATE_USE_CPU=1 accelerate launch --multi_gpu --num_processes 2 -m chord_pipeline estimate ...`). The
+main process lists the inputs (without opening them) and names the outputs as a single run would; process i of n
+then reads and estimates inputs i, i+n, i+2n, ... of the sorted list with the model loaded once on its own device
+(`--device auto` is the process's device). Instead of a progress bar each process prints a line per input it is
+done with, labelled `process I of N`; the main process prints one summary of all of them, and every process exits
+with the code of the whole batch. Plain `chord estimate` runs as one process and does not use accelerate.
+
 Exit codes: 0 all written (or skipped because they exist), 1 some images failed, 2 usage error or nothing to do,
 3 the model could not be loaded (weights missing or not a Chord checkpoint).
 """
@@ -18,10 +27,12 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
 
-from .common import CommandError, Console, ExitCode, UsageError, estimator_from_args
-from .inputs import INPUT_EXTENSIONS, Inputs, collect_images, name_clashes, output_names
+from .common import CommandError, Console, ExitCode, Processes, UsageError, estimator_from_args
+from .inputs import INPUT_EXTENSIONS, Inputs, collect_images, name_clashes, output_names, process_share
 from .options import (
     add_device_arguments,
     add_estimator_arguments,
@@ -30,7 +41,16 @@ from .options import (
     command_parser,
 )
 
-__all__ = ["INPUT_EXTENSIONS", "Inputs", "add_parser", "collect_images", "output_names", "run"]
+__all__ = [
+    "INPUT_EXTENSIONS",
+    "Inputs",
+    "ShareReport",
+    "add_parser",
+    "batch_summary",
+    "collect_images",
+    "output_names",
+    "run",
+]
 
 PADDING_CHOICES: tuple[str, ...] = ("seamless", "zeros", "circular")
 GRID_SEARCH_VIEW_CHOICES: tuple[str, ...] = ("perspective", "orthographic")
@@ -145,37 +165,114 @@ def tiling_note(name: str, tiling: dict) -> str | None:
     return None
 
 
+@dataclass
+class ShareReport:
+    """What one process did with its share of the inputs; the inputs are numbered in the sorted list."""
+
+    process: int = 0
+    written: list[int] = field(default_factory=list)
+    skipped: list[int] = field(default_factory=list)  # their folder exists (no --overwrite)
+    failed: list[tuple[int, str]] = field(default_factory=list)  # (input, reason)
+    not_tiling: int = 0  # written inputs that did not tile; of those, made tileable:
+    made_tileable: int = 0
+    interrupted: bool = False
+
+    def counts(self) -> str:
+        """`N written, N skipped, N failed`."""
+        return f"{len(self.written)} written, {len(self.skipped)} skipped, {len(self.failed)} failed"
+
+
+def batch_failures(inputs: Inputs, reports: Sequence[ShareReport]) -> list[tuple[str, str]]:
+    """`(source, reason)` of every failure: the arguments naming nothing, then the failed inputs in sorted order."""
+    failed = sorted(failure for report in reports for failure in report.failed)
+    missing = [(argument, "no such file or folder") for argument in inputs.missing]
+    return missing + [(str(inputs.images[index]), reason) for index, reason in failed]
+
+
+def batch_summary(inputs: Inputs, reports: Sequence[ShareReport], out: Path, elapsed: float) -> str:
+    """The summary printed at the end of the batch (of all processes' `reports`), failures listed."""
+    failures = batch_failures(inputs, reports)
+    written = sum(len(report.written) for report in reports)
+    skipped = sum(len(report.skipped) for report in reports)
+    not_tiling = sum(report.not_tiling for report in reports)
+    made_tileable = sum(report.made_tileable for report in reports)
+    summary = f"{written} written, {skipped} skipped, {len(failures)} failed in {elapsed:.1f} s; output folder: {out}"
+    if not_tiling:
+        summary += (
+            f"; {not_tiling} did not tile ({made_tileable} made tileable, "
+            f"{not_tiling - made_tileable} written as not tileable)"
+        )
+    if any(report.interrupted for report in reports):
+        summary = f"interrupted after {summary}"
+    if len(reports) > 1:
+        summary += "\nby process: " + "; ".join(f"{report.process}: {report.counts()}" for report in reports)
+    if failures:
+        summary += "\nfailed:" + "".join(f"\n  {source}: {reason}" for source, reason in failures)
+    return summary
+
+
+def batch_exit_code(inputs: Inputs, reports: Sequence[ShareReport]) -> ExitCode:
+    """The exit code of the batch (the same on every process)."""
+    if any(report.interrupted for report in reports):
+        return ExitCode.INTERRUPTED
+    return ExitCode.FAILED if batch_failures(inputs, reports) else ExitCode.OK
+
+
 def run(args: argparse.Namespace) -> int:
+    started = time.perf_counter()
+    processes = Processes.from_environment()  # accelerate is imported only under `accelerate launch`
+    try:
+        return estimate_share(args, processes, started)
+    finally:
+        processes.close()
+
+
+def estimate_share(args: argparse.Namespace, processes: Processes, started: float) -> int:
+    """Runs the command in one of its `processes`: this process's share of the inputs, then (main process) the
+    summary of all of them. Returns the exit code of the whole batch, the same on every process."""
     from tqdm import tqdm
 
     from ..io.images import load_image
     from ..utils.version import __version__
     from .writing import destination_problem, failure_reason, write_material
 
-    started = time.perf_counter()
     console = Console("chord estimate", args.quiet)
-    note, error = console.note, console.error
+    note = console.note
+    several = processes.count > 1
+
+    def share_note(message: str) -> None:
+        note(f"{processes.label}: {message}" if several else message)
+
+    out: Path = args.out
+    args.device = processes.device_for(args.device)
+    problem, inputs = None, None
     try:
         _validate(args)
     except UsageError as err:
-        error(str(err))
-        return ExitCode.USAGE
-    out: Path = args.out
-    inputs = collect_images(args.images, recursive=args.recursive, exclude=out)
-    for message in inputs.notes:
-        note(f"note: {message}")
-    if not inputs.images:
-        details = [f"no such file or folder: {missing!r}" for missing in inputs.missing] + inputs.notes
-        error("no input images to process" + "".join(f"\n  {line}" for line in details))
-        return ExitCode.USAGE
-    names = output_names(inputs.images)
-    for message in name_clashes(inputs.images, names):
-        note(f"note: {message}")
+        problem = (ExitCode.USAGE, str(err))
+    if problem is None and processes.is_main:  # the main process lists the inputs, for all of them
+        inputs = collect_images(args.images, recursive=args.recursive, exclude=out)
+        for message in inputs.notes:
+            note(f"note: {message}")
+        if not inputs.images:
+            details = [f"no such file or folder: {missing!r}" for missing in inputs.missing] + inputs.notes
+            problem = (ExitCode.USAGE, "no input images to process" + "".join(f"\n  {line}" for line in details))
+    problem = processes.first_problem(problem)
+    if problem is not None:
+        if processes.is_main:
+            console.error(problem[1])
+        return problem[0]
+    inputs = processes.broadcast(inputs)
+    names = output_names(inputs.images)  # from the whole list, so a launch names the outputs as one process does
+    if processes.is_main:
+        for message in name_clashes(inputs.images, names):
+            note(f"note: {message}")
 
     try:
         estimator = estimator_from_args(
             args,
             "chord estimate",
+            announce=processes.is_main,
             base_config=args.base_config,
             padding=args.padding,
             tiled=args.tiled,
@@ -184,27 +281,32 @@ def run(args: argparse.Namespace) -> int:
             make_tileable=args.make_tileable,
         )
     except CommandError as err:
-        error(str(err))
-        return err.code
+        problem = (err.code, str(err))
+    problem = processes.first_problem(problem)
+    if problem is not None:
+        if processes.is_main:
+            console.error(problem[1])
+        return problem[0]
 
-    failures: list[tuple[str, str]] = [(missing, "no such file or folder") for missing in inputs.missing]
-    written, skipped = [], []
-    not_tiling, made_tileable = 0, 0  # inputs that did not tile; of those, made tileable
-    interrupted = False
-    progress = tqdm(inputs.images, desc="estimate", unit="image", disable=args.quiet, file=sys.stderr, leave=False)
+    report = ShareReport(processes.index)
+    share = process_share(range(len(inputs.images)), processes.index, processes.count)
+    progress = tqdm(share, desc="estimate", unit="image", disable=args.quiet or several, file=sys.stderr, leave=False)
     try:
-        for image_path in progress:
+        for index in progress:
+            image_path = inputs.images[index]
             name = names[image_path]
             destination = out / name
             progress.set_postfix_str(name, refresh=False)
-            problem = destination_problem(destination, args.overwrite)
-            if problem is not None:
-                kind, message = problem
+            blocked = destination_problem(destination, args.overwrite)
+            if blocked is not None:
+                kind, message = blocked
                 if kind == "skip":
-                    note(f"skipped {str(image_path)!r}: {message}")
-                    skipped.append(image_path)
+                    share_note(f"skipped {str(image_path)!r}: {message}")
+                    report.skipped.append(index)
                 else:
-                    failures.append((str(image_path), message))
+                    report.failed.append((index, message))
+                    if several:
+                        share_note(f"failed {str(image_path)!r}: {message}")
                 continue
             try:
                 image = load_image(image_path)
@@ -220,37 +322,26 @@ def run(args: argparse.Namespace) -> int:
                 out.mkdir(parents=True, exist_ok=True)
                 write_material(material, destination, name, args.formats, args.export)
             except Exception as err:  # one bad image is reported; the others are still written
-                failures.append((str(image_path), failure_reason(err)))
+                reason = failure_reason(err)
+                report.failed.append((index, reason))
+                if several:
+                    share_note(f"failed {str(image_path)!r}: {reason}")
                 continue
-            written.append(destination)
+            report.written.append(index)
+            if several:
+                share_note(f"wrote {str(destination)!r} from {str(image_path)!r}")
             tiling = material.metadata["tiling"]
-            not_tiling += not tiling["input_tileable"]
-            made_tileable += tiling["made_tileable"]
+            report.not_tiling += not tiling["input_tileable"]
+            report.made_tileable += tiling["made_tileable"]
             message = tiling_note(name, tiling)
             if message is not None:
-                note(f"note: {message}")
+                share_note(f"note: {message}")
     except KeyboardInterrupt:
-        interrupted = True
+        report.interrupted = True
     finally:
         progress.close()
 
-    elapsed = time.perf_counter() - started
-    summary = (
-        f"{len(written)} written, {len(skipped)} skipped, {len(failures)} failed in {elapsed:.1f} s; "
-        f"output folder: {out}"
-    )
-    if not_tiling:
-        summary += (
-            f"; {not_tiling} did not tile ({made_tileable} made tileable, "
-            f"{not_tiling - made_tileable} written as not tileable)"
-        )
-    if interrupted:
-        summary = f"interrupted after {summary}"
-    print(summary)
-    if failures:
-        print("failed:")
-        for source, reason in failures:
-            print(f"  {source}: {reason}")
-    if interrupted:
-        return ExitCode.INTERRUPTED
-    return ExitCode.FAILED if failures else ExitCode.OK
+    reports = processes.gather(report)
+    if processes.is_main:
+        print(batch_summary(inputs, reports, out, time.perf_counter() - started))
+    return batch_exit_code(inputs, reports)

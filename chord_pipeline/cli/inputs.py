@@ -1,5 +1,6 @@
 """Input discovery for the commands that read images: files, folders and glob patterns -> a sorted list of files,
-and one distinct output name per file. Discovery lists files; it never opens them."""
+one distinct output name per file, and each process's share of the list. Discovery lists files; it never opens
+them."""
 
 from __future__ import annotations
 
@@ -9,14 +10,16 @@ import re
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TypeVar
 
 from ..io.images import IMAGE_EXTENSIONS
 
-__all__ = ["INPUT_EXTENSIONS", "Inputs", "collect_images", "name_clashes", "output_names"]
+__all__ = ["INPUT_EXTENSIONS", "Inputs", "collect_images", "name_clashes", "output_names", "process_share"]
 
 # Files picked from folders and glob patterns: what the library writes, plus common formats Pillow reads.
 INPUT_EXTENSIONS: tuple[str, ...] = (*IMAGE_EXTENSIONS, ".webp", ".bmp")
 _GLOB_CHARS = re.compile(r"[*?\[]")
+Item = TypeVar("Item")
 
 
 @dataclass
@@ -121,3 +124,20 @@ def name_clashes(images: Sequence[Path], names: dict[Path, str]) -> list[str]:
         for clashing in by_name.values()
         if len(clashing) > 1
     ]
+
+
+def process_share(items: Sequence[Item], process_index: int, num_processes: int) -> list[Item]:
+    """The items process `process_index` of `num_processes` handles: items `i, i + n, i + 2n, ...`.
+
+    The shares of the processes are disjoint, cover `items`, differ in length by at most one and depend only on
+    the order of `items` (sorted, they are the same on every process); striding spreads neighbouring files, often
+    alike in size, over the processes.
+
+    Raises:
+        ValueError: `num_processes` is not a positive integer, or `process_index` is not in `[0, num_processes)`.
+    """
+    if isinstance(num_processes, bool) or not isinstance(num_processes, int) or num_processes < 1:
+        raise ValueError(f"`num_processes` must be a positive integer, got {num_processes!r}.")
+    if isinstance(process_index, bool) or not isinstance(process_index, int) or not 0 <= process_index < num_processes:
+        raise ValueError(f"`process_index` must be an integer in [0, {num_processes}), got {process_index!r}.")
+    return list(items[process_index::num_processes])
