@@ -27,13 +27,13 @@ from ..utils.hub import is_local_reference, is_offline, model_availability, read
 from .configs import CHORD_CHECKPOINT_FILENAME, CHORD_HUB_REPO
 
 OFFICIAL_PREFIX = "model.sd."
-_LEGO_PARTS = {
+LEGO_PARTS = {  # official UNet sub-prefix -> this package's LEGO module
     "ConvIns.": "conv_ins.",
     "ConvOuts.": "conv_outs.",
     "FirstDownBlocks.": "first_down_blocks.",
     "LastUpBlocks.": "last_up_blocks.",
 }
-PRIOR_LIGHT_KEYS = ("model.prior_light.color", "model.prior_light.direction")
+PRIOR_LIGHT_KEYS = ("model.prior_light.color", "model.prior_light.direction")  # `[3]` float32 each
 TEXT_MODEL_PREFIX = "text_model."
 
 
@@ -137,7 +137,7 @@ def split_official_state_dict(
             continue
         elif key.startswith(OFFICIAL_PREFIX + "unet."):
             rest = key[len(OFFICIAL_PREFIX + "unet.") :]
-            for official, ours in _LEGO_PARTS.items():
+            for official, ours in LEGO_PARTS.items():
                 if rest.startswith(official):
                     lego[ours + rest[len(official) :]] = value
                     break
@@ -193,3 +193,45 @@ def check_keys(component: str, loaded: Mapping[str, torch.Tensor], module: torch
             f"The checkpoint's {component} does not match the configured architecture: {', '.join(details)}. "
             "Is this a Chord v1 checkpoint, and does `base_config` describe it?"
         )
+
+
+def official_layout(unet: torch.nn.Module, vae: torch.nn.Module, text_encoder: torch.nn.Module) -> dict[str, tuple]:
+    """The official state dict's keys and shapes for modules built from the configs (the inverse of
+    `split_official_state_dict`): what a Chord v1 file for these configs holds, text-encoder keys in the
+    transformers 4.x naming of the published file, the plain first down / last up block keys included.
+
+    Args:
+        unet: A `LegoUNet2DConditionModel` (its stored `prompt_embeds` are not in the file).
+        vae: The `AutoencoderKL`.
+        text_encoder: The `CLIPTextModel` (either transformers naming).
+
+    Returns:
+        `{official key: shape}`, shapes as tuples; works on meta-device modules.
+    """
+    layout: dict[str, tuple] = {}
+    unet_prefix = OFFICIAL_PREFIX + "unet."
+    ours_to_official = {ours: official for official, ours in LEGO_PARTS.items()}
+    for key, value in unet.state_dict().items():
+        if key == "prompt_embeds":
+            continue
+        part = next((ours for ours in ours_to_official if key.startswith(ours)), None)
+        if part is None:
+            layout[unet_prefix + key[len("unet.") :]] = tuple(value.shape)
+        else:
+            layout[unet_prefix + ours_to_official[part] + key[len(part) :]] = tuple(value.shape)
+    first_target = unet.targets[0]
+    plain_blocks = (
+        ("down_blocks.0.", unet.first_down_blocks[first_target]),
+        (f"up_blocks.{len(unet.unet.up_blocks) - 1}.", unet.last_up_blocks[first_target]),
+    )
+    for prefix, block in plain_blocks:
+        for key, value in block.state_dict().items():
+            layout[unet_prefix + prefix + key] = tuple(value.shape)
+    for key, value in vae.state_dict().items():
+        layout[OFFICIAL_PREFIX + "vae." + key] = tuple(value.shape)
+    for key, value in text_encoder.state_dict().items():
+        if not key.endswith("position_ids"):
+            bare = key[len(TEXT_MODEL_PREFIX) :] if key.startswith(TEXT_MODEL_PREFIX) else key
+            layout[OFFICIAL_PREFIX + "text_encoder." + TEXT_MODEL_PREFIX + bare] = tuple(value.shape)
+    layout.update({key: (3,) for key in PRIOR_LIGHT_KEYS})
+    return layout
