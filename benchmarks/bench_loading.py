@@ -12,10 +12,10 @@ touched pages of the memory-mapped file) and its caches are its own:
 
 Each run reports the whole `from_official_checkpoint` call, then `touch`, the time to read every weight once
 afterwards (what a lazily mapped weight costs on its first use), and the phases of the same loading run step by
-step (`chord_pipeline.models.loading_official`): `read` the file's index and map its tensors, `split` and rename
-the keys, `build` the modules on the meta device, `check` the keys and shapes against them, `text` the text
-encoder's weights and the three prompt embeddings, `assign` the UNet's and VAE's weights (in the requested dtype),
-`pipeline` the pipeline's construction.
+step (`chord_pipeline.models.loading_official`): `split` read the file's header and rename its keys, `read` map
+the tensors, `build` the modules on the meta device, `check` the keys and shapes against them, `text` the text
+encoder's float32 weights and the three prompt embeddings, `assign` the UNet's and VAE's weights (converted to the
+requested dtype), `pipeline` the pipeline's construction.
 
     python benchmarks/bench_loading.py                        # bfloat16 and float32, 1 cold + 2 warm runs each
     python benchmarks/bench_loading.py --dtypes bfloat16 --repeats 3 --workdir /data/tmp
@@ -38,7 +38,7 @@ from pathlib import Path
 FILE_NAME = "chord_v1_random_layout.safetensors"
 POOL_SIZE = (1 << 22) + 7  # random values the file's tensors are cut from (not a power of two: no alignment)
 STD = 0.02  # weights ~ N(0, STD); 1-D weights (the norms' scales) ~ 1 + N(0, STD): finite prompt embeddings
-PHASES = ("read", "split", "build", "check", "text", "assign", "pipeline")
+PHASES = ("split", "read", "build", "check", "text", "assign", "pipeline")
 
 
 def write_random_checkpoint(path: Path, seed: int = 0) -> None:

@@ -13,13 +13,18 @@ from collections.abc import Callable, Mapping
 import torch
 from accelerate import init_empty_weights
 from diffusers import AutoencoderKL
-from safetensors.torch import load_file
+from safetensors import safe_open
 from transformers import CLIPTextConfig, CLIPTextModel
 
 from .lego_unet import LegoUNet2DConditionModel
-from .official_checkpoint import check_keys, match_text_encoder_keys, split_official_state_dict
+from .official_checkpoint import check_keys, match_text_encoder_keys, rename_official_keys
 
-__all__ = ["build_official_modules", "load_official_checkpoint", "read_official_checkpoint"]
+try:  # transformers >= 5
+    from transformers.initialization import no_init_weights
+except ImportError:  # transformers 4.x
+    from transformers.modeling_utils import no_init_weights
+
+__all__ = ["build_official_modules", "load_official_checkpoint", "map_official_tensors", "read_official_keys"]
 
 
 class PhaseClock:
@@ -36,19 +41,48 @@ class PhaseClock:
         self.last = now
 
 
-def read_official_checkpoint(path: str | os.PathLike) -> dict[str, torch.Tensor]:
-    """The tensors of a safetensors file. Raises `ValueError` naming `checkpoint` if it is not readable."""
+def read_official_keys(path: str | os.PathLike, num_up_blocks: int) -> dict[str, tuple[str, str]]:
+    """`rename_official_keys` of a safetensors file's keys (its header only: no tensor is read).
+
+    Raises:
+        ValueError: naming `checkpoint`, if the file is not a readable safetensors file.
+        ChordCheckpointError: if a key is outside the official layout.
+    """
     try:
-        return load_file(str(path))
+        with safe_open(str(path), framework="pt") as file:
+            keys = list(file.keys())
     except Exception as error:  # safetensors raises its own error types for corrupt headers
         raise ValueError(f"`checkpoint` {str(path)!r} is not a readable safetensors file: {error}") from error
+    return rename_official_keys(keys, num_up_blocks)
+
+
+def map_official_tensors(
+    path: str | os.PathLike, renamed: Mapping[str, tuple[str, str]], components: tuple[str, ...]
+) -> dict[str, dict[str, torch.Tensor]]:
+    """The tensors of these components (`{component: {name: tensor}}`), memory-mapped, not read.
+
+    `safe_open` maps the file copy-on-write once per opening and each tensor is a view of that mapping, so nothing
+    is copied: a page is read from the page cache (or the disk) when the tensor is first used, and stays shared
+    with the cache until written. Tensors of components opened together keep the whole mapping alive; open the
+    text encoder apart from the UNet and VAE so that its pages are released with it.
+    """
+    parts: dict[str, dict[str, torch.Tensor]] = {component: {} for component in components}
+    with safe_open(str(path), framework="pt") as file:
+        for key, (component, name) in renamed.items():
+            if component in parts:
+                parts[component][name] = file.get_tensor(key)
+    return parts
 
 
 def build_official_modules(
     unet_config: dict, vae_config: dict, text_config: dict
 ) -> tuple[LegoUNet2DConditionModel, AutoencoderKL, CLIPTextModel]:
-    """The LEGO UNet, VAE and CLIP text encoder of these configs on the meta device: no memory, no initialisation."""
-    with init_empty_weights():
+    """The LEGO UNet, VAE and CLIP text encoder of these configs on the meta device.
+
+    Nothing is allocated and nothing initialised: the weights are assigned afterwards, and initialising meta tensors
+    still costs milliseconds per parameter, so `no_init_weights` skips it (as `from_pretrained` does).
+    """
+    with init_empty_weights(), no_init_weights():
         unet = LegoUNet2DConditionModel(unet_config)
         vae = AutoencoderKL.from_config(vae_config)
         text_encoder = CLIPTextModel(CLIPTextConfig(**text_config))
@@ -66,6 +100,11 @@ def load_official_checkpoint(
 ) -> tuple[LegoUNet2DConditionModel, AutoencoderKL]:
     """The UNet (with its prompt embeddings) and VAE of an official-layout checkpoint, in eval mode.
 
+    The modules are built on the meta device and the file's memory-mapped tensors assigned to them: in the file's
+    dtype they are the mapped tensors themselves (no copy), in another dtype each is converted once, straight from
+    the mapping. The text encoder gets float32 weights (the reference computes the prompt embeddings in float32),
+    is run once by `prompt_embeddings` and dropped, its mapping with it.
+
     Args:
         path: The local `.safetensors` file.
         unet_config, vae_config, text_config: The architectures (`chord_pipeline.models.configs` for Chord v1).
@@ -79,26 +118,26 @@ def load_official_checkpoint(
             layout of these configs.
     """
     clock = PhaseClock(timings)
-    state_dict = read_official_checkpoint(path)
-    clock.mark("read")
-    lego_state, vae_state, text_state, _ = split_official_state_dict(
-        state_dict, num_up_blocks=len(unet_config["up_block_types"])
-    )
-    del state_dict
+    renamed = read_official_keys(path, num_up_blocks=len(unet_config["up_block_types"]))
     clock.mark("split")
+    networks = map_official_tensors(path, renamed, ("unet", "vae"))
+    text_state = map_official_tensors(path, renamed, ("text_encoder",))["text_encoder"]
+    clock.mark("read")
     unet, vae, text_encoder = build_official_modules(unet_config, vae_config, text_config)
     clock.mark("build")
     text_state = match_text_encoder_keys(text_state, set(text_encoder.state_dict()))
     check_keys("text encoder", text_state, text_encoder)
-    check_keys("VAE", vae_state, vae)
-    check_keys("UNet", {**lego_state, "prompt_embeds": unet.prompt_embeds}, unet)
+    check_keys("VAE", networks["vae"], vae)
+    check_keys("UNet", {**networks["unet"], "prompt_embeds": unet.prompt_embeds}, unet)
     clock.mark("check")
     text_encoder.load_state_dict({k: v.float() for k, v in text_state.items()}, strict=True, assign=True)
+    del text_state
     embeddings = prompt_embeddings(text_encoder.eval())
-    del text_encoder, text_state
+    del text_encoder
     clock.mark("text")
-    lego_state["prompt_embeds"] = torch.stack([embeddings[name] for name in unet.targets])
-    unet.load_state_dict({k: v.to(torch_dtype) for k, v in lego_state.items()}, strict=True, assign=True)
-    vae.load_state_dict({k: v.to(torch_dtype) for k, v in vae_state.items()}, strict=True, assign=True)
+    unet_state = {k: v.to(torch_dtype) for k, v in networks.pop("unet").items()}
+    unet_state["prompt_embeds"] = torch.stack([embeddings[name] for name in unet.targets]).to(torch_dtype)
+    unet.load_state_dict(unet_state, strict=True, assign=True)
+    vae.load_state_dict({k: v.to(torch_dtype) for k, v in networks.pop("vae").items()}, strict=True, assign=True)
     clock.mark("assign")
     return unet.eval(), vae.eval()

@@ -18,7 +18,7 @@ The official file is one state dict of the authors' `ChordModel`:
 from __future__ import annotations
 
 import os
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from pathlib import Path
 
 import torch
@@ -35,6 +35,7 @@ LEGO_PARTS = {  # official UNet sub-prefix -> this package's LEGO module
 }
 PRIOR_LIGHT_KEYS = ("model.prior_light.color", "model.prior_light.direction")  # `[3]` float32 each
 TEXT_MODEL_PREFIX = "text_model."
+OFFICIAL_COMPONENTS = ("unet", "vae", "text_encoder", "prior_light")  # see `rename_official_keys`
 
 
 class ChordCheckpointError(ValueError):
@@ -117,36 +118,32 @@ def resolve_checkpoint(checkpoint: str | os.PathLike | None = None) -> Path:
         raise ChordWeightsNotFoundError(f"Downloading failed ({error}). " + weights_help(reference)) from error
 
 
-def split_official_state_dict(
-    state_dict: Mapping[str, torch.Tensor], num_up_blocks: int
-) -> tuple[dict[str, torch.Tensor], dict[str, torch.Tensor], dict[str, torch.Tensor], dict[str, torch.Tensor]]:
-    """Splits an official state dict into (LEGO UNet, VAE, text encoder, prior light) state dicts.
+def rename_official_keys(keys: Iterable[str], num_up_blocks: int) -> dict[str, tuple[str, str]]:
+    """Where each key of an official state dict goes: `{official key: (component, name in the component)}`.
 
-    Keys are renamed to this package's modules; the unused plain first down / last up block keys are dropped.
-    Text-encoder keys keep whatever naming the file uses (see `match_text_encoder_keys`).
+    The components are `unet` (the LEGO UNet's names), `vae`, `text_encoder` (keys keep the file's naming, see
+    `match_text_encoder_keys`) and `prior_light` (`color`, `direction`); the unused plain first down / last up block
+    keys are left out. Only key names are read, so a file's tensors can be taken as they are needed.
 
     Raises:
         ChordCheckpointError: if any key is outside the official layout.
     """
-    lego, vae, text, light, unexpected = {}, {}, {}, {}, []
+    renamed, unexpected = {}, []
     unused = (f"{OFFICIAL_PREFIX}unet.down_blocks.0.", f"{OFFICIAL_PREFIX}unet.up_blocks.{num_up_blocks - 1}.")
-    for key, value in state_dict.items():
+    for key in keys:
         if key in PRIOR_LIGHT_KEYS:
-            light[key.rsplit(".", 1)[-1]] = value
+            renamed[key] = ("prior_light", key.rsplit(".", 1)[-1])
         elif key.startswith(unused):
             continue
         elif key.startswith(OFFICIAL_PREFIX + "unet."):
             rest = key[len(OFFICIAL_PREFIX + "unet.") :]
-            for official, ours in LEGO_PARTS.items():
-                if rest.startswith(official):
-                    lego[ours + rest[len(official) :]] = value
-                    break
-            else:
-                lego["unet." + rest] = value
+            part = next((official for official in LEGO_PARTS if rest.startswith(official)), None)
+            name = "unet." + rest if part is None else LEGO_PARTS[part] + rest[len(part) :]
+            renamed[key] = ("unet", name)
         elif key.startswith(OFFICIAL_PREFIX + "vae."):
-            vae[key[len(OFFICIAL_PREFIX + "vae.") :]] = value
+            renamed[key] = ("vae", key[len(OFFICIAL_PREFIX + "vae.") :])
         elif key.startswith(OFFICIAL_PREFIX + "text_encoder."):
-            text[key[len(OFFICIAL_PREFIX + "text_encoder.") :]] = value
+            renamed[key] = ("text_encoder", key[len(OFFICIAL_PREFIX + "text_encoder.") :])
         else:
             unexpected.append(key)
     if unexpected:
@@ -155,7 +152,24 @@ def split_official_state_dict(
             "not an official Chord checkpoint (expected keys under 'model.sd.unet.', 'model.sd.vae.', "
             "'model.sd.text_encoder.' and 'model.prior_light.')."
         )
-    return lego, vae, text, light
+    return renamed
+
+
+def split_official_state_dict(
+    state_dict: Mapping[str, torch.Tensor], num_up_blocks: int
+) -> tuple[dict[str, torch.Tensor], dict[str, torch.Tensor], dict[str, torch.Tensor], dict[str, torch.Tensor]]:
+    """Splits an official state dict into (LEGO UNet, VAE, text encoder, prior light) state dicts.
+
+    Keys are renamed to this package's modules (`rename_official_keys`); the unused plain first down / last up block
+    keys are dropped. Text-encoder keys keep whatever naming the file uses (see `match_text_encoder_keys`).
+
+    Raises:
+        ChordCheckpointError: if any key is outside the official layout.
+    """
+    parts: dict[str, dict[str, torch.Tensor]] = {component: {} for component in OFFICIAL_COMPONENTS}
+    for key, (component, name) in rename_official_keys(state_dict, num_up_blocks).items():
+        parts[component][name] = state_dict[key]
+    return parts["unet"], parts["vae"], parts["text_encoder"], parts["prior_light"]
 
 
 def match_text_encoder_keys(
