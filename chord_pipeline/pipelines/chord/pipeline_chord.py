@@ -19,12 +19,7 @@ from ...models.configs import (
     SD21_BASE_VAE_CONFIG,
 )
 from ...models.lego_unet import LegoUNet2DConditionModel
-from ...models.official_checkpoint import (
-    check_keys,
-    match_text_encoder_keys,
-    resolve_checkpoint,
-    split_official_state_dict,
-)
+from ...models.official_checkpoint import resolve_checkpoint
 from ...physics.grid_search import search_roughness_metalness
 from ...physics.irradiance import approximate_irradiance
 from ...physics.lighting import estimate_light_direction
