@@ -342,9 +342,11 @@ class ChordPipeline(DiffusionPipeline):
         r"""
         Builds the pipeline from the published `chord_v1.safetensors` (or a file in its layout).
 
-        The modules are built on the meta device and the file's tensors assigned to them, so nothing is randomly
-        initialised. The three prompt embeddings are computed once with the checkpoint's text encoder, stored in the
-        UNet, and the text encoder is dropped.
+        The modules are built on the meta device and the file's memory-mapped tensors assigned to them, so nothing
+        is randomly initialised or copied: in the file's dtype the weights are the mapped tensors themselves, in
+        another each tensor is converted once (`chord_pipeline.models.loading_official`). The three prompt
+        embeddings are computed once with the checkpoint's text encoder (in float32), stored in the UNet, and the
+        text encoder is dropped.
 
         Args:
             checkpoint (`str` or `os.PathLike`, *optional*): A local `.safetensors` file or a hub reference
@@ -357,38 +359,18 @@ class ChordPipeline(DiffusionPipeline):
             padding (`str`, defaults to `"seamless"`): See the class docstring.
             kwargs: Passed to the pipeline's constructor (`grid_search_view`).
         """
-        from accelerate import init_empty_weights
-        from safetensors.torch import load_file
-        from transformers import CLIPTextConfig, CLIPTextModel
+        from ...models.loading_official import load_official_checkpoint  # transformers only when loading
 
         unet_config, vae_config, text_config, tokenizer_dir = _read_base_config(base_config)
         path = resolve_checkpoint(checkpoint)
-        try:
-            state_dict = load_file(str(path))
-        except Exception as error:  # safetensors raises its own error types for corrupt headers
-            raise ValueError(f"`checkpoint` {str(path)!r} is not a readable safetensors file: {error}") from error
-        lego_state, vae_state, text_state, _ = split_official_state_dict(
-            state_dict, num_up_blocks=len(unet_config["up_block_types"])
+        unet, vae = load_official_checkpoint(
+            path,
+            unet_config,
+            vae_config,
+            text_config,
+            torch_dtype=torch_dtype or torch.float32,
+            prompt_embeddings=lambda text_encoder: compute_prompt_embeddings(text_encoder, tokenizer_dir),
         )
-        del state_dict
-
-        with init_empty_weights():
-            unet = LegoUNet2DConditionModel(unet_config)
-            vae = AutoencoderKL.from_config(vae_config)
-            text_encoder = CLIPTextModel(CLIPTextConfig(**text_config))
-        text_state = match_text_encoder_keys(text_state, set(text_encoder.state_dict()))
-        check_keys("text encoder", text_state, text_encoder)
-        check_keys("VAE", vae_state, vae)
-        check_keys("UNet", {**lego_state, "prompt_embeds": unet.prompt_embeds}, unet)
-
-        text_encoder.load_state_dict({k: v.float() for k, v in text_state.items()}, strict=True, assign=True)
-        embeddings = compute_prompt_embeddings(text_encoder.eval(), tokenizer_dir)
-        del text_encoder, text_state
-        lego_state["prompt_embeds"] = torch.stack([embeddings[name] for name in unet.targets])
-        dtype = torch_dtype or torch.float32
-        unet.load_state_dict({k: v.to(dtype) for k, v in lego_state.items()}, strict=True, assign=True)
-        vae.load_state_dict({k: v.to(dtype) for k, v in vae_state.items()}, strict=True, assign=True)
-        unet, vae = unet.eval(), vae.eval()
         scheduler = DDIMScheduler.from_config(CHORD_SCHEDULER_CONFIG)
         pipe = cls(unet=unet, vae=vae, scheduler=scheduler, padding=padding, **kwargs)
         logger.info(f"Loaded the Chord checkpoint {path}")
