@@ -31,15 +31,18 @@ from chord_pipeline.models.configs import (
     SD21_BASE_VAE_CONFIG,
 )
 from chord_pipeline.models.lego_unet import LegoUNet2DConditionModel
+from chord_pipeline.models.loading_official import build_official_modules, load_official_checkpoint
 from chord_pipeline.models.official_checkpoint import (
     ChordCheckpointError,
     ChordWeightsNotFoundError,
     check_keys,
     match_text_encoder_keys,
+    official_layout,
     resolve_checkpoint,
     split_official_state_dict,
 )
 from chord_pipeline.pipelines.chord import ChordPipeline
+from chord_pipeline.pipelines.chord.pipeline_chord import compute_prompt_embeddings
 
 LAYOUT_FILE = "official_v1_layout.json"
 WEIGHTS_FILE = "official_tiny_weights.safetensors"
@@ -47,6 +50,7 @@ NUM_TENSORS = 1882
 NUM_PARAMETERS = 1_380_473_721
 TEXT_PREFIX_4X = "model.sd.text_encoder.text_model."
 TEXT_PREFIX_5X = "model.sd.text_encoder."
+PARTS = ("unet", "vae", "text_encoder")
 
 
 def _numel(module: torch.nn.Module) -> int:
@@ -110,6 +114,19 @@ def test_full_size_layout_matches_the_builtin_configs(layout):
     dropped_numel = sum(math.prod(entries[key]["shape"]) for key in plain)
     light_numel = sum(value.numel() for value in light.values())
     assert _numel(unet) + _numel(vae) + _numel(text_encoder) + dropped_numel + light_numel == NUM_PARAMETERS
+
+
+def test_official_layout_of_the_builtin_configs(layout):
+    """`official_layout` (what benchmarks/bench_loading.py writes) is the published layout, every key and shape; the
+    modules are built on the meta device without initialisation, the text encoder's position ids still real."""
+    unet, vae, text_encoder = build_official_modules(
+        SD21_BASE_UNET_CONFIG, SD21_BASE_VAE_CONFIG, SD21_BASE_TEXT_ENCODER_CONFIG
+    )
+    assert all(p.is_meta for module in (unet, vae, text_encoder) for p in module.parameters())
+    position_ids = [value for name, value in text_encoder.named_buffers() if name.endswith("position_ids")]
+    assert len(position_ids) == 1 and torch.equal(position_ids[0].flatten(), torch.arange(77))
+    expected = {key: tuple(entry["shape"]) for key, entry in layout["keys"].items()}
+    assert official_layout(unet, vae, text_encoder) == expected
 
 
 def test_split_renames_the_lego_parts():
@@ -212,6 +229,42 @@ def test_transformers_5_naming_loads_identically(golden_dir, official_state, ref
             assert torch.equal(
                 pipe.predict(target, {"render": latent}), reference_pipe.predict(target, {"render": latent})
             )
+
+
+def _file_mappings(path: Path) -> list[tuple[int, int]]:
+    """The address ranges where this process maps `path` (Linux's /proc/self/maps)."""
+    ranges = []
+    for line in Path("/proc/self/maps").read_text().splitlines():
+        if line.endswith(" " + str(path.resolve())):
+            start, end = line.split()[0].split("-")
+            ranges.append((int(start, 16), int(end, 16)))
+    return ranges
+
+
+@pytest.mark.skipif(not Path("/proc/self/maps").is_file(), reason="reads Linux's /proc/self/maps")
+def test_weights_in_the_file_dtype_are_the_mapped_file(golden_dir):
+    """In the file's dtype (float16 here), every UNet and VAE weight is a view of one memory mapping of the file:
+    nothing was copied or converted; only the computed prompt embeddings are new."""
+    path = golden_dir / WEIGHTS_FILE
+    configs = [json.loads((golden_dir / "official_tiny" / part / "config.json").read_text()) for part in PARTS]
+    configs = [{key: value for key, value in config.items() if not key.startswith("_")} for config in configs]
+    tokenizer = golden_dir / "official_tiny" / "tokenizer"
+    unet, vae = load_official_checkpoint(
+        path,
+        *configs,
+        torch_dtype=torch.float16,
+        prompt_embeddings=lambda te: compute_prompt_embeddings(te, tokenizer),
+    )
+    ranges = _file_mappings(path)
+    hosts = set()
+    for name, weight in [*unet.named_parameters(), *vae.named_parameters()]:
+        assert weight.dtype == torch.float16, name
+        host = [span for span in ranges if span[0] <= weight.data_ptr() < span[1]]
+        assert host, f"{name} is not in the file's mapping: it was copied"
+        hosts.add(host[0])
+    assert len(hosts) == 1
+    assert unet.prompt_embeds.dtype == torch.float16 and unet.prompt_embeds.abs().sum() > 0
+    assert not any(span[0] <= unet.prompt_embeds.data_ptr() < span[1] for span in ranges)
 
 
 # ---------------------------------------------------------------------------------------------------------------------
