@@ -5,7 +5,8 @@ configs and filled with small random values; no checkpoint is needed. Each stage
 pipeline's building blocks, with a device synchronisation after each call.
 
     python benchmarks/bench_pipeline.py --sizes 512                        # CPU, dtype chosen at run time
-    python benchmarks/bench_pipeline.py --device cuda --dtype bfloat16 --sizes 512 1024 2048 --channels-last
+    python benchmarks/bench_pipeline.py --sizes 512 --memory-format contiguous  # the layout before it was the default
+    python benchmarks/bench_pipeline.py --device cuda --dtype bfloat16 --sizes 512 1024 2048
     python benchmarks/bench_pipeline.py --device cuda --dtype bfloat16 --sizes 1024 --compile
 """
 
@@ -44,7 +45,8 @@ def build_pipeline(device: str, dtype: torch.dtype):
 
 def instrument(pipe, device: str) -> dict[str, list[float]]:
     """Wraps the chain's building blocks so each call's wall time is recorded per stage."""
-    import chord_pipeline.pipelines.chord.pipeline_chord as module
+    import chord_pipeline.pipelines.chord.estimation as estimation
+    import chord_pipeline.pipelines.chord.pipeline_chord as chain
 
     times: dict[str, list[float]] = collections.defaultdict(list)
 
@@ -65,11 +67,12 @@ def instrument(pipe, device: str) -> dict[str, list[float]]:
     pipe.decode = timed("vae decode", pipe.decode)
     unet_forward = pipe.unet.forward
     pipe.unet.forward = timed("unet", unet_forward)
-    for name, label in (
-        ("approximate_irradiance", "irradiance"),
-        ("estimate_light_direction", "light search"),
-        ("search_roughness_metalness", "grid search"),
-        ("normal_to_height", "height"),
+    for module, name, label in (
+        (chain, "approximate_irradiance", "irradiance"),
+        (chain, "estimate_light_direction", "light search"),
+        (chain, "search_roughness_metalness", "grid search"),
+        (estimation, "normal_to_height", "height"),
+        (estimation, "ambient_occlusion", "ambient occl."),
     ):
         setattr(module, name, timed(label, getattr(module, name)))
     return times
@@ -80,7 +83,12 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--sizes", type=int, nargs="+", default=[512])
     parser.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu")
     parser.add_argument("--dtype", default="auto", choices=["auto", "float32", "bfloat16", "float16"])
-    parser.add_argument("--channels-last", action="store_true", help="channels-last memory format for the networks")
+    parser.add_argument(
+        "--memory-format",
+        default="channels_last",
+        choices=["channels_last", "contiguous"],
+        help="layout of the networks' weights (the pipeline's default: channels_last)",
+    )
     parser.add_argument("--compile", action="store_true", help="torch.compile the UNet and VAE")
     parser.add_argument("--repeats", type=int, default=2, help="timed runs per size after one warm-up")
     parser.add_argument("--json", help="also write the figures to this file")
@@ -93,9 +101,7 @@ def main(argv: list[str] | None = None) -> None:
     else:
         dtype = getattr(torch, args.dtype)
     pipe, build_s = build_pipeline(args.device, dtype)
-    if args.channels_last:
-        pipe.unet.to(memory_format=torch.channels_last)
-        pipe.vae.to(memory_format=torch.channels_last)
+    pipe.set_memory_format(torch.channels_last if args.memory_format == "channels_last" else torch.contiguous_format)
     if args.compile:
         pipe.unet = torch.compile(pipe.unet)
         pipe.vae.encoder = torch.compile(pipe.vae.encoder)
@@ -103,7 +109,7 @@ def main(argv: list[str] | None = None) -> None:
     params = sum(p.numel() for p in pipe.unet.parameters()) + sum(p.numel() for p in pipe.vae.parameters())
     device_name = torch.cuda.get_device_name() if args.device == "cuda" else f"CPU ({torch.get_num_threads()} threads)"
     print(f"ChordPipeline, real size ({params / 1e9:.2f} B parameters in UNet + VAE), random weights")
-    print(f"device: {device_name}, dtype: {dtype}, channels-last: {args.channels_last}, compile: {args.compile}")
+    print(f"device: {device_name}, dtype: {dtype}, memory format: {args.memory_format}, compile: {args.compile}")
     print(f"model build: {build_s:.1f} s (meta device + random fill)")
     times = instrument(pipe, args.device)
     results = []

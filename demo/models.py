@@ -40,6 +40,7 @@ from chord_pipeline.utils.hub import (
     IP_ADAPTER_WEIGHTS,
     Availability,
     ModelLoadError,
+    hub_reachable,
     model_availability,
     unavailable_help,
 )
@@ -141,9 +142,12 @@ class ModelManager:
             return self._availability[model]
 
     def _decide(self, model: str) -> Availability:
-        given = {"chord": self._estimator is not None and self._estimator.name == "chord"}
-        given["sdxl"] = given["ip_adapter"] = self._generator is not None
-        if given.get(model) or (model.startswith("controlnet:") and model.split(":", 1)[1] in self._controlnets):
+        loaded = (
+            (model == "chord" and self._estimator is not None and self._estimator.name == "chord")
+            or (model == "sdxl" and self._generator is not None)
+            or (model.startswith("controlnet:") and model.split(":", 1)[1] in self._controlnets)
+        )
+        if loaded:
             return Availability("local", "loaded")
         if model == "chord" and self.settings.estimator == "classic":
             return Availability("unavailable", "CHORD_ESTIMATOR=classic")
@@ -152,8 +156,6 @@ class ModelManager:
 
     def recheck(self) -> str:
         """Forgets the remembered availability and probes the hub again; returns the new `status_markdown`."""
-        from chord_pipeline.utils.hub import hub_reachable
-
         with self._lock:
             self._availability.clear()
             if self.settings.allow_downloads:

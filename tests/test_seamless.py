@@ -408,3 +408,29 @@ def test_pipeline_components_restricts_the_switch(pipe):
 def test_invalid_arguments_raise_value_error_naming_them(call, argument):
     with pytest.raises(ValueError, match=f"`{argument}`"):
         call(nn.Conv2d(1, 1, 3, padding=1))
+
+
+@pytest.mark.parametrize("pads", [(1, 1, 1, 1), (0, 1, 0, 1), (2, 3, 1, 4), (5, 0, 0, 6)])
+@pytest.mark.parametrize("layout", [torch.contiguous_format, torch.channels_last])
+def test_periodic_pad_is_circular_padding_in_the_input_layout(pads, layout):
+    from chord_pipeline.utils.seamless import periodic_pad
+
+    image = torch.randn(2, 3, 6, 7).to(memory_format=layout)
+    padded = periodic_pad(image, pads)
+    assert torch.equal(padded, F.pad(image, pads, mode="circular"))
+    assert padded.is_contiguous(memory_format=layout)  # F.pad's circular mode returns contiguous whatever it gets
+    with pytest.raises(ValueError, match="pads"):
+        periodic_pad(image, (0, 8, 0, 0))
+
+
+def test_circular_convs_keep_channels_last_and_switch_back_to_torchs_own_forward():
+    conv = nn.Conv2d(3, 4, 3, padding=1)
+    image = torch.randn(1, 3, 8, 8)
+    reference = F.conv2d(F.pad(image, (1, 1, 1, 1), mode="circular"), conv.weight, conv.bias)
+    set_conv_padding(conv, "circular")
+    torch.testing.assert_close(conv(image), reference, rtol=0, atol=1e-6)
+    conv.to(memory_format=torch.channels_last)
+    assert conv(image.to(memory_format=torch.channels_last)).is_contiguous(memory_format=torch.channels_last)
+    set_conv_padding(conv, "zeros")
+    assert "_conv_forward" not in vars(conv)
+    torch.testing.assert_close(conv(image), F.conv2d(image, conv.weight, conv.bias, padding=1), rtol=0, atol=1e-6)

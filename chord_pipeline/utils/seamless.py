@@ -15,6 +15,13 @@ VAEs of Stable Diffusion / SDXL:
   diffusers is neither edited nor monkey-patched; if a future diffusers changes how `Downsample2D` pads, the
   shift-equivariance tests of the encoder in `tests/test_seamless.py` fail.
 
+The circular padding itself is `periodic_pad`, not `F.pad(..., mode="circular")`: one allocation in the input's
+memory format, the interior copied once and the borders from it. `F.pad`'s circular mode builds its result piece by
+piece and always returns a contiguous tensor, so on a `channels_last` network it was about 4x slower than this and
+threw the fast layout away before every convolution (the convolution then converted back). A circular convolution's
+`_conv_forward` is swapped for one that pads with `periodic_pad`, then convolves without padding, which is what
+`nn.Conv2d` itself computes in circular mode; switching back to zeros removes the swap.
+
 Not covered: `nn.ConvTranspose2d` (torch only supports zero padding there; the SD / SDXL UNets and VAEs do not use
 it), 1D / 3D convolutions, other hand-written pads (e.g. the causal pads of video VAEs), and any non-convolutional
 position dependence (absolute position embeddings of DiT transformers make them non-equivariant whatever the
@@ -23,15 +30,24 @@ padding). The switch changes run-time attributes only: it is not saved by `save_
 
 from __future__ import annotations
 
+import types
 import warnings
 from collections.abc import Mapping, Sequence
 from typing import Any, Literal
 
+import torch
 import torch.nn.functional as F
 from diffusers.models.downsampling import Downsample2D
 from torch import nn
 
-__all__ = ["CONV_PADDING_MODES", "ConvPaddingMode", "get_conv_padding", "make_seamless", "set_conv_padding"]
+__all__ = [
+    "CONV_PADDING_MODES",
+    "ConvPaddingMode",
+    "get_conv_padding",
+    "make_seamless",
+    "periodic_pad",
+    "set_conv_padding",
+]
 
 # How one convolution pads: the `padding_mode` values of `torch.nn.Conv2d` this switch sets. (A `ChordPipeline`'s
 # `padding` option is another thing: a preset naming which of its networks pad circularly, see
@@ -86,6 +102,45 @@ def _iter_hand_pads(module: nn.Module) -> list[tuple[str, Downsample2D]]:
     ]
 
 
+def periodic_pad(tensor: torch.Tensor, pads: Sequence[int]) -> torch.Tensor:
+    """Pads the last two dimensions of `tensor` periodically (wrap-around), as `F.pad(tensor, pads, "circular")`.
+
+    `pads` is `(left, right, top, bottom)`, each at most the size of its dimension. The result keeps the input's
+    memory format (`channels_last` stays `channels_last`): one allocation, the interior copied in, the top and bottom
+    rows from the input, then the left and right columns (corners included) from the result itself.
+    """
+    left, right, top, bottom = pads
+    height, width = tensor.shape[-2:]
+    if not (0 <= top <= height and 0 <= bottom <= height and 0 <= left <= width and 0 <= right <= width):
+        raise ValueError(f"`pads` must be non-negative and at most the size they pad {(height, width)}, got {pads}.")
+    channels_last = tensor.dim() == 4 and tensor.is_contiguous(memory_format=torch.channels_last)
+    layout = torch.channels_last if channels_last and not tensor.is_contiguous() else torch.contiguous_format
+    out = torch.empty(
+        (*tensor.shape[:-2], height + top + bottom, width + left + right),
+        dtype=tensor.dtype,
+        device=tensor.device,
+        memory_format=layout,
+    )
+    out[..., top : top + height, left : left + width] = tensor
+    if top:
+        out[..., :top, left : left + width] = tensor[..., height - top :, :]
+    if bottom:
+        out[..., top + height :, left : left + width] = tensor[..., :bottom, :]
+    if left:
+        out[..., :, :left] = out[..., :, width : width + left]
+    if right:
+        out[..., :, left + width :] = out[..., :, left : left + right]
+    return out
+
+
+def _periodic_conv_forward(
+    conv: nn.Conv2d, input: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor | None
+) -> torch.Tensor:
+    """`nn.Conv2d._conv_forward` in circular mode, padding with `periodic_pad` (same values, the input's layout)."""
+    padded = periodic_pad(input, conv._reversed_padding_repeated_twice)
+    return F.conv2d(padded, weight, bias, conv.stride, 0, conv.dilation, conv.groups)
+
+
 def _circular_hand_pad_hook(conv: nn.Module, args: tuple[Any, ...]) -> tuple[Any, ...]:
     """Forward pre-hook of a hand-padding `Downsample2D`'s `conv`: turns its zero pad into a circular one.
 
@@ -95,7 +150,7 @@ def _circular_hand_pad_hook(conv: nn.Module, args: tuple[Any, ...]) -> tuple[Any
     """
     hidden_states = args[0]
     unpadded = hidden_states[..., :-1, :-1]
-    return (F.pad(unpadded, _HAND_PAD, mode="circular"), *args[1:])
+    return (periodic_pad(unpadded, _HAND_PAD), *args[1:])
 
 
 def _hand_pad_is_circular(down: Downsample2D) -> bool:
@@ -125,6 +180,10 @@ def _set_conv_mode(conv: nn.Conv2d, mode: str) -> None:
         if list(conv._reversed_padding_repeated_twice) != expected:
             conv._reversed_padding_repeated_twice = expected
     conv.padding_mode = mode
+    if mode == "circular":
+        conv._conv_forward = types.MethodType(_periodic_conv_forward, conv)
+    else:
+        conv.__dict__.pop("_conv_forward", None)  # back to the class's own
 
 
 def _check_mode(mode: object) -> str:
