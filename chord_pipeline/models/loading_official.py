@@ -24,7 +24,14 @@ try:  # transformers >= 5
 except ImportError:  # transformers 4.x
     from transformers.modeling_utils import no_init_weights
 
-__all__ = ["build_official_modules", "load_official_checkpoint", "map_official_tensors", "read_official_keys"]
+__all__ = [
+    "assign_text_encoder",
+    "build_official_modules",
+    "convert_weights",
+    "load_official_checkpoint",
+    "map_official_tensors",
+    "read_official_keys",
+]
 
 
 class PhaseClock:
@@ -89,6 +96,32 @@ def build_official_modules(
     return unet, vae, text_encoder
 
 
+def assign_text_encoder(text_encoder: CLIPTextModel, state: Mapping[str, torch.Tensor]) -> CLIPTextModel:
+    """Assigns the file's weights to a meta-built text encoder for a float32 forward; returns it in eval mode.
+
+    Every weight is converted to float32 once, except the token table (49,408 rows, of which the prompts read about
+    ten): it keeps the file's dtype and what a lookup returns is converted, which gives exactly the values of a
+    lookup in a converted table (the conversion is elementwise) without converting the rest.
+    """
+    table = text_encoder.get_input_embeddings().weight
+    table_key = next(key for key, value in text_encoder.named_parameters() if value is table)
+    weights = {key: value if key == table_key else value.float() for key, value in state.items()}
+    text_encoder.load_state_dict(weights, strict=True, assign=True)
+    text_encoder.get_input_embeddings().register_forward_hook(lambda module, args, output: output.float())
+    return text_encoder.eval()
+
+
+def convert_weights(
+    state: Mapping[str, torch.Tensor], torch_dtype: torch.dtype, memory_format: torch.memory_format
+) -> dict[str, torch.Tensor]:
+    """Each tensor in `torch_dtype`, the 4-D ones also in `memory_format`, in one conversion (none where they
+    already are)."""
+    return {
+        key: value.to(torch_dtype, memory_format=memory_format if value.dim() == 4 else torch.preserve_format)
+        for key, value in state.items()
+    }
+
+
 def load_official_checkpoint(
     path: str | os.PathLike,
     unet_config: dict,
@@ -96,20 +129,23 @@ def load_official_checkpoint(
     text_config: dict,
     torch_dtype: torch.dtype,
     prompt_embeddings: Callable[[CLIPTextModel], Mapping[str, torch.Tensor]],
+    memory_format: torch.memory_format = torch.preserve_format,
     timings: dict[str, float] | None = None,
 ) -> tuple[LegoUNet2DConditionModel, AutoencoderKL]:
     """The UNet (with its prompt embeddings) and VAE of an official-layout checkpoint, in eval mode.
 
     The modules are built on the meta device and the file's memory-mapped tensors assigned to them: in the file's
-    dtype they are the mapped tensors themselves (no copy), in another dtype each is converted once, straight from
-    the mapping. The text encoder gets float32 weights (the reference computes the prompt embeddings in float32),
-    is run once by `prompt_embeddings` and dropped, its mapping with it.
+    dtype and layout they are the mapped tensors themselves (no copy), otherwise each is converted once, dtype and
+    layout together, straight from the mapping (`convert_weights`). The text encoder computes in float32 as the
+    reference does (`assign_text_encoder`), is run once by `prompt_embeddings` and dropped, its mapping with it.
 
     Args:
         path: The local `.safetensors` file.
         unet_config, vae_config, text_config: The architectures (`chord_pipeline.models.configs` for Chord v1).
         torch_dtype: Dtype of the UNet's and VAE's weights.
         prompt_embeddings: The float32 text encoder (the file's weights) -> `{target: [77, dim] embedding}`.
+        memory_format: Layout of their 4-D (convolution) weights: the one the pipeline will use
+            (`torch.channels_last`), so that it need not copy them again; by default the file's.
         timings: If given, the seconds of each phase (`read`, `split`, `build`, `check`, `text`, `assign`) are
             added to it.
 
@@ -130,14 +166,12 @@ def load_official_checkpoint(
     check_keys("VAE", networks["vae"], vae)
     check_keys("UNet", {**networks["unet"], "prompt_embeds": unet.prompt_embeds}, unet)
     clock.mark("check")
-    text_encoder.load_state_dict({k: v.float() for k, v in text_state.items()}, strict=True, assign=True)
-    del text_state
-    embeddings = prompt_embeddings(text_encoder.eval())
-    del text_encoder
+    embeddings = prompt_embeddings(assign_text_encoder(text_encoder, text_state))
+    del text_state, text_encoder
     clock.mark("text")
-    unet_state = {k: v.to(torch_dtype) for k, v in networks.pop("unet").items()}
+    unet_state = convert_weights(networks.pop("unet"), torch_dtype, memory_format)
     unet_state["prompt_embeds"] = torch.stack([embeddings[name] for name in unet.targets]).to(torch_dtype)
     unet.load_state_dict(unet_state, strict=True, assign=True)
-    vae.load_state_dict({k: v.to(torch_dtype) for k, v in networks.pop("vae").items()}, strict=True, assign=True)
+    vae.load_state_dict(convert_weights(networks.pop("vae"), torch_dtype, memory_format), strict=True, assign=True)
     clock.mark("assign")
     return unet.eval(), vae.eval()

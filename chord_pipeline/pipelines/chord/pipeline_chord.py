@@ -370,6 +370,7 @@ class ChordPipeline(DiffusionPipeline):
             text_config,
             torch_dtype=torch_dtype or torch.float32,
             prompt_embeddings=lambda text_encoder: compute_prompt_embeddings(text_encoder, tokenizer_dir),
+            memory_format=torch.channels_last,  # the layout the constructor sets (set_memory_format): no second copy
         )
         scheduler = DDIMScheduler.from_config(CHORD_SCHEDULER_CONFIG)
         pipe = cls(unet=unet, vae=vae, scheduler=scheduler, padding=padding, **kwargs)
