@@ -622,3 +622,20 @@ def test_none_and_zero_processing_resolution_mean_native(tiny, small):
     assert torch.equal(native.basecolor, none.basecolor)
     assert upscaled.basecolor.shape == native.basecolor.shape
     assert _max(upscaled.basecolor, native.basecolor) > 1e-3
+
+
+def test_networks_are_channels_last_by_default_and_switchable(tiny):
+    def layouts(module):
+        weights = [p for p in module.parameters() if p.dim() == 4 and p.shape[-2:] != (1, 1)]
+        return {p.is_contiguous(memory_format=torch.channels_last) and not p.is_contiguous() for p in weights}
+
+    assert layouts(tiny.unet) == {True} and layouts(tiny.vae) == {True}
+    latent = tiny.encode(torch.rand(1, 3, 64, 64))
+    assert latent.is_contiguous(memory_format=torch.channels_last)  # the periodic padding kept the layout
+    tiny.set_memory_format(torch.contiguous_format)
+    try:
+        assert layouts(tiny.unet) == {False} and layouts(tiny.vae) == {False}
+    finally:
+        tiny.set_memory_format(torch.channels_last)
+    with pytest.raises(ValueError, match="memory_format"):
+        tiny.set_memory_format(torch.preserve_format)

@@ -58,6 +58,7 @@ Examples:
 ```
 """
 
+
 class ChordPipeline(DiffusionPipeline):
     r"""
     Pipeline for PBR material estimation with Chord (chain of rendering decomposition).
@@ -95,6 +96,7 @@ class ChordPipeline(DiffusionPipeline):
         )
         self.image_processor = ChordImageProcessor()
         self.set_padding(padding)
+        self.set_memory_format(torch.channels_last)
 
     # ------------------------------------------------------------------------------------------------------------
     # Properties derived from the configs
@@ -107,6 +109,22 @@ class ChordPipeline(DiffusionPipeline):
     def size_multiple(self) -> int:
         """Image sizes must be multiples of this: the VAE's and the UNet's strides together."""
         return self.vae_scale_factor * 2**self.unet.num_upsamplers
+
+    def set_memory_format(self, memory_format: torch.memory_format = torch.channels_last) -> None:
+        """Lays out the UNet's and the VAE's convolution weights in `memory_format` (in place).
+
+        `torch.channels_last` (the default, set at construction) is the layout oneDNN and cuDNN convolve fastest, and
+        it carries through the chain: each convolution's output keeps its weight's layout, and the periodic padding
+        keeps its input's (`chord_pipeline.utils.seamless.periodic_pad`). On this project's 2-core AVX-512 CPU it
+        makes the real-size VAE decode 1.7x and the UNet 2.2x faster in float32 (README, Performance); results
+        differ from `torch.contiguous_format` by float rounding only.
+        """
+        if memory_format not in (torch.channels_last, torch.contiguous_format):
+            raise ValueError(
+                f"`memory_format` must be torch.channels_last or torch.contiguous_format, got {memory_format!r}."
+            )
+        for module in (self.unet, self.vae):
+            module.to(memory_format=memory_format)
 
     def set_padding(self, padding: PaddingMode) -> None:
         """Switches how the VAE and UNet convolutions pad (see the class docstring)."""
