@@ -20,6 +20,14 @@ import time
 import torch
 
 
+def random_fill(module: torch.nn.Module, device: str, generator: torch.Generator) -> None:
+    """Materialises a module built on the meta device on `device`, filled with small random values."""
+    module.to_empty(device=device)
+    with torch.no_grad():
+        for tensor in [*module.parameters(), *module.buffers()]:
+            tensor.copy_(torch.randn(tensor.shape, generator=generator) * 0.02)
+
+
 def build_pipeline(device: str, dtype: torch.dtype):
     from accelerate import init_empty_weights
     from diffusers import AutoencoderKL, DDIMScheduler
@@ -33,10 +41,7 @@ def build_pipeline(device: str, dtype: torch.dtype):
         vae = AutoencoderKL.from_config(SD21_BASE_VAE_CONFIG)
     generator = torch.Generator(device="cpu").manual_seed(0)
     for module in (unet, vae):
-        module.to_empty(device=device)
-        with torch.no_grad():
-            for tensor in [*module.parameters(), *module.buffers()]:
-                tensor.copy_(torch.randn(tensor.shape, generator=generator) * 0.02)
+        random_fill(module, device, generator)
         module.to(dtype).eval()
     pipe = ChordPipeline(unet=unet, vae=vae, scheduler=DDIMScheduler.from_config(CHORD_SCHEDULER_CONFIG))
     pipe.set_progress_bar_config(disable=True)
