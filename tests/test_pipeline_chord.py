@@ -624,18 +624,19 @@ def test_none_and_zero_processing_resolution_mean_native(tiny, small):
     assert _max(upscaled.basecolor, native.basecolor) > 1e-3
 
 
-def test_networks_are_channels_last_by_default_and_switchable(tiny):
+def test_loaded_networks_are_channels_last_and_switchable(tmp_path):
     def layouts(module):
         weights = [p for p in module.parameters() if p.dim() == 4 and p.shape[-2:] != (1, 1)]
         return {p.is_contiguous(memory_format=torch.channels_last) and not p.is_contiguous() for p in weights}
 
-    assert layouts(tiny.unet) == {True} and layouts(tiny.vae) == {True}
-    latent = tiny.encode(torch.rand(1, 3, 64, 64))
+    built = ChordPipeline(**get_dummy_components())
+    assert layouts(built.unet) == {False}  # the constructor leaves the modules it is given as they are (training)
+    built.save_pretrained(tmp_path / "pipe")
+    pipe = ChordPipeline.from_pretrained(tmp_path / "pipe")
+    assert layouts(pipe.unet) == {True} and layouts(pipe.vae) == {True}
+    latent = pipe.encode(torch.rand(1, 3, 64, 64))
     assert latent.is_contiguous(memory_format=torch.channels_last)  # the periodic padding kept the layout
-    tiny.set_memory_format(torch.contiguous_format)
-    try:
-        assert layouts(tiny.unet) == {False} and layouts(tiny.vae) == {False}
-    finally:
-        tiny.set_memory_format(torch.channels_last)
+    pipe.set_memory_format(torch.contiguous_format)
+    assert layouts(pipe.unet) == {False} and layouts(pipe.vae) == {False}
     with pytest.raises(ValueError, match="memory_format"):
-        tiny.set_memory_format(torch.preserve_format)
+        pipe.set_memory_format(torch.preserve_format)

@@ -113,6 +113,10 @@ class ChordPipelineOutput:
         return with `return_dict=False`."""
         return tuple(value for value in (getattr(self, f.name) for f in fields(self)) if value is not None)
 
+    def __contains__(self, name: object) -> bool:
+        """Whether the map `name` was computed (diffusers' outputs: a field left at `None` is not in the output)."""
+        return any(f.name == name for f in fields(self)) and getattr(self, str(name)) is not None
+
 
 @runtime_checkable
 class MaterialEstimator(Protocol):

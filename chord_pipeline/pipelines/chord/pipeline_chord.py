@@ -96,7 +96,6 @@ class ChordPipeline(DiffusionPipeline):
         )
         self.image_processor = ChordImageProcessor()
         self.set_padding(padding)
-        self.set_memory_format(torch.channels_last)
 
     # ------------------------------------------------------------------------------------------------------------
     # Properties derived from the configs
@@ -113,7 +112,8 @@ class ChordPipeline(DiffusionPipeline):
     def set_memory_format(self, memory_format: torch.memory_format = torch.channels_last) -> None:
         """Lays out the UNet's and the VAE's convolution weights in `memory_format` (in place).
 
-        `torch.channels_last` (the default, set at construction) is the layout oneDNN and cuDNN convolve fastest, and
+        `torch.channels_last` (what `from_official_checkpoint` and `from_pretrained` give; the constructor leaves the
+        modules it is given as they are, e.g. while they train) is the layout oneDNN and cuDNN convolve fastest, and
         it carries through the chain: each convolution's output keeps its weight's layout, and the periodic padding
         keeps its input's (`chord_pipeline.utils.seamless.periodic_pad`). On this project's 2-core AVX-512 CPU it
         makes the real-size VAE decode 1.7x and the UNet 2.2x faster in float32 (README, Performance); results
@@ -349,6 +349,13 @@ class ChordPipeline(DiffusionPipeline):
     # Loading the published weights
 
     @classmethod
+    def from_pretrained(cls, pretrained_model_name_or_path, **kwargs) -> "ChordPipeline":
+        """`DiffusionPipeline.from_pretrained`, with the networks laid out channels-last (`set_memory_format`)."""
+        pipe = super().from_pretrained(pretrained_model_name_or_path, **kwargs)
+        pipe.set_memory_format(torch.channels_last)
+        return pipe
+
+    @classmethod
     def from_official_checkpoint(
         cls,
         checkpoint: str | os.PathLike | None = None,
@@ -388,10 +395,11 @@ class ChordPipeline(DiffusionPipeline):
             text_config,
             torch_dtype=torch_dtype or torch.float32,
             prompt_embeddings=lambda text_encoder: compute_prompt_embeddings(text_encoder, tokenizer_dir),
-            memory_format=torch.channels_last,  # the layout the constructor sets (set_memory_format): no second copy
+            memory_format=torch.channels_last,  # converted with the dtype: set_memory_format below copies nothing
         )
         scheduler = DDIMScheduler.from_config(CHORD_SCHEDULER_CONFIG)
         pipe = cls(unet=unet, vae=vae, scheduler=scheduler, padding=padding, **kwargs)
+        pipe.set_memory_format(torch.channels_last)
         logger.info(f"Loaded the Chord checkpoint {path}")
         return pipe
 
