@@ -10,12 +10,13 @@ touched pages of the memory-mapped file) and its caches are its own:
   and touches no other file), so reading it hits the disk;
 - `warm`: the file is in the page cache (the resident share is printed, read with `fincore` where installed).
 
-Each run reports the whole `from_official_checkpoint` call, then `touch`, the time to read every weight once
-afterwards (what a lazily mapped weight costs on its first use), and the phases of the same loading run step by
-step (`chord_pipeline.models.loading_official`): `split` read the file's header and rename its keys, `read` map
-the tensors, `build` the modules on the meta device, `check` the keys and shapes against them, `text` the text
-encoder's float32 weights and the three prompt embeddings, `assign` the UNet's and VAE's weights (converted to the
-requested dtype), `pipeline` the pipeline's construction.
+Each run reports the whole `from_official_checkpoint` call, then `page-in`, the time to read one byte of every page
+of every weight afterwards (what the mapped weights cost on their first use, on top of the computation), and the
+phases of the same loading run step by step (`chord_pipeline.models.loading_official`): `split` read the file's
+header and rename its keys, `read` map the tensors, `build` the modules on the meta device, `check` the keys and
+shapes against them, `text` the text encoder's float32 weights and the three prompt embeddings, `assign` the UNet's
+and VAE's weights (converted to the requested dtype, convolution weights to `channels_last`), `pipeline` the
+pipeline's construction.
 
     python benchmarks/bench_loading.py                        # bfloat16 and float32, 1 cold + 2 warm runs each
     python benchmarks/bench_loading.py --dtypes bfloat16 --repeats 3 --workdir /data/tmp
@@ -148,18 +149,24 @@ def resident_share(path: Path) -> str:
         return "?"
 
 
+def rss_mib() -> float:
+    """The resident memory now (mapped file pages included)."""
+    with open("/proc/self/statm") as statm:
+        return int(statm.read().split()[1]) * resource.getpagesize() / 2**20
+
+
 def peak_rss_mib() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 
 
-def touch(modules) -> None:
-    """Reads every weight once (a float sum per tensor), so lazily mapped pages are read in."""
+def page_in(modules) -> None:
+    """Reads one byte of every 4 KiB page of every weight, so that lazily mapped pages are read in (and little else
+    is computed)."""
     import torch
 
-    with torch.no_grad():
-        for module in modules:
-            for tensor in (*module.parameters(), *module.buffers()):
-                tensor.sum(dtype=torch.float32)
+    for module in modules:
+        for tensor in (*module.parameters(), *module.buffers()):
+            torch.tensor([], dtype=torch.uint8).set_(tensor.untyped_storage())[::4096].sum()
 
 
 def worker(path: Path, dtype_name: str, mode: str) -> dict:
@@ -191,7 +198,12 @@ def worker(path: Path, dtype_name: str, mode: str) -> dict:
         configs = (SD21_BASE_UNET_CONFIG, SD21_BASE_VAE_CONFIG, SD21_BASE_TEXT_ENCODER_CONFIG)
         timings: dict[str, float] = {}
         unet, vae = loading_official.load_official_checkpoint(
-            path, *configs, torch_dtype=dtype, prompt_embeddings=compute_prompt_embeddings, timings=timings
+            path,
+            *configs,
+            torch_dtype=dtype,
+            prompt_embeddings=compute_prompt_embeddings,
+            memory_format=torch.channels_last,  # as `from_official_checkpoint` asks
+            timings=timings,
         )
         result.update(timings)
         start = time.perf_counter()
@@ -200,9 +212,10 @@ def worker(path: Path, dtype_name: str, mode: str) -> dict:
         result["pipeline"] = time.perf_counter() - start
         result["total"] = sum(result[phase] for phase in PHASES)
     start = time.perf_counter()
-    touch((pipe.unet, pipe.vae))
-    result["touch"] = time.perf_counter() - start
+    page_in((pipe.unet, pipe.vae))
+    result["page-in"] = time.perf_counter() - start
     result["peak_rss_mib"] = peak_rss_mib()
+    result["rss_mib"] = rss_mib()
     result["rss_over_import_mib"] = result["peak_rss_mib"] - base_rss
     assert pipe.unet.dtype == dtype and torch.isfinite(pipe.unet.prompt_embeds).all()
     return result
@@ -240,7 +253,7 @@ def main(argv: list[str] | None = None) -> None:
     path = checkpoint_path(args.workdir)
     size = path.stat().st_size / 1e9
     print(f"checkpoint {path} ({size:.2f} GB), {os.cpu_count()} CPUs, load average {load_average()}")
-    columns = ("dtype", "run", "cache", "import", "total", "touch", *PHASES, "peak MiB")
+    columns = ("dtype", "run", "cache", "import", "total", "page-in", *PHASES, "peak MiB", "end MiB")
     print(" ".join(f"{name:>8}" for name in columns))
     for dtype in args.dtypes:
         runs = [("cold", "total"), *[("warm", "total")] * args.repeats, ("warm", "phases")]
@@ -250,12 +263,13 @@ def main(argv: list[str] | None = None) -> None:
             share = resident_share(path)
             result = run_worker(path, dtype, mode, args.threads)
             cells = [dtype[:8], mode, f"{cache} {share}"]
-            cells += [f"{result[name]:.2f}" if name in result else "" for name in ("import", "total", "touch")]
+            cells += [f"{result[name]:.2f}" if name in result else "" for name in ("import", "total", "page-in")]
             cells += [f"{result[name]:.2f}" if mode == "phases" else "" for name in PHASES]
-            cells.append(f"{result['peak_rss_mib']:.0f}")
+            cells += [f"{result['peak_rss_mib']:.0f}", f"{result['rss_mib']:.0f}"]
             print(" ".join(f"{cell:>8}" for cell in cells), flush=True)
     print(f"threads per run: {result['threads']}; load average after: {load_average()}")
-    print("times in seconds; peak MiB is the worker's peak resident memory (imports included)")
+    print("times in seconds; peak / end MiB: the worker's resident memory, at its peak and after the run (imports")
+    print("and the mapped file's pages that the pipeline holds included)")
     if args.delete:
         path.unlink()
         print(f"deleted {path}")

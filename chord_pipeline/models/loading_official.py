@@ -169,9 +169,19 @@ def load_official_checkpoint(
     embeddings = prompt_embeddings(assign_text_encoder(text_encoder, text_state))
     del text_state, text_encoder
     clock.mark("text")
-    unet_state = convert_weights(networks.pop("unet"), torch_dtype, memory_format)
-    unet_state["prompt_embeds"] = torch.stack([embeddings[name] for name in unet.targets]).to(torch_dtype)
-    unet.load_state_dict(unet_state, strict=True, assign=True)
-    vae.load_state_dict(convert_weights(networks.pop("vae"), torch_dtype, memory_format), strict=True, assign=True)
+    weights = {component: convert_weights(state, torch_dtype, memory_format) for component, state in networks.items()}
+    # The converted tensors' sources go with their mapping; the tensors kept as they are come from a mapping of
+    # their own, so the pages read for the conversions are not held by the pipeline.
+    as_is = {
+        key: (component, name)
+        for key, (component, name) in renamed.items()
+        if component in weights and weights[component][name] is networks[component][name]
+    }
+    del networks
+    for component, state in map_official_tensors(path, as_is, tuple(weights)).items():
+        weights[component].update(state)
+    weights["unet"]["prompt_embeds"] = torch.stack([embeddings[name] for name in unet.targets]).to(torch_dtype)
+    unet.load_state_dict(weights.pop("unet"), strict=True, assign=True)
+    vae.load_state_dict(weights.pop("vae"), strict=True, assign=True)
     clock.mark("assign")
     return unet.eval(), vae.eval()
