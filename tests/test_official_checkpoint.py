@@ -31,7 +31,12 @@ from chord_pipeline.models.configs import (
     SD21_BASE_VAE_CONFIG,
 )
 from chord_pipeline.models.lego_unet import LegoUNet2DConditionModel
-from chord_pipeline.models.loading_official import build_official_modules, load_official_checkpoint
+from chord_pipeline.models.loading_official import (
+    assign_text_encoder,
+    build_official_modules,
+    convert_weights,
+    load_official_checkpoint,
+)
 from chord_pipeline.models.official_checkpoint import (
     ChordCheckpointError,
     ChordWeightsNotFoundError,
@@ -231,6 +236,52 @@ def test_transformers_5_naming_loads_identically(golden_dir, official_state, ref
             )
 
 
+@pytest.fixture(scope="module")
+def tiny_configs(golden_dir: Path) -> list[dict]:
+    """The UNet, VAE and text-encoder configs of the tiny golden weights."""
+    configs = [json.loads((golden_dir / "official_tiny" / part / "config.json").read_text()) for part in PARTS]
+    return [{key: value for key, value in config.items() if not key.startswith("_")} for config in configs]
+
+
+def test_text_encoder_keeps_its_token_table_and_computes_the_same(golden_dir, tiny_configs, official_state):
+    """`assign_text_encoder` leaves the token table in the file's dtype (float16) and converts what a lookup
+    returns: the prompt embeddings equal, bit for bit, those of a text encoder converted to float32 entirely."""
+    text_state = {
+        key[len(TEXT_PREFIX_5X) :]: value for key, value in official_state.items() if key.startswith(TEXT_PREFIX_5X)
+    }
+    tokenizer = golden_dir / "official_tiny" / "tokenizer"
+    _, _, text_encoder = build_official_modules(*tiny_configs)
+    text_state = match_text_encoder_keys(text_state, set(text_encoder.state_dict()))
+    partly = assign_text_encoder(text_encoder, text_state)
+    assert partly.get_input_embeddings().weight.dtype == torch.float16
+    assert {value.dtype for name, value in partly.named_parameters() if "token_embedding" not in name} == {
+        torch.float32
+    }
+    _, _, whole = build_official_modules(*tiny_configs)
+    whole.load_state_dict({key: value.float() for key, value in text_state.items()}, strict=True, assign=True)
+    expected = compute_prompt_embeddings(whole.eval(), tokenizer)
+    got = compute_prompt_embeddings(partly, tokenizer)
+    assert expected.keys() == got.keys() and all(torch.equal(got[name], expected[name]) for name in expected)
+
+
+def test_convert_weights_converts_once_and_only_what_differs():
+    state = {
+        "conv": torch.arange(2 * 3 * 3 * 3, dtype=torch.bfloat16).reshape(2, 3, 3, 3),
+        "linear": torch.arange(6, dtype=torch.bfloat16).reshape(2, 3),
+    }
+    same = convert_weights(state, torch.bfloat16, torch.preserve_format)
+    assert all(same[key] is state[key] for key in state)  # nothing to do: the very tensors
+    laid_out = convert_weights(state, torch.bfloat16, torch.channels_last)
+    assert laid_out["conv"].is_contiguous(memory_format=torch.channels_last) and laid_out["linear"] is state["linear"]
+    converted = convert_weights(state, torch.float32, torch.channels_last)
+    assert converted["conv"].dtype == torch.float32 and converted["conv"].is_contiguous(
+        memory_format=torch.channels_last
+    )
+    assert converted["linear"].dtype == torch.float32 and converted["linear"].is_contiguous()
+    for key in state:
+        assert torch.equal(converted[key], state[key].float()) and torch.equal(laid_out[key], state[key])
+
+
 def _file_mappings(path: Path) -> list[tuple[int, int]]:
     """The address ranges where this process maps `path` (Linux's /proc/self/maps)."""
     ranges = []
@@ -242,16 +293,14 @@ def _file_mappings(path: Path) -> list[tuple[int, int]]:
 
 
 @pytest.mark.skipif(not Path("/proc/self/maps").is_file(), reason="reads Linux's /proc/self/maps")
-def test_weights_in_the_file_dtype_are_the_mapped_file(golden_dir):
+def test_weights_in_the_file_dtype_are_the_mapped_file(golden_dir, tiny_configs):
     """In the file's dtype (float16 here), every UNet and VAE weight is a view of one memory mapping of the file:
     nothing was copied or converted; only the computed prompt embeddings are new."""
     path = golden_dir / WEIGHTS_FILE
-    configs = [json.loads((golden_dir / "official_tiny" / part / "config.json").read_text()) for part in PARTS]
-    configs = [{key: value for key, value in config.items() if not key.startswith("_")} for config in configs]
     tokenizer = golden_dir / "official_tiny" / "tokenizer"
     unet, vae = load_official_checkpoint(
         path,
-        *configs,
+        *tiny_configs,
         torch_dtype=torch.float16,
         prompt_embeddings=lambda te: compute_prompt_embeddings(te, tokenizer),
     )
