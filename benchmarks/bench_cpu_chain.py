@@ -9,6 +9,7 @@ weight values). `ChordPipeline` runs as a user gets it: `choose_dtype` for the d
 native bfloat16), channels-last networks, the periodic padding that keeps the layout.
 
     python benchmarks/bench_cpu_chain.py --sizes 256 512
+    python benchmarks/bench_cpu_chain.py --sizes 1024 --warmups 0   # about an hour on two cores
     python benchmarks/bench_cpu_chain.py --sizes 512 --pipeline-dtype bfloat16   # the same dtype on both sides
 """
 
@@ -83,7 +84,14 @@ def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--sizes", type=int, nargs="+", default=[512])
     parser.add_argument("--pipeline-dtype", default="auto", choices=["auto", "float32", "bfloat16"])
-    parser.add_argument("--repeats", type=int, default=1, help="timed runs per size after one warm-up")
+    parser.add_argument("--repeats", type=int, default=1, help="timed runs per size after the warm-ups")
+    parser.add_argument(
+        "--warmups",
+        type=int,
+        default=1,
+        help="untimed runs per size first (0 at 512 px and above, where one-time "
+        "costs are a small part of a run of minutes)",
+    )
     args = parser.parse_args(argv)
 
     from chord_pipeline.utils.devices import choose_dtype
@@ -99,8 +107,9 @@ def main(argv: list[str] | None = None) -> None:
     for size in args.sizes:
         image = torch.rand(1, 3, size, size, generator=torch.Generator().manual_seed(size))
         ours, theirs = [], []
-        pipe(image, processing_resolution=size, output_type="pt")  # warm-up
-        straightforward_chain(unet, vae, image, autocast=True)
+        for _ in range(args.warmups):
+            pipe(image, processing_resolution=size, output_type="pt")
+            straightforward_chain(unet, vae, image, autocast=True)
         for _ in range(args.repeats):
             start = time.perf_counter()
             pipe(image, processing_resolution=size, output_type="pt")

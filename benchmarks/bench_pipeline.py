@@ -8,6 +8,10 @@ pipeline's building blocks, with a device synchronisation after each call.
     python benchmarks/bench_pipeline.py --sizes 512 --memory-format contiguous  # the layout before it was the default
     python benchmarks/bench_pipeline.py --device cuda --dtype bfloat16 --sizes 512 1024 2048
     python benchmarks/bench_pipeline.py --device cuda --dtype bfloat16 --sizes 1024 --compile
+    python benchmarks/bench_pipeline.py --device cuda --sizes 2048 --tiled 1024 --batch-size 4  # 2048 in 1024 tiles
+
+The first call of each size is timed apart: with `--compile` it holds the compilation (each target, size and
+padding compiles once), so the compile time is printed as what it costs over a steady-state call.
 """
 
 from __future__ import annotations
@@ -94,7 +98,15 @@ def main(argv: list[str] | None = None) -> None:
         choices=["channels_last", "contiguous"],
         help="layout of the networks' weights (the pipeline's default: channels_last)",
     )
-    parser.add_argument("--compile", action="store_true", help="torch.compile the UNet and VAE")
+    parser.add_argument("--compile", action="store_true", help="torch.compile the UNet and VAE (compile_networks)")
+    parser.add_argument(
+        "--tiled",
+        type=int,
+        metavar="TILE",
+        help="estimate in tiles of TILE pixels (tiled=True at that processing "
+        "resolution) instead of the whole image at its size",
+    )
+    parser.add_argument("--batch-size", type=int, default=1, help="images (tiles) per network pass")
     parser.add_argument("--repeats", type=int, default=2, help="timed runs per size after one warm-up")
     parser.add_argument("--json", help="also write the figures to this file")
     args = parser.parse_args(argv)
@@ -108,39 +120,55 @@ def main(argv: list[str] | None = None) -> None:
     pipe, build_s = build_pipeline(args.device, dtype)
     pipe.set_memory_format(torch.channels_last if args.memory_format == "channels_last" else torch.contiguous_format)
     if args.compile:
-        pipe.unet = torch.compile(pipe.unet)
-        pipe.vae.encoder = torch.compile(pipe.vae.encoder)
-        pipe.vae.decoder = torch.compile(pipe.vae.decoder)
+        pipe.compile_networks()
     params = sum(p.numel() for p in pipe.unet.parameters()) + sum(p.numel() for p in pipe.vae.parameters())
     device_name = torch.cuda.get_device_name() if args.device == "cuda" else f"CPU ({torch.get_num_threads()} threads)"
     print(f"ChordPipeline, real size ({params / 1e9:.2f} B parameters in UNet + VAE), random weights")
     print(f"device: {device_name}, dtype: {dtype}, memory format: {args.memory_format}, compile: {args.compile}")
+    if args.tiled:
+        print(f"tiled: {args.tiled} px tiles, batch size {args.batch_size}")
     print(f"model build: {build_s:.1f} s (meta device + random fill)")
     times = instrument(pipe, args.device)
     results = []
     for size in args.sizes:
         image = torch.rand(1, 3, size, size, generator=torch.Generator().manual_seed(size))
-        pipe(image, processing_resolution=size, output_type="pt")  # warm-up (and compilation)
+        call = {"processing_resolution": args.tiled or size, "tiled": bool(args.tiled), "batch_size": args.batch_size}
+
+        def timed_call(image: torch.Tensor = image, call: dict = call) -> float:
+            start = time.perf_counter()
+            pipe(image, output_type="pt", **call)
+            if args.device == "cuda":
+                torch.cuda.synchronize()
+            return time.perf_counter() - start
+
+        first_s = timed_call()  # warm-up (and compilation)
         runs = []
         for _ in range(args.repeats):
             for values in times.values():
                 values.clear()
-            start = time.perf_counter()
-            pipe(image, processing_resolution=size, output_type="pt")
-            if args.device == "cuda":
-                torch.cuda.synchronize()
-            runs.append((time.perf_counter() - start, {name: sum(values) for name, values in times.items()}))
+            runs.append((timed_call(), {name: sum(values) for name, values in times.items()}))
         total, stages = min(runs, key=lambda run: run[0])
-        row = {"size": size, "end_to_end_s": total, "stages_s": stages}
+        row = {"size": size, "end_to_end_s": total, "first_call_s": first_s, "stages_s": stages, **call}
         if args.device == "cuda":
             row["peak_memory_gib"] = torch.cuda.max_memory_allocated() / 2**30
         results.append(row)
-        print(f"\n{size}x{size}: end to end {total:.3f} s (best of {args.repeats})")
+        print(f"\n{size}x{size}: end to end {total:.3f} s (best of {args.repeats}); first call {first_s:.1f} s")
         for name, seconds in stages.items():
             print(f"  {name:<14} {seconds:8.3f} s  ({len(times[name])} calls)")
     if args.json:
         with open(args.json, "w") as handle:
-            json.dump({"device": device_name, "dtype": str(dtype), "results": results}, handle, indent=2)
+            json.dump(
+                {
+                    "device": device_name,
+                    "dtype": str(dtype),
+                    "memory_format": args.memory_format,
+                    "compile": args.compile,
+                    "torch": torch.__version__,
+                    "results": results,
+                },
+                handle,
+                indent=2,
+            )
 
 
 if __name__ == "__main__":

@@ -74,3 +74,16 @@ def one_thread():
     torch.set_num_threads(1)
     yield
     torch.set_num_threads(previous)
+
+
+@pytest.fixture(scope="session", autouse=True)
+def isolated_cache(tmp_path_factory):
+    """The prompt-embedding cache (`chord_pipeline.models.prompt_cache`) in a folder of the test session's own, so
+    tests never read or write the user's cache; subprocesses (the CLI, the app) inherit it."""
+    previous = os.environ.get("CHORD_CACHE_DIR")
+    os.environ["CHORD_CACHE_DIR"] = str(tmp_path_factory.mktemp("chord_cache"))
+    yield
+    if previous is None:
+        os.environ.pop("CHORD_CACHE_DIR", None)
+    else:
+        os.environ["CHORD_CACHE_DIR"] = previous

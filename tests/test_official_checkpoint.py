@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import types
 from pathlib import Path
 
@@ -474,3 +475,86 @@ def test_malformed_reference(monkeypatch, reference):
     monkeypatch.setattr(huggingface_hub, "hf_hub_download", lambda **kwargs: pytest.fail("no download expected"))
     with pytest.raises(ChordWeightsNotFoundError, match="`checkpoint`"):
         resolve_checkpoint(reference)
+
+
+# ---------------------------------------------------------------------------------------------------------------------
+# The prompt-embedding cache
+
+
+def _count_text_encoder_runs(monkeypatch) -> list[int]:
+    from chord_pipeline.models import loading_official
+
+    runs = []
+    original = loading_official.assign_text_encoder
+
+    def counting(text_encoder, state):
+        runs.append(1)
+        return original(text_encoder, state)
+
+    monkeypatch.setattr(loading_official, "assign_text_encoder", counting)
+    return runs
+
+
+def test_the_second_load_reads_the_prompt_embeddings_from_the_cache(golden_dir, tmp_path, monkeypatch):
+    import shutil
+
+    from chord_pipeline.models import prompt_cache
+
+    monkeypatch.setenv("CHORD_CACHE_DIR", str(tmp_path / "cache"))
+    checkpoint = Path(shutil.copy(golden_dir / WEIGHTS_FILE, tmp_path / "chord.safetensors"))
+    runs = _count_text_encoder_runs(monkeypatch)
+    first = _load(golden_dir, checkpoint)
+    assert len(runs) == 1 and len(list((tmp_path / "cache").glob("prompt_embeddings-*.safetensors"))) == 1
+    second = _load(golden_dir, checkpoint)
+    assert len(runs) == 1  # the text encoder was neither converted nor run
+    assert torch.equal(second.unet.prompt_embeds, first.unet.prompt_embeds)
+    # A changed file is a new key: computed again.
+    stat = checkpoint.stat()
+    os.utime(checkpoint, ns=(stat.st_atime_ns, stat.st_mtime_ns + 1_000_000_000))
+    _load(golden_dir, checkpoint)
+    assert len(runs) == 2
+    # A hub blob is keyed by its content hash, wherever the snapshot link that reaches it lives.
+    blob = tmp_path / "hub" / "blobs" / ("ab" * 32)
+    blob.parent.mkdir(parents=True)
+    shutil.copy(checkpoint, blob)
+    config = dict(SD21_BASE_TEXT_ENCODER_CONFIG)
+    link_a, link_b = tmp_path / "a.safetensors", tmp_path / "b.safetensors"
+    link_a.symlink_to(blob)
+    link_b.symlink_to(blob)
+    assert prompt_cache.embeddings_key(link_a, None, config) == prompt_cache.embeddings_key(link_b, None, config)
+    assert prompt_cache.embeddings_key(link_a, None, config) != prompt_cache.embeddings_key(checkpoint, None, config)
+
+
+def test_a_bad_or_unwritable_cache_is_passed_over(golden_dir, tmp_path, monkeypatch):
+    import shutil
+
+    from chord_pipeline.models import prompt_cache
+
+    warnings: list[str] = []
+    monkeypatch.setattr(prompt_cache.logger, "warning", warnings.append)
+    cache = tmp_path / "cache"
+    monkeypatch.setenv("CHORD_CACHE_DIR", str(cache))
+    checkpoint = Path(shutil.copy(golden_dir / WEIGHTS_FILE, tmp_path / "chord.safetensors"))
+    runs = _count_text_encoder_runs(monkeypatch)
+    reference = _load(golden_dir, checkpoint).unet.prompt_embeds
+    (cached,) = cache.glob("prompt_embeddings-*.safetensors")
+    # Truncated: a warning, computed again, and the file rewritten whole.
+    cached.write_bytes(cached.read_bytes()[:100])
+    assert torch.equal(_load(golden_dir, checkpoint).unet.prompt_embeds, reference)
+    assert len(runs) == 2 and "Ignoring the prompt-embedding cache" in warnings[-1]
+    assert torch.equal(_load(golden_dir, checkpoint).unet.prompt_embeds, reference) and len(runs) == 2
+    # Valid safetensors with the wrong tensors: the same.
+    save_file({"basecolor": torch.zeros(3, 3)}, str(cached))
+    assert torch.equal(_load(golden_dir, checkpoint).unet.prompt_embeds, reference) and len(runs) == 3
+    assert "not the expected tensors" in warnings[-1]
+    # Turned off: nothing is read or written.
+    monkeypatch.setenv("CHORD_CACHE_DIR", "")
+    shutil.rmtree(cache)
+    _load(golden_dir, checkpoint)
+    assert len(runs) == 4 and not cache.exists()
+    # A folder that cannot be made (a file is in the way): computed, with a warning, never an error.
+    blocker = tmp_path / "blocker"
+    blocker.write_text("not a folder")
+    monkeypatch.setenv("CHORD_CACHE_DIR", str(blocker / "cache"))
+    assert torch.equal(_load(golden_dir, checkpoint).unet.prompt_embeds, reference)
+    assert "Could not write the prompt-embedding cache" in warnings[-1]

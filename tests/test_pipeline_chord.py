@@ -640,3 +640,30 @@ def test_loaded_networks_are_channels_last_and_switchable(tmp_path):
     assert layouts(pipe.unet) == {False} and layouts(pipe.vae) == {False}
     with pytest.raises(ValueError, match="memory_format"):
         pipe.set_memory_format(torch.preserve_format)
+
+
+def test_compiled_networks_give_the_same_maps(small):
+    """`compile_networks` compiles in place (names and state dicts unchanged) and the chain runs through the compiled
+    modules with the same results. The `"eager"` backend traces with TorchDynamo and runs the captured graphs without
+    code generation, so the test checks the tracing of every network call in seconds; inductor's code generation is
+    PyTorch's to test (its compile time is measured in `benchmarks/bench_pipeline.py --compile`)."""
+    import torch._dynamo
+    import torch._dynamo.testing
+
+    pipe = ChordPipeline(**get_dummy_components())
+    pipe.set_progress_bar_config(disable=True)
+    expected = run(pipe, small, output_type="pt")
+    keys = list(pipe.unet.state_dict())
+    torch._dynamo.reset()
+    counter = torch._dynamo.testing.CompileCounter()
+    pipe.compile_networks(backend=counter)
+    try:
+        compiled = run(pipe, small, output_type="pt")
+    finally:
+        torch._dynamo.reset()
+    assert counter.frame_count > 0  # the calls went through the compiled modules
+    assert list(pipe.unet.state_dict()) == keys
+    # Float rounding only (the tiny random network's normals are normalised from small values, which amplifies it;
+    # a wrong block or condition changes the maps by tenths).
+    for name in ("basecolor", "normal", "roughness", "metalness", "height"):
+        assert (getattr(compiled, name) - getattr(expected, name)).abs().max() < 1e-3, name

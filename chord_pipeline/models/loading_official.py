@@ -131,6 +131,7 @@ def load_official_checkpoint(
     prompt_embeddings: Callable[[CLIPTextModel], Mapping[str, torch.Tensor]],
     memory_format: torch.memory_format = torch.preserve_format,
     timings: dict[str, float] | None = None,
+    embeddings: Mapping[str, torch.Tensor] | None = None,
 ) -> tuple[LegoUNet2DConditionModel, AutoencoderKL]:
     """The UNet (with its prompt embeddings) and VAE of an official-layout checkpoint, in eval mode.
 
@@ -148,6 +149,8 @@ def load_official_checkpoint(
             (`torch.channels_last`), so that it need not copy them again; by default the file's.
         timings: If given, the seconds of each phase (`read`, `split`, `build`, `check`, `text`, `assign`) are
             added to it.
+        embeddings: The prompt embeddings, already computed from this file (`chord_pipeline.models.prompt_cache`):
+            the text encoder's keys are still checked, but its weights are neither converted nor run.
 
     Raises:
         ValueError: if the file is not a safetensors file; `ChordCheckpointError` if it is not in the official
@@ -166,7 +169,8 @@ def load_official_checkpoint(
     check_keys("VAE", networks["vae"], vae)
     check_keys("UNet", {**networks["unet"], "prompt_embeds": unet.prompt_embeds}, unet)
     clock.mark("check")
-    embeddings = prompt_embeddings(assign_text_encoder(text_encoder, text_state))
+    if embeddings is None:
+        embeddings = prompt_embeddings(assign_text_encoder(text_encoder, text_state))
     del text_state, text_encoder
     clock.mark("text")
     weights = {component: convert_weights(state, torch_dtype, memory_format) for component, state in networks.items()}

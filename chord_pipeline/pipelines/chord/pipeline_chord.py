@@ -126,6 +126,22 @@ class ChordPipeline(DiffusionPipeline):
         for module in (self.unet, self.vae):
             module.to(memory_format=memory_format)
 
+    def compile_networks(self, **compile_kwargs) -> None:
+        """Compiles the UNet and the VAE's encoder and decoder with `torch.compile`, in place (`nn.Module.compile`:
+        the modules, their names and state dicts stay as they are).
+
+        Worth it for many calls at one size (a batch of textures on a GPU): each new image size, padding mode and
+        each of the chain's three targets compiles once, and the first call pays for all of them. Measured on this
+        project's 2-core CPU (README, Performance): a few minutes for a tiny model's three targets; on a CPU the
+        convolutions are oneDNN's either way, so compiling gains little there. Results differ from eager by float
+        rounding only.
+
+        Args:
+            **compile_kwargs: Passed to `torch.compile` (`mode="max-autotune"`, `backend=...`, `dynamic=...`).
+        """
+        for module in (self.unet, self.vae.encoder, self.vae.decoder):
+            module.compile(**compile_kwargs)
+
     def set_padding(self, padding: PaddingMode) -> None:
         """Switches how the VAE and UNet convolutions pad (see the class docstring)."""
         if padding not in PADDING_MODES:
@@ -371,7 +387,9 @@ class ChordPipeline(DiffusionPipeline):
         is randomly initialised or copied: in the file's dtype the weights are the mapped tensors themselves, in
         another each tensor is converted once (`chord_pipeline.models.loading_official`). The three prompt
         embeddings are computed once with the checkpoint's text encoder (in float32), stored in the UNet, and the
-        text encoder is dropped.
+        text encoder is dropped; they are kept in a small cache file for the next load of the same file
+        (`chord_pipeline.models.prompt_cache`; `CHORD_CACHE_DIR=""` turns it off), which then neither converts nor
+        runs the text encoder.
 
         Args:
             checkpoint (`str` or `os.PathLike`, *optional*): A local `.safetensors` file or a hub reference
@@ -384,18 +402,27 @@ class ChordPipeline(DiffusionPipeline):
             padding (`str`, defaults to `"seamless"`): See the class docstring.
             kwargs: Passed to the pipeline's constructor (`grid_search_view`).
         """
+        from ...models import prompt_cache
         from ...models.loading_official import load_official_checkpoint  # transformers only when loading
 
         unet_config, vae_config, text_config, tokenizer_dir = _read_base_config(base_config)
         path = resolve_checkpoint(checkpoint)
+        key = prompt_cache.embeddings_key(path, tokenizer_dir, text_config)
+
+        def embed(text_encoder) -> dict[str, torch.Tensor]:
+            embeddings = compute_prompt_embeddings(text_encoder, tokenizer_dir)
+            prompt_cache.store_embeddings(key, embeddings)
+            return embeddings
+
         unet, vae = load_official_checkpoint(
             path,
             unet_config,
             vae_config,
             text_config,
             torch_dtype=torch_dtype or torch.float32,
-            prompt_embeddings=lambda text_encoder: compute_prompt_embeddings(text_encoder, tokenizer_dir),
+            prompt_embeddings=embed,
             memory_format=torch.channels_last,  # converted with the dtype: set_memory_format below copies nothing
+            embeddings=prompt_cache.load_embeddings(key, tuple(TARGET_PROMPTS), PROMPT_LENGTH),
         )
         scheduler = DDIMScheduler.from_config(CHORD_SCHEDULER_CONFIG)
         pipe = cls(unet=unet, vae=vae, scheduler=scheduler, padding=padding, **kwargs)
@@ -565,8 +592,8 @@ def compute_prompt_embeddings(text_encoder, tokenizer_dir: str | os.PathLike | N
             name: list(tokens) + [SD2_PAD_TOKEN_ID] * (PROMPT_LENGTH - len(tokens))
             for name, tokens in SD2_PROMPT_TOKEN_IDS.items()
         }
+    # One pass for the three prompts: a third of the text encoder's loading-time cost (each row is the same
+    # computation as alone; only the matrix products' summation order differs, by float32 rounding).
     with torch.no_grad():
-        return {
-            name: text_encoder(torch.tensor([token_ids], device=text_encoder.device)).last_hidden_state[0].float()
-            for name, token_ids in ids.items()
-        }
+        hidden = text_encoder(torch.tensor(list(ids.values()), device=text_encoder.device)).last_hidden_state
+    return {name: state.float() for name, state in zip(ids, hidden, strict=True)}
