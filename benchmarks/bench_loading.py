@@ -10,6 +10,10 @@ touched pages of the memory-mapped file) and its caches are its own:
   and touches no other file), so reading it hits the disk;
 - `warm`: the file is in the page cache (the resident share is printed, read with `fincore` where installed).
 
+The three prompt embeddings are computed by the text encoder on a first load and kept in a small cache file
+(`chord_pipeline.models.prompt_cache`, here in `--workdir`), which later loads of the same file read instead: the
+`prompts` column says which the run did (the cache is emptied before each `computed` run).
+
 Each run reports the whole `from_official_checkpoint` call, then `page-in`, the time to read one byte of every page
 of every weight afterwards (what the mapped weights cost on their first use, on top of the computation), and the
 phases of the same loading run step by step (`chord_pipeline.models.loading_official`): `split` read the file's
@@ -222,8 +226,8 @@ def worker(path: Path, dtype_name: str, mode: str) -> dict:
     return result
 
 
-def run_worker(path: Path, dtype: str, mode: str, threads: int | None) -> dict:
-    env = dict(os.environ)
+def run_worker(path: Path, dtype: str, mode: str, threads: int | None, embedding_cache: Path) -> dict:
+    env = dict(os.environ, CHORD_CACHE_DIR=str(embedding_cache))
     if threads:
         env["OMP_NUM_THREADS"] = str(threads)
     command = [sys.executable, __file__, "--worker", mode, "--dtypes", dtype, "--checkpoint", str(path)]
@@ -254,23 +258,32 @@ def main(argv: list[str] | None = None) -> None:
     path = checkpoint_path(args.workdir)
     size = path.stat().st_size / 1e9
     print(f"checkpoint {path} ({size:.2f} GB), {os.cpu_count()} CPUs, load average {load_average()}")
-    columns = ("dtype", "run", "cache", "import", "total", "page-in", *PHASES, "peak MiB", "end MiB")
+    columns = ("dtype", "run", "cache", "prompts", "import", "total", "page-in", *PHASES, "peak MiB", "end MiB")
     print(" ".join(f"{name:>8}" for name in columns))
+    embedding_cache = args.workdir / "prompt_embeddings"
     for dtype in args.dtypes:
-        runs = [("cold", "total"), *[("warm", "total")] * args.repeats, ("warm", "phases")]
-        for cache, mode in runs:
+        runs = [
+            ("cold", "total", "computed"),
+            ("warm", "total", "computed"),
+            *[("warm", "total", "cached")] * args.repeats,
+            ("warm", "phases", "computed"),
+        ]
+        for cache, mode, prompts in runs:
             if cache == "cold":
                 drop_from_page_cache(path)
+            if prompts == "computed":
+                shutil.rmtree(embedding_cache, ignore_errors=True)
             share = resident_share(path)
-            result = run_worker(path, dtype, mode, args.threads)
-            cells = [dtype[:8], mode, f"{cache} {share}"]
+            result = run_worker(path, dtype, mode, args.threads, embedding_cache)
+            cells = [dtype[:8], mode, f"{cache} {share}", prompts]
             cells += [f"{result[name]:.2f}" if name in result else "" for name in ("import", "total", "page-in")]
             cells += [f"{result[name]:.2f}" if mode == "phases" else "" for name in PHASES]
             cells += [f"{result['peak_rss_mib']:.0f}", f"{result['rss_mib']:.0f}"]
             print(" ".join(f"{cell:>8}" for cell in cells), flush=True)
     print(f"threads per run: {result['threads']}; load average after: {load_average()}")
     print("times in seconds; peak / end MiB: the worker's resident memory, at its peak and after the run (imports")
-    print("and the mapped file's pages that the pipeline holds included)")
+    print("and the mapped file's pages that the pipeline holds included); prompts: the three prompt embeddings")
+    print("computed by the text encoder, or read from the cache the previous load wrote (models.prompt_cache)")
     if args.delete:
         path.unlink()
         print(f"deleted {path}")

@@ -57,7 +57,7 @@ from .utils.hub import (
     hub_load_kwargs,
     missing_weights_message,
 )
-from .utils.tiling import TILEABLE_CHOICES, check_tileable_setting, decide_tiling
+from .utils.tiling import TILEABLE_CHOICES, TilingDecision, check_tileable_setting, decide_tiling
 
 if TYPE_CHECKING:
     from .pipelines.chord import ChordPipeline
@@ -143,6 +143,7 @@ class LoadedEstimator:
         metadata: dict[str, Any],
         tileable: bool | str | None = None,
         make_tileable: bool | None = None,
+        decision: TilingDecision | None = None,
     ) -> Material:
         """One `[1, 3, H, W]` image in [0, 1] -> its `Material`, with `metadata` (plus the light it was lit by, the
         `options` and the tiling decision).
@@ -156,13 +157,18 @@ class LoadedEstimator:
 
         Args:
             tileable, make_tileable: Override the `options` of the same names for this call (`None`: keep them).
+            decision: `decide_tiling(image, tileable, make_tileable)` when the caller has made it already (to show
+                the image that was estimated, say), so that it is not made twice; used as it is.
         """
         options = estimation_options(
             self.options["tileable"] if tileable is None else tileable,
             self.options["make_tileable"] if make_tileable is None else make_tileable,
             self.options["ambient_occlusion_strength"],
         )
-        decision = decide_tiling(image, options["tileable"], options["make_tileable"])
+        if decision is None:
+            decision = decide_tiling(image, options["tileable"], options["make_tileable"])
+        elif not isinstance(decision, TilingDecision):
+            raise ValueError(f"`decision` must be a TilingDecision or None, got {type(decision).__name__}.")
         periodic = self.tileable and decision.tiles
         output = self._call(decision.image, periodic)
         metadata = {

@@ -10,7 +10,7 @@ import torch
 
 from chord_pipeline.io.images import load_image
 from chord_pipeline.materials import Material
-from chord_pipeline.utils.tiling import make_tileable
+from chord_pipeline.utils.tiling import decide_tiling
 
 from .context import AppContext, CancelToken, connect_job, progress_step
 from .files import InputError, image_upload
@@ -31,9 +31,12 @@ def reference_material(
     progress_step(progress, 0.05, "Loading the estimator")
     estimator = context.models.estimator()
     progress_step(progress, 0.1, "Making the reference tileable and estimating it")
-    material = estimator.estimate(image, {"name": "from_reference", "source": "reference"}, make_tileable=True)
+    decision = decide_tiling(image, estimator.options["tileable"], make_tileable=True)
+    material = estimator.estimate(
+        image, {"name": "from_reference", "source": "reference"}, make_tileable=True, decision=decision
+    )
     tiling = material.metadata["tiling"]
-    texture = make_tileable(image) if tiling["made_tileable"] else image
+    texture = decision.image  # the image that was estimated
     what = "made tileable" if tiling["made_tileable"] else "already tileable"
     note = result_note(
         "Offline: the reference as a material",

@@ -275,9 +275,13 @@ def test_image_style_needs_the_ip_adapter(tiny):
         )
 
 
-def test_image_offline_makes_the_reference_tileable_and_estimates_it(classic):
+def test_image_offline_makes_the_reference_tileable_and_estimates_it(classic, monkeypatch):
+    from chord_pipeline.utils import tiling
     from chord_pipeline.utils.preview import seam_score
 
+    made = []
+    original = tiling._tileable_batch
+    monkeypatch.setattr(tiling, "_tileable_batch", lambda *args: made.append(1) or original(*args))
     ramp = torch.linspace(0, 1, 64)
     photo = torch.stack([ramp[None, :].expand(64, 64), ramp[:, None].expand(64, 64), texture(64, seed=8)[2]])
     reference = upload(_root(classic), "wall.png", photo)  # a gradient: its wrap-around edges step hard
@@ -288,6 +292,7 @@ def test_image_offline_makes_the_reference_tileable_and_estimates_it(classic):
     assert "made tileable" in note and "Classic estimator" in note
     shown = shown.reshape(1, 3, 64, 64)
     assert seam_score(photo[None]).item() > 2 and seam_score(shown).item() < 1.5  # what was estimated tiles
+    assert len(made) == 1  # made tileable once, and the image shown is the one estimated
 
 
 def test_structure_preview_works_offline_and_generation_uses_the_controlnet(classic, tiny):
