@@ -32,6 +32,7 @@ import PIL.Image
 import pygltflib
 import pytest
 import torch
+from diffusers.models.upsampling import Upsample2D
 
 from chord_pipeline import Material, seam_score
 from chord_pipeline.materials.gltf import export_glb, load_glb
@@ -419,6 +420,9 @@ def test_save_and_load(tiny, tiny64, small, tmp_path, monkeypatch):
     loaded = ChordPipeline.from_pretrained(tmp_path / "float64", torch_dtype=torch.float64)
     loaded.set_progress_bar_config(disable=True)
     assert isinstance(loaded, ChordPipeline)
+    # Loaded as a user gets it: the sub-pixel upsamplers (set_fast_upsampling) give the saved pipeline's outputs.
+    upsamplers = [m for net in (loaded.unet, loaded.vae) for m in net.modules() if isinstance(m, Upsample2D)]
+    assert upsamplers and all("forward" in m.__dict__ for m in upsamplers)
     assert loaded.config.padding == "circular"
     assert loaded.config.grid_search_view == tiny64.config.grid_search_view
     assert (get_conv_padding(loaded.unet), get_conv_padding(loaded.vae)) == expected_counts

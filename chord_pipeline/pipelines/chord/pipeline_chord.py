@@ -25,6 +25,7 @@ from ...physics.irradiance import approximate_irradiance
 from ...physics.lighting import estimate_light_direction
 from ...physics.occlusion import DEFAULT_AMBIENT_OCCLUSION_STRENGTH
 from ...utils.seamless import set_conv_padding
+from ...utils.upsampling import set_fast_upsampling
 
 # What both estimators share lives in `estimation` (no diffusers there, so the classic estimator starts fast); the
 # names stay importable from here.
@@ -126,15 +127,23 @@ class ChordPipeline(DiffusionPipeline):
         for module in (self.unet, self.vae):
             module.to(memory_format=memory_format)
 
+    def set_fast_upsampling(self, enabled: bool = True) -> None:
+        """Computes the UNet's and the VAE decoder's upsamplers (nearest 2x, then a 3x3 convolution) in the sub-pixel
+        form, four 2x2 convolutions at the input's resolution (`chord_pipeline.utils.upsampling`): the same function
+        for 16/36 of the multiply-adds, float rounding aside. `from_official_checkpoint` and `from_pretrained` turn
+        it on (as they set the memory format); `enabled=False` restores the original computation."""
+        for module in (self.unet, self.vae):
+            set_fast_upsampling(module, enabled)
+
     def compile_networks(self, **compile_kwargs) -> None:
         """Compiles the UNet and the VAE's encoder and decoder with `torch.compile`, in place (`nn.Module.compile`:
         the modules, their names and state dicts stay as they are).
 
         Worth it for many calls at one size (a batch of textures on a GPU): each new image size, padding mode and
-        each of the chain's three targets compiles once, and the first call pays for all of them. Measured on this
-        project's 2-core CPU (README, Performance): a few minutes for a tiny model's three targets; on a CPU the
-        convolutions are oneDNN's either way, so compiling gains little there. Results differ from eager by float
-        rounding only.
+        each of the chain's three targets compiles once, and the first call pays for all of them. On this
+        project's 2-core CPU the inductor compilation of even the tiny test model's three targets took about 7
+        minutes (under load), and the convolutions are oneDNN's either way, so compiling does not pay on a CPU
+        (README, Performance). Results differ from eager by float rounding only.
 
         Args:
             **compile_kwargs: Passed to `torch.compile` (`mode="max-autotune"`, `backend=...`, `dynamic=...`).
@@ -366,9 +375,11 @@ class ChordPipeline(DiffusionPipeline):
 
     @classmethod
     def from_pretrained(cls, pretrained_model_name_or_path, **kwargs) -> "ChordPipeline":
-        """`DiffusionPipeline.from_pretrained`, with the networks laid out channels-last (`set_memory_format`)."""
+        """`DiffusionPipeline.from_pretrained`, with the networks laid out channels-last (`set_memory_format`) and
+        their upsamplers in the sub-pixel form (`set_fast_upsampling`)."""
         pipe = super().from_pretrained(pretrained_model_name_or_path, **kwargs)
         pipe.set_memory_format(torch.channels_last)
+        pipe.set_fast_upsampling(True)
         return pipe
 
     @classmethod
@@ -427,6 +438,7 @@ class ChordPipeline(DiffusionPipeline):
         scheduler = DDIMScheduler.from_config(CHORD_SCHEDULER_CONFIG)
         pipe = cls(unet=unet, vae=vae, scheduler=scheduler, padding=padding, **kwargs)
         pipe.set_memory_format(torch.channels_last)
+        pipe.set_fast_upsampling(True)
         logger.info(f"Loaded the Chord checkpoint {path}")
         return pipe
 
