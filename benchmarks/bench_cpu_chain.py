@@ -6,7 +6,8 @@ The straightforward implementation is what a port of the authors' code looks lik
 convolutions made circular with `set_conv_padding`, bfloat16 weights under CPU autocast, the default (contiguous)
 layout; three encodes, three UNet passes, three decodes. Both models get random weights (timing does not depend on
 weight values). `ChordPipeline` runs as a user gets it: `choose_dtype` for the device (float32 on a CPU without
-native bfloat16), channels-last networks, the periodic padding that keeps the layout.
+native bfloat16), channels-last networks, sub-pixel upsamplers, the periodic padding that keeps the layout (what
+`from_official_checkpoint` gives).
 
     python benchmarks/bench_cpu_chain.py --sizes 256 512
     python benchmarks/bench_cpu_chain.py --sizes 1024 --warmups 0   # about an hour on two cores
@@ -102,7 +103,9 @@ def main(argv: list[str] | None = None) -> None:
     unet, vae = build_straightforward(torch.bfloat16)
     reference_build = time.perf_counter() - start
     print(f"CPU, {torch.get_num_threads()} threads, torch {torch.__version__}; random weights, real size")
-    print(f"chord_pipeline: {dtype}, channels-last, periodic padding (built in {pipe_build:.1f} s)")
+    print(
+        f"chord_pipeline: {dtype}, channels-last, sub-pixel upsampling, periodic padding (built in {pipe_build:.1f} s)"
+    )
     print(f"straightforward: bf16 weights under autocast, contiguous, circular VAE (built in {reference_build:.1f} s)")
     for size in args.sizes:
         image = torch.rand(1, 3, size, size, generator=torch.Generator().manual_seed(size))

@@ -214,6 +214,7 @@ def worker(path: Path, dtype_name: str, mode: str) -> dict:
         scheduler = DDIMScheduler.from_config(CHORD_SCHEDULER_CONFIG)
         pipe = ChordPipeline(unet=unet, vae=vae, scheduler=scheduler, padding="seamless")
         pipe.set_memory_format(torch.channels_last)  # as `from_official_checkpoint` does (nothing left to copy)
+        pipe.set_fast_upsampling(True)
         result["pipeline"] = time.perf_counter() - start
         result["total"] = sum(result[phase] for phase in PHASES)
     start = time.perf_counter()

@@ -32,7 +32,14 @@ def random_fill(module: torch.nn.Module, device: str, generator: torch.Generator
             tensor.copy_(torch.randn(tensor.shape, generator=generator) * 0.02)
 
 
-def build_pipeline(device: str, dtype: torch.dtype):
+def build_pipeline(
+    device: str,
+    dtype: torch.dtype,
+    memory_format: torch.memory_format = torch.channels_last,
+    fast_upsampling: bool = True,
+):
+    """The real-size pipeline with random weights, set up as `from_official_checkpoint` gives it by default
+    (channels-last networks, sub-pixel upsamplers) unless told otherwise; returns it and its build time."""
     from accelerate import init_empty_weights
     from diffusers import AutoencoderKL, DDIMScheduler
 
@@ -48,6 +55,8 @@ def build_pipeline(device: str, dtype: torch.dtype):
         random_fill(module, device, generator)
         module.to(dtype).eval()
     pipe = ChordPipeline(unet=unet, vae=vae, scheduler=DDIMScheduler.from_config(CHORD_SCHEDULER_CONFIG))
+    pipe.set_memory_format(memory_format)
+    pipe.set_fast_upsampling(fast_upsampling)
     pipe.set_progress_bar_config(disable=True)
     return pipe, time.perf_counter() - start
 
@@ -98,6 +107,11 @@ def main(argv: list[str] | None = None) -> None:
         choices=["channels_last", "contiguous"],
         help="layout of the networks' weights (the pipeline's default: channels_last)",
     )
+    parser.add_argument(
+        "--no-fast-upsampling",
+        action="store_true",
+        help="diffusers' own upsamplers instead of the sub-pixel form the pipeline loads with (set_fast_upsampling)",
+    )
     parser.add_argument("--compile", action="store_true", help="torch.compile the UNet and VAE (compile_networks)")
     parser.add_argument(
         "--tiled",
@@ -117,14 +131,17 @@ def main(argv: list[str] | None = None) -> None:
         dtype = choose_dtype(args.device)
     else:
         dtype = getattr(torch, args.dtype)
-    pipe, build_s = build_pipeline(args.device, dtype)
-    pipe.set_memory_format(torch.channels_last if args.memory_format == "channels_last" else torch.contiguous_format)
+    memory_format = torch.channels_last if args.memory_format == "channels_last" else torch.contiguous_format
+    pipe, build_s = build_pipeline(args.device, dtype, memory_format, not args.no_fast_upsampling)
     if args.compile:
         pipe.compile_networks()
     params = sum(p.numel() for p in pipe.unet.parameters()) + sum(p.numel() for p in pipe.vae.parameters())
     device_name = torch.cuda.get_device_name() if args.device == "cuda" else f"CPU ({torch.get_num_threads()} threads)"
     print(f"ChordPipeline, real size ({params / 1e9:.2f} B parameters in UNet + VAE), random weights")
-    print(f"device: {device_name}, dtype: {dtype}, memory format: {args.memory_format}, compile: {args.compile}")
+    print(
+        f"device: {device_name}, dtype: {dtype}, memory format: {args.memory_format}, "
+        f"fast upsampling: {not args.no_fast_upsampling}, compile: {args.compile}"
+    )
     if args.tiled:
         print(f"tiled: {args.tiled} px tiles, batch size {args.batch_size}")
     print(f"model build: {build_s:.1f} s (meta device + random fill)")
@@ -162,6 +179,7 @@ def main(argv: list[str] | None = None) -> None:
                     "device": device_name,
                     "dtype": str(dtype),
                     "memory_format": args.memory_format,
+                    "fast_upsampling": not args.no_fast_upsampling,
                     "compile": args.compile,
                     "torch": torch.__version__,
                     "results": results,
