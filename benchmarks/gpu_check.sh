@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # The GPU figures of the README's Performance section in one short run (about 5-8 minutes on an H100-class GPU):
 # the real-size chain with random weights (timing does not depend on weight values) in bfloat16, channels-last, at
-# 1024 px eager and compiled, and 2048 px in 1024 px tiles. Each run records the GPU's name in its JSON.
+# 1024 px eager and compiled, and 2048 px in 1024 px tiles; then 1024 px with the contiguous layout and with
+# diffusers' own upsamplers, to see what each default is worth there. Each run records the GPU's name in its JSON.
 #
 #   bash benchmarks/gpu_check.sh [OUT_DIR]        # OUT_DIR defaults to $OUT, else ./gpu_figures
 #
@@ -31,3 +32,4 @@ bench eager_512_1024 --sizes 512 1024 --repeats 3
 bench compiled_1024 --sizes 1024 --repeats 3 --compile
 bench tiled_2048 --sizes 2048 --tiled 1024 --batch-size 4 --repeats 2
 bench contiguous_1024 --sizes 1024 --repeats 3 --memory-format contiguous
+bench plain_upsampling_1024 --sizes 1024 --repeats 3 --no-fast-upsampling
