@@ -646,28 +646,32 @@ def test_loaded_networks_are_channels_last_and_switchable(tmp_path):
         pipe.set_memory_format(torch.preserve_format)
 
 
-def test_compiled_networks_give_the_same_maps(small):
-    """`compile_networks` compiles in place (names and state dicts unchanged) and the chain runs through the compiled
-    modules with the same results. The `"eager"` backend traces with TorchDynamo and runs the captured graphs without
-    code generation, so the test checks the tracing of every network call in seconds; inductor's code generation is
-    PyTorch's to test (its compile time is measured in `benchmarks/bench_pipeline.py --compile`)."""
+def test_compiled_networks_give_the_same_results(small):
+    """`compile_networks` compiles in place (names and state dicts unchanged) and the chain's building blocks run
+    through the compiled modules with the same results. The counting backend traces with TorchDynamo and runs the
+    captured graphs without code generation, so the test checks the tracing of each network in seconds (one of the
+    chain's targets: each further target only retraces the same UNet); inductor's code generation is PyTorch's to
+    test (its compile time is measured by `benchmarks/bench_pipeline.py --compile`)."""
     import torch._dynamo
     import torch._dynamo.testing
 
     pipe = ChordPipeline(**get_dummy_components())
-    pipe.set_progress_bar_config(disable=True)
-    expected = run(pipe, small, output_type="pt")
+
+    def blocks() -> list[torch.Tensor]:
+        with torch.no_grad():
+            latent = pipe.encode(small)
+            return [latent, pipe.predict("basecolor", {"render": latent})]  # predict = UNet step + decode
+
+    expected = blocks()
     keys = list(pipe.unet.state_dict())
     torch._dynamo.reset()
     counter = torch._dynamo.testing.CompileCounter()
     pipe.compile_networks(backend=counter)
     try:
-        compiled = run(pipe, small, output_type="pt")
+        compiled = blocks()
     finally:
         torch._dynamo.reset()
-    assert counter.frame_count > 0  # the calls went through the compiled modules
+    assert counter.frame_count >= 3  # encoder, UNet and decoder went through their compiled forward
     assert list(pipe.unet.state_dict()) == keys
-    # Float rounding only (the tiny random network's normals are normalised from small values, which amplifies it;
-    # a wrong block or condition changes the maps by tenths).
-    for name in ("basecolor", "normal", "roughness", "metalness", "height"):
-        assert (getattr(compiled, name) - getattr(expected, name)).abs().max() < 1e-3, name
+    for name, actual, reference in zip(("encode", "predict"), compiled, expected, strict=True):
+        assert (actual - reference).abs().max() < 1e-4, name
