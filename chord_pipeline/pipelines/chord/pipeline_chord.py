@@ -142,8 +142,9 @@ class ChordPipeline(DiffusionPipeline):
         Worth it for many calls at one size (a batch of textures on a GPU): each new image size, padding mode and
         each of the chain's three targets compiles once, and the first call pays for all of them. On this
         project's 2-core CPU the inductor compilation of even the tiny test model's three targets took about 7
-        minutes (under load), and the convolutions are oneDNN's either way, so compiling does not pay on a CPU
-        (README, Performance). Results differ from eager by float rounding only.
+        minutes (under load), and the convolutions are oneDNN's either way, so on a CPU it is not expected to repay
+        its compile time for a few images (not measured at real size; README, Performance). Results differ from
+        eager by float rounding only.
 
         Args:
             **compile_kwargs: Passed to `torch.compile` (`mode="max-autotune"`, `backend=...`, `dynamic=...`).
@@ -604,8 +605,8 @@ def compute_prompt_embeddings(text_encoder, tokenizer_dir: str | os.PathLike | N
             name: list(tokens) + [SD2_PAD_TOKEN_ID] * (PROMPT_LENGTH - len(tokens))
             for name, tokens in SD2_PROMPT_TOKEN_IDS.items()
         }
-    # One pass for the three prompts: a third of the text encoder's loading-time cost (each row is the same
-    # computation as alone; only the matrix products' summation order differs, by float32 rounding).
+    # One pass for the three prompts streams the weights once instead of three times (about 1.4 s instead of
+    # 1.7-2.2 s on this project's CPU); each row is computed as alone, up to float32 summation order (<= 5.4e-6).
     with torch.no_grad():
         hidden = text_encoder(torch.tensor(list(ids.values()), device=text_encoder.device)).last_hidden_state
     return {name: state.float() for name, state in zip(ids, hidden, strict=True)}
