@@ -45,6 +45,7 @@ __all__ = [
     "ConvPaddingMode",
     "get_conv_padding",
     "make_seamless",
+    "memory_format_of",
     "periodic_pad",
     "set_conv_padding",
 ]
@@ -102,6 +103,14 @@ def _iter_hand_pads(module: nn.Module) -> list[tuple[str, Downsample2D]]:
     ]
 
 
+def memory_format_of(tensor: torch.Tensor) -> torch.memory_format:
+    """`torch.channels_last` for a 4-D tensor laid out channels-last (and not also contiguous, as tensors with one
+    channel or one pixel are), else `torch.contiguous_format`: the layout a result made from `tensor` should keep."""
+    if tensor.dim() == 4 and tensor.is_contiguous(memory_format=torch.channels_last) and not tensor.is_contiguous():
+        return torch.channels_last
+    return torch.contiguous_format
+
+
 def periodic_pad(tensor: torch.Tensor, pads: Sequence[int]) -> torch.Tensor:
     """Pads the last two dimensions of `tensor` periodically (wrap-around), as `F.pad(tensor, pads, "circular")`.
 
@@ -113,13 +122,11 @@ def periodic_pad(tensor: torch.Tensor, pads: Sequence[int]) -> torch.Tensor:
     height, width = tensor.shape[-2:]
     if not (0 <= top <= height and 0 <= bottom <= height and 0 <= left <= width and 0 <= right <= width):
         raise ValueError(f"`pads` must be non-negative and at most the size they pad {(height, width)}, got {pads}.")
-    channels_last = tensor.dim() == 4 and tensor.is_contiguous(memory_format=torch.channels_last)
-    layout = torch.channels_last if channels_last and not tensor.is_contiguous() else torch.contiguous_format
     out = torch.empty(
         (*tensor.shape[:-2], height + top + bottom, width + left + right),
         dtype=tensor.dtype,
         device=tensor.device,
-        memory_format=layout,
+        memory_format=memory_format_of(tensor),
     )
     out[..., top : top + height, left : left + width] = tensor
     if top:

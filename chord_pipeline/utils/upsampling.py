@@ -30,7 +30,7 @@ import torch.nn.functional as F
 from diffusers.models.upsampling import Upsample2D
 from torch import nn
 
-from .seamless import periodic_pad
+from .seamless import memory_format_of, periodic_pad
 
 __all__ = ["set_fast_upsampling", "subpixel_kernels", "upsample_conv"]
 
@@ -68,10 +68,7 @@ def upsample_conv(
         padded = periodic_pad(hidden_states, (1, 1, 1, 1))
     else:
         padded = F.pad(hidden_states, (1, 1, 1, 1))
-    channels_last = hidden_states.is_contiguous(memory_format=torch.channels_last) and not (
-        hidden_states.is_contiguous()
-    )
-    layout = torch.channels_last if channels_last else torch.contiguous_format
+    layout = memory_format_of(hidden_states)
     out = torch.empty(
         batch,
         weight.shape[0],
@@ -89,9 +86,11 @@ def upsample_conv(
 
 def _plain_conv(upsampler: Upsample2D) -> nn.Conv2d | None:
     """The upsampler's convolution when the sub-pixel form computes exactly its forward, else None."""
-    if upsampler.norm is not None or upsampler.use_conv_transpose or not upsampler.interpolate:
-        return None
-    if not upsampler.use_conv:
+    if (
+        upsampler.norm is not None
+        or upsampler.use_conv_transpose
+        or not (upsampler.interpolate and upsampler.use_conv)
+    ):
         return None
     conv = upsampler.conv if upsampler.name == "conv" else upsampler.Conv2d_0
     plain = (
