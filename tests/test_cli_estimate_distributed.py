@@ -17,7 +17,7 @@ import pytest
 import torch
 
 from chord_pipeline.cli import main
-from chord_pipeline.cli.common import ExitCode, Processes, launched_by_accelerate
+from chord_pipeline.cli.common import Console, ExitCode, Processes, launched_by_accelerate, write_line
 from chord_pipeline.cli.estimate import ShareReport, batch_exit_code, batch_summary
 from chord_pipeline.cli.inputs import Inputs, process_share
 
@@ -85,6 +85,38 @@ def test_summary_and_exit_code_cover_every_process() -> None:
     assert batch_summary(inputs, reports, Path("out"), 1.0).startswith("interrupted after 2 written")
     # One process: the summary of a plain run (no per-process line).
     assert "by process" not in batch_summary(inputs, reports[:1], Path("out"), 1.0)
+
+
+class RecordingStream:
+    """A text stream that records each `write` call (what an unbuffered stderr turns into one system call)."""
+
+    def __init__(self) -> None:
+        self.writes: list[str] = []
+
+    def write(self, text: str) -> int:
+        self.writes.append(text)
+        return len(text)
+
+    def flush(self) -> None:
+        pass
+
+
+def test_each_message_line_is_written_whole(monkeypatch: pytest.MonkeyPatch) -> None:
+    # The processes of a launch share one stderr: a line written as text then newline (two system calls under
+    # PYTHONUNBUFFERED) can have another process's line land between the two, which ran two lines into one in CI.
+    stream = RecordingStream()
+    monkeypatch.setattr(sys, "stderr", stream)
+    console = Console("chord estimate")
+    console.note("process 1 of 2: wrote 'out/tiles' from 'in/tiles.png'")
+    console.error("bad input")
+    write_line("plain")
+    assert stream.writes == [
+        "process 1 of 2: wrote 'out/tiles' from 'in/tiles.png'\n",
+        "chord estimate: error: bad input\n",
+        "plain\n",
+    ]
+    Console("chord estimate", quiet=True).note("silenced")
+    assert len(stream.writes) == 3
 
 
 def test_help_documents_the_launch_without_importing_accelerate(

@@ -9,7 +9,7 @@ import enum
 import os
 import sys
 from collections.abc import Mapping
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, TextIO
 
 if TYPE_CHECKING:
     import torch
@@ -43,8 +43,20 @@ class UsageError(Exception):
     """Bad options or nothing to do (exit code 2)."""
 
 
+def write_line(message: str, file: TextIO | None = None) -> None:
+    """Writes `message` and its newline to `file` (stderr by default) in one call, then flushes.
+
+    The processes of an `accelerate launch` share one stderr. `print` and `tqdm.write` write the text and the newline
+    as two calls, which under `PYTHONUNBUFFERED` are two system calls: another process's line can land between them
+    and the two run into one. One write of a line shorter than the pipe's atomic size (4096 bytes) never mixes."""
+    file = sys.stderr if file is None else file
+    file.write(f"{message}\n")
+    file.flush()
+
+
 class Console:
-    """A command's messages on stderr: notes (silenced by `--quiet`, printed above any progress bar) and errors."""
+    """A command's messages on stderr: notes (silenced by `--quiet`, printed above any progress bar) and errors,
+    each line written whole (`write_line`)."""
 
     def __init__(self, prog: str, quiet: bool = False):
         self.prog = prog
@@ -54,10 +66,11 @@ class Console:
         if not self.quiet:
             from tqdm import tqdm
 
-            tqdm.write(message, file=sys.stderr)
+            with tqdm.external_write_mode(file=sys.stderr):
+                write_line(message)
 
     def error(self, message: str) -> None:
-        print(f"{self.prog}: error: {message}", file=sys.stderr)
+        write_line(f"{self.prog}: error: {message}")
 
 
 class CommandError(Exception):
@@ -98,10 +111,9 @@ def estimator_from_args(args: argparse.Namespace, prog: str, announce: bool = Tr
         raise CommandError(EXIT_NO_MODEL, str(err)) from err
     if estimator.name == "classic" and announce:
         # Said even with --quiet: the materials are a rough analytic estimate, not Chord's.
-        print(
+        write_line(
             f"{prog}: using the classic estimator (no weights; an analytic estimate, not Chord's quality): "
-            f"{estimator.why}",
-            file=sys.stderr,
+            f"{estimator.why}"
         )
     if args.resolution and args.resolution % estimator.size_multiple:
         multiple = estimator.size_multiple
