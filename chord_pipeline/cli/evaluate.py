@@ -31,12 +31,11 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 import time
 from pathlib import Path
 from typing import Any
 
-from .common import EXIT_FAILED, EXIT_NO_MODEL, EXIT_OK, EXIT_USAGE, UsageError
+from .common import EXIT_FAILED, EXIT_NO_MODEL, EXIT_OK, EXIT_USAGE, Console, UsageError
 from .options import add_device_arguments, command_parser, int_at_least
 
 ESTIMATOR_CHOICES: tuple[str, ...] = ("classic", "classic-previous", "trivial", "chord")
@@ -293,20 +292,20 @@ def _match(args: argparse.Namespace) -> tuple[dict[str, tuple[Path, Path]], list
     return pairs, [n for n in predicted if n not in truth], [n for n in truth if n not in predicted]
 
 
-def _run_folders(args: argparse.Namespace, note, lpips) -> tuple[int, str, dict[str, Any]] | int:
+def _run_folders(args: argparse.Namespace, console: Console, lpips) -> tuple[int, str, dict[str, Any]] | int:
     from ..evaluation.metrics import aggregate, evaluate, format_quality_table, format_table
     from ..materials import Material
 
+    note = console.note
     pairs, predicted_only, truth_only = _match(args)
     for name in predicted_only:
         note(f"unmatched: {name!r} is in PRED_DIR only")
     for name in truth_only:
         note(f"unmatched: {name!r} is in GT_DIR only")
     if not pairs:
-        print(
-            f"chord eval: error: no material folder of {str(args.pred_dir)!r} has a namesake in "
-            f"{str(args.gt_dir)!r} (PRED_DIR: {predicted_only or 'none'}; GT_DIR: {truth_only or 'none'})",
-            file=sys.stderr,
+        console.error(
+            f"no material folder of {str(args.pred_dir)!r} has a namesake in "
+            f"{str(args.gt_dir)!r} (PRED_DIR: {predicted_only or 'none'}; GT_DIR: {truth_only or 'none'})"
         )
         return EXIT_USAGE
     method = args.pred_dir.resolve().name or str(args.pred_dir)
@@ -367,22 +366,23 @@ def _lpips_skipped(lpips) -> dict[str, str]:
 # ------------------------------------------------------------------------------------------ procedural mode
 
 
-def _run_procedural(args: argparse.Namespace, note, lpips) -> tuple[int, str, dict[str, Any]] | int:
+def _run_procedural(args: argparse.Namespace, console: Console, lpips) -> tuple[int, str, dict[str, Any]] | int:
     from ..evaluation.benchmark import TEST_SEEDS, method_label, run_benchmark
     from ..evaluation.metrics import format_quality_table, format_table
     from ..evaluation.sets import benchmark_materials
     from ..loading import EstimatorLoadError
     from ..models.official_checkpoint import ChordCheckpointError, ChordWeightsNotFoundError
 
+    note = console.note
     if min(args.seeds) < TEST_SEEDS[0]:
         note("note: seeds below 1000 may coincide with training seeds (counted up from 0): not a held-out test")
     try:
         estimators = load_estimators(args)
     except (ChordWeightsNotFoundError, ChordCheckpointError, EstimatorLoadError) as error:
-        print(f"chord eval: error: {error}", file=sys.stderr)
+        console.error(str(error))
         return EXIT_NO_MODEL
     except ValueError as error:  # a bad --device or --dtype
-        print(f"chord eval: error: {error}", file=sys.stderr)
+        console.error(str(error))
         return EXIT_USAGE
     groups = args.families or list(_group_names(args.test_set))
     note(f"making the test set: {_groups_phrase(groups)} x {_count(len(args.seeds), 'seed')}")
@@ -434,26 +434,23 @@ def run(args: argparse.Namespace) -> int:
 
     started = time.perf_counter()
 
-    def note(message: str) -> None:
-        if not args.quiet:
-            print(message, file=sys.stderr, flush=True)
-
+    console = Console("chord eval", args.quiet)
     try:
         _validate(args)
     except UsageError as error:
-        print(f"chord eval: error: {error}", file=sys.stderr)
+        console.error(str(error))
         return EXIT_USAGE
     lpips = False if args.no_lpips else LPIPS()
     if lpips is not False and not lpips.available:
-        note(f"note: LPIPS skipped: {lpips.reason}")
-    outcome = (_run_procedural if args.procedural else _run_folders)(args, note, lpips)
+        console.note(f"note: LPIPS skipped: {lpips.reason}")
+    outcome = (_run_procedural if args.procedural else _run_folders)(args, console, lpips)
     if isinstance(outcome, int):
         return outcome
     code, markdown, report = outcome
     try:
         md_path, json_path = write_results(args.out, markdown, report)
     except OSError as error:
-        print(f"chord eval: error: could not write the results into {str(args.out)!r}: {error}", file=sys.stderr)
+        console.error(f"could not write the results into {str(args.out)!r}: {error}")
         return EXIT_FAILED
     # The main table and what failed; the per-family and per-material tables are in the file.
     sections = markdown.split("\n## ")

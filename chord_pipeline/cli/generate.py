@@ -19,7 +19,6 @@ from __future__ import annotations
 import argparse
 import random
 import re
-import sys
 import time
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -27,7 +26,7 @@ from typing import TYPE_CHECKING, Any
 from ..utils.hub import DEFAULT_IP_ADAPTER, IP_ADAPTER_SUBFOLDER, IP_ADAPTER_WEIGHTS
 from ..utils.hub import DEFAULT_SDXL_MODEL as DEFAULT_MODEL
 from ..utils.hub import SDXL_MODEL_ENV as MODEL_ENV
-from .common import CommandError, Console, ExitCode, UsageError, estimator_from_args
+from .common import CommandError, Console, ExitCode, UsageError, estimator_from_args, write_line
 from .options import (
     add_device_arguments,
     add_estimator_arguments,
@@ -299,7 +298,7 @@ def run(args: argparse.Namespace) -> int:
         error(str(usage_error(err)))
         return ExitCode.USAGE
     except KeyboardInterrupt:
-        print("interrupted; nothing written", file=sys.stderr)
+        write_line("interrupted; nothing written")
         return ExitCode.INTERRUPTED
     except Exception as err:  # reported in one line, without a traceback
         error(f"generation failed: {failure_reason(err)}")
@@ -337,7 +336,7 @@ def run(args: argparse.Namespace) -> int:
             extra=lambda folder: result.texture.save(folder / TEXTURE_NAME),
         )
     except KeyboardInterrupt:
-        print("interrupted; nothing written", file=sys.stderr)
+        write_line("interrupted; nothing written")
         return ExitCode.INTERRUPTED
     except Exception as err:
         error(f"generation failed: {failure_reason(err)}")

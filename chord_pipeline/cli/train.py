@@ -13,9 +13,8 @@ Exit codes: 0 trained, 2 bad options, 3 a model or the VGG-16 weights of the per
 from __future__ import annotations
 
 import argparse
-import sys
 
-from .common import EXIT_NO_MODEL, EXIT_OK, EXIT_USAGE
+from .common import EXIT_NO_MODEL, EXIT_OK, EXIT_USAGE, write_line
 
 _SCRIPTS = {
     "train": ("chord_pipeline.training.train_chord", "train the Chord estimator (single-step or pre-training phase)"),
@@ -50,9 +49,9 @@ def run(args: argparse.Namespace) -> int:
     try:
         script.main(options)
     except (PerceptualWeightsUnavailable, ChordWeightsNotFoundError, ModelLoadError) as error:
-        print(f"{args.prog_name}: {error}", file=sys.stderr)
+        write_line(f"{args.prog_name}: {error}")
         return EXIT_NO_MODEL
     except ValueError as error:
-        print(f"{args.prog_name}: {error}", file=sys.stderr)
+        write_line(f"{args.prog_name}: {error}")
         return EXIT_USAGE
     return EXIT_OK
