@@ -9,7 +9,7 @@ import enum
 import os
 import sys
 from collections.abc import Mapping
-from typing import TYPE_CHECKING, Any, TextIO
+from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
     import torch
@@ -43,15 +43,14 @@ class UsageError(Exception):
     """Bad options or nothing to do (exit code 2)."""
 
 
-def write_line(message: str, file: TextIO | None = None) -> None:
-    """Writes `message` and its newline to `file` (stderr by default) in one call, then flushes.
+def write_line(message: str) -> None:
+    """Writes `message` and its newline to stderr in one call, then flushes.
 
     The processes of an `accelerate launch` share one stderr. `print` and `tqdm.write` write the text and the newline
     as two calls, which under `PYTHONUNBUFFERED` are two system calls: another process's line can land between them
     and the two run into one. One write of a line shorter than the pipe's atomic size (4096 bytes) never mixes."""
-    file = sys.stderr if file is None else file
-    file.write(f"{message}\n")
-    file.flush()
+    sys.stderr.write(f"{message}\n")
+    sys.stderr.flush()
 
 
 class Console:
