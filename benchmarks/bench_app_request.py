@@ -61,7 +61,9 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--size", type=int, default=512, help="texture and processing size in pixels")
     parser.add_argument("--repeats", type=int, default=3, help="timed requests per level (after one warm-up)")
-    parser.add_argument("--png-levels", type=int, nargs="+", default=[1, 6], help="zlib levels to compare")
+    parser.add_argument(
+        "--png-levels", type=int, nargs="+", default=[1, 6], choices=range(10), help="zlib levels (0-9) to compare"
+    )
     parser.add_argument("--json", type=Path, help="also write the figures here")
     args = parser.parse_args()
     sys.path.insert(0, str(REPO_ROOT))
@@ -117,7 +119,8 @@ def main() -> None:
     for level in args.png_levels:
         images.PNG_COMPRESSION_LEVEL = level
         request()  # warm-up
-        png.clear(), estimated.clear()
+        png.clear()
+        estimated.clear()
         jobs = [request() for _ in range(args.repeats)]
         row = {
             "png_level": level,
