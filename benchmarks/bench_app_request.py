@@ -42,21 +42,6 @@ class _View:
         return result_values(*args, **kwargs)
 
 
-def timed(owner, name: str, spent: list[float]):
-    """Wraps `owner.name` so that each call adds its duration to `spent`; returns the original."""
-    original = getattr(owner, name)
-
-    def wrapper(*args, **kwargs):
-        started = time.perf_counter()
-        try:
-            return original(*args, **kwargs)
-        finally:
-            spent.append(time.perf_counter() - started)
-
-    setattr(owner, name, wrapper)
-    return original
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--size", type=int, default=512, help="texture and processing size in pixels")
@@ -69,6 +54,7 @@ def main() -> None:
     sys.path.insert(0, str(REPO_ROOT))
 
     import torch
+    from bench_pipeline import timed
 
     import chord_pipeline.io.images as images
     import chord_pipeline.loading as loading
@@ -96,9 +82,9 @@ def main() -> None:
     )
 
     png, estimated = [], []
-    timed(images, "encode_image", png)  # what save_image calls
+    images.encode_image = timed(images.encode_image, png)  # what save_image calls
     gltf.encode_image = images.encode_image  # gltf imported it by name
-    timed(loading.LoadedEstimator, "estimate", estimated)
+    loading.LoadedEstimator.estimate = timed(loading.LoadedEstimator.estimate, estimated)
 
     def request() -> float:
         started = time.perf_counter()

@@ -61,30 +61,32 @@ def build_pipeline(
     return pipe, time.perf_counter() - start
 
 
+def timed(function, spent: list[float], device: str = "cpu"):
+    """`function`, with the wall time of each call appended to `spent` (on `cuda`, the device synchronised before
+    and after it, so the time is the call's own)."""
+
+    def wrapper(*args, **kwargs):
+        if device == "cuda":
+            torch.cuda.synchronize()
+        start = time.perf_counter()
+        result = function(*args, **kwargs)
+        if device == "cuda":
+            torch.cuda.synchronize()
+        spent.append(time.perf_counter() - start)
+        return result
+
+    return wrapper
+
+
 def instrument(pipe, device: str) -> dict[str, list[float]]:
     """Wraps the chain's building blocks so each call's wall time is recorded per stage."""
     import chord_pipeline.pipelines.chord.estimation as estimation
     import chord_pipeline.pipelines.chord.pipeline_chord as chain
 
     times: dict[str, list[float]] = collections.defaultdict(list)
-
-    def timed(name, function):
-        def wrapper(*args, **kwargs):
-            if device == "cuda":
-                torch.cuda.synchronize()
-            start = time.perf_counter()
-            result = function(*args, **kwargs)
-            if device == "cuda":
-                torch.cuda.synchronize()
-            times[name].append(time.perf_counter() - start)
-            return result
-
-        return wrapper
-
-    pipe.encode = timed("vae encode", pipe.encode)
-    pipe.decode = timed("vae decode", pipe.decode)
-    unet_forward = pipe.unet.forward
-    pipe.unet.forward = timed("unet", unet_forward)
+    pipe.encode = timed(pipe.encode, times["vae encode"], device)
+    pipe.decode = timed(pipe.decode, times["vae decode"], device)
+    pipe.unet.forward = timed(pipe.unet.forward, times["unet"], device)
     for module, name, label in (
         (chain, "approximate_irradiance", "irradiance"),
         (chain, "estimate_light_direction", "light search"),
@@ -92,7 +94,7 @@ def instrument(pipe, device: str) -> dict[str, list[float]]:
         (estimation, "normal_to_height", "height"),
         (estimation, "ambient_occlusion", "ambient occl."),
     ):
-        setattr(module, name, timed(label, getattr(module, name)))
+        setattr(module, name, timed(getattr(module, name), times[label], device))
     return times
 
 
