@@ -2,24 +2,29 @@
 PYTHON ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
-# The torch wheel to put in the venv before the project. The pyproject range (torch>=2.4) is what users get;
-# this pin only makes the dev/CI environment reproducible. Override: make test TORCH_SPEC="torch==2.9.1".
-TORCH_SPEC ?= torch==2.13.0
-# Default dependency set: constraints/latest.txt (transformers 5). The other tested set:
-#   make test CONSTRAINTS=constraints/transformers4.txt VENV=.venv-tf4
-CONSTRAINTS ?= constraints/latest.txt
+# Locked dependency sets (constraints/<set>.txt, exact versions for Linux, macOS and Windows, resolved by `make lock`
+# from the pyproject's ranges narrowed by constraints/<set>.in). Every install below takes its versions from a lock:
+#   default (transformers 5):                     constraints/default.txt       (make run, make test)
+#   the authors' set (transformers 4.57.1):       constraints/transformers4.txt (make test-compat)
+# LOCK= (empty) installs the newest releases the pyproject admits (make test-latest).
+LOCK ?= constraints/default.txt
+# The torch wheel put in the venv before the project: the lock's release (override: TORCH_SPEC="torch==2.9.1").
+TORCH_SPEC ?= $(if $(LOCK),$(shell sed -n 's/^\(torch==[^ ;]*\).*/\1/p' $(LOCK)),torch)
+LOCK_PYTHON ?= 3.10
+LOCK_EXTRAS_default := dev app notebooks
+LOCK_EXTRAS_transformers4 := dev
 PYTEST_ARGS ?=
 LINT_PATHS := $(wildcard chord_pipeline tests benchmarks demo notebooks app.py)
 
-.PHONY: run notebooks test test-slow test-weights test-compat lint bench browser-deps clean
+.PHONY: run notebooks test test-slow test-weights test-compat test-latest lock lint bench browser-deps clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install -q --upgrade pip
 
-$(VENV)/.installed-%: pyproject.toml $(CONSTRAINTS) | $(BIN)/python
+$(VENV)/.installed-%: pyproject.toml $(LOCK) | $(BIN)/python
 	$(BIN)/python -c "import torch" 2>/dev/null || $(BIN)/pip install -q "$(TORCH_SPEC)"
-	$(BIN)/pip install -q -c $(CONSTRAINTS) -e ".[$*]"
+	$(BIN)/pip install -q $(if $(LOCK),-c $(LOCK)) -e ".[$*]"
 	touch $@
 
 # The app (app.py): offline on the classic estimator and procedural materials until weights are available.
@@ -32,7 +37,7 @@ notebooks: $(VENV)/.installed-notebooks
 
 test: $(VENV)/.installed-dev,app,notebooks
 	$(BIN)/ruff check $(LINT_PATHS)
-	$(BIN)/python -m pytest -m "not slow and not weights" $(PYTEST_ARGS)
+	CHORD_LOCK=$(LOCK) $(BIN)/python -m pytest -m "not slow and not weights" $(PYTEST_ARGS)
 
 test-slow: $(VENV)/.installed-dev,app,notebooks
 	$(BIN)/python -m pytest -m "slow" $(PYTEST_ARGS)
@@ -44,8 +49,24 @@ test-weights: $(VENV)/.installed-dev,app,notebooks
 # The second tested dependency set (transformers 4.x, the authors' pins), in its own venv, without the app and
 # notebook extras (gradio and jupyter follow the default set).
 test-compat:
-	$(MAKE) .venv-tf4/.installed-dev VENV=.venv-tf4 CONSTRAINTS=constraints/transformers4.txt
-	.venv-tf4/bin/python -m pytest -m "not slow and not weights" $(PYTEST_ARGS)
+	$(MAKE) .venv-tf4/.installed-dev VENV=.venv-tf4 LOCK=constraints/transformers4.txt
+	CHORD_LOCK=constraints/transformers4.txt .venv-tf4/bin/python -m pytest -m "not slow and not weights" $(PYTEST_ARGS)
+
+# The suite on the newest releases the pyproject admits, in its own venv: the check before moving the locks
+# (`make lock`). Its torch is the newest too unless TORCH_SPEC says otherwise.
+test-latest:
+	rm -rf .venv-latest
+	$(MAKE) .venv-latest/.installed-dev,app,notebooks VENV=.venv-latest LOCK=
+	.venv-latest/bin/python -m pytest -m "not slow and not weights" $(PYTEST_ARGS)
+
+# Re-resolve every lock from the pyproject and constraints/<set>.in: the newest releases that fit, for Linux, macOS
+# and Windows from Python $(LOCK_PYTHON) on (uv comes with the dev extra). Then run `make test test-compat`.
+lock_set = $(BIN)/uv pip compile pyproject.toml $(foreach e,$(LOCK_EXTRAS_$(1)),--extra $(e)) --universal \
+	--python-version $(LOCK_PYTHON) -c constraints/$(1).in --upgrade --quiet --custom-compile-command "make lock" \
+	-o constraints/$(1).txt
+lock: $(VENV)/.installed-dev,app,notebooks
+	$(call lock_set,default)
+	$(call lock_set,transformers4)
 
 lint: $(VENV)/.installed-dev,app,notebooks
 	$(BIN)/ruff check $(LINT_PATHS)
@@ -60,4 +81,4 @@ browser-deps:
 	  else sudo apt-get update -qq && sudo DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium; fi; }
 
 clean:
-	rm -rf $(VENV) .venv-tf4 build *.egg-info .pytest_cache
+	rm -rf $(VENV) .venv-tf4 .venv-latest build *.egg-info .pytest_cache
