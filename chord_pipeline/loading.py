@@ -33,10 +33,10 @@ from .models.official_checkpoint import ChordCheckpointError, ChordWeightsNotFou
 from .physics.occlusion import DEFAULT_AMBIENT_OCCLUSION_STRENGTH
 from .pipelines.chord.estimation import (
     GRID_SEARCH_VIEWS,
+    NON_PERIODIC_PADDING,
     PADDING_MODES,
     MaterialEstimator,
     check_ambient_occlusion_strength,
-    estimation_lock,
 )
 from .pipelines.classic import ClassicChordEstimator
 from .pipelines.classic.estimator import MODEL_NAME as CLASSIC_MODEL_NAME
@@ -77,7 +77,6 @@ __all__ = [
     "LoadedEstimator",
     "ModelLoadError",
     "classic_estimator",
-    "estimation_lock",
     "estimation_options",
     "load_controlnet",
     "load_estimator",
@@ -85,10 +84,6 @@ __all__ = [
     "load_ip_adapter",
     "resolve_sdxl_model",
 ]
-
-# The padding a seamless `ChordPipeline` switches to for one input that does not tile (the reference demo's: the
-# UNet and the VAE encoder's hand pad do not wrap around).
-NON_PERIODIC_PADDING = "zeros"
 
 
 class EstimatorLoadError(Exception):
@@ -182,22 +177,10 @@ class LoadedEstimator:
     def _call(self, image: torch.Tensor, periodic: bool):
         """The estimator on `image` with `call_kwargs`, without wrap-around unless `periodic`.
 
-        A Chord pipeline is called under its `estimation_lock`, its padding read and switched inside it: calls from
-        several threads run one at a time, each with its own padding. The classic estimator takes the choice as a
-        per-call argument and changes nothing shared, so it needs no lock.
-        """
-        kwargs = {**self.call_kwargs, "output_type": "pt"}
-        if self.name != "chord":
-            return self.pipe(image, **kwargs, tileable=periodic)  # the classic estimator's per-call override
-        with estimation_lock(self.pipe):
-            padding = self.pipe.config.padding
-            if periodic or padding != "seamless":
-                return self.pipe(image, **kwargs)
-            self.pipe.set_padding(NON_PERIODIC_PADDING)
-            try:
-                return self.pipe(image, **kwargs)
-            finally:
-                self.pipe.set_padding(padding)
+        Both estimators take that choice as a per-call argument (`tileable`; Chord then pads with
+        `NON_PERIODIC_PADDING` for this call only) and switch nothing shared, so calls from several threads (the app
+        running jobs side by side) each keep their own padding without a lock."""
+        return self.pipe(image, **self.call_kwargs, output_type="pt", tileable=periodic)
 
 
 def _check_choice(name: str, value: object, choices: Sequence[object]) -> None:

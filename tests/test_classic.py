@@ -111,10 +111,15 @@ def test_bad_arguments_name_themselves(test_set, kwargs, argument) -> None:
         ClassicChordEstimator(light="sun")
 
 
-def test_takes_no_grid_search_view(test_set) -> None:
-    # The classic steps search no per-pixel grid, so the argument is not accepted-and-ignored.
-    with pytest.raises(TypeError, match="grid_search_view"):
-        ClassicChordEstimator()(test_set[0][1], grid_search_view="orthographic")
+def test_grid_search_view_is_checked_and_has_nothing_to_apply_to(test_set) -> None:
+    # The `MaterialEstimator` contract declares it; the classic steps search no per-pixel grid.
+    image = test_set[0][1]
+    plain = ClassicChordEstimator()(image, output_type="pt")
+    for view in ("orthographic", "perspective", None):
+        output = ClassicChordEstimator()(image, grid_search_view=view, output_type="pt")
+        assert torch.equal(output.roughness, plain.roughness) and torch.equal(output.basecolor, plain.basecolor)
+    with pytest.raises(ValueError, match="`grid_search_view`"):
+        ClassicChordEstimator()(image, grid_search_view="fisheye")
 
 
 @pytest.mark.parametrize("family", ["bricks", "metal_plates", "hammered_copper"])

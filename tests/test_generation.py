@@ -326,12 +326,10 @@ def _random_ip_adapter(unet, embed_dim: int, generator: torch.Generator) -> dict
     return {"image_proj": image_proj, "ip_adapter": ip_layers}
 
 
-def test_ip_adapter_scale_zero_equals_no_adapter(base):
+def _attach_random_ip_adapter(base) -> PIL.Image.Image:
+    """Loads a random IP-Adapter (and a tiny CLIP image encoder) into `base` with diffusers' loader; returns a
+    reference image for it."""
     from transformers import CLIPImageProcessor, CLIPVisionConfig, CLIPVisionModelWithProjection
-
-    generator = ChordMaterialGenerator(base)
-    kwargs = {**SMALL, "output_type": "pt", "latents": _latents()}
-    without = generator.generate_texture("oak", **kwargs)
 
     torch.manual_seed(3)
     embed_dim = 16
@@ -351,9 +349,16 @@ def test_ip_adapter_scale_zero_equals_no_adapter(base):
     )
     state = _random_ip_adapter(base.unet, embed_dim, torch.Generator().manual_seed(4))
     base.load_ip_adapter(state, subfolder="", weight_name="", image_encoder_folder=None)
-    reference = PIL.Image.fromarray(
+    return PIL.Image.fromarray(
         (torch.rand(32, 32, 3, generator=torch.Generator().manual_seed(5)) * 255).byte().numpy()
     )
+
+
+def test_ip_adapter_scale_zero_equals_no_adapter(base):
+    generator = ChordMaterialGenerator(base)
+    kwargs = {**SMALL, "output_type": "pt", "latents": _latents()}
+    without = generator.generate_texture("oak", **kwargs)
+    reference = _attach_random_ip_adapter(base)
     at_zero = generator.generate_texture("oak", ip_adapter_image=reference, ip_adapter_scale=0.0, **kwargs)
     at_one = generator.generate_texture("oak", ip_adapter_image=reference, ip_adapter_scale=1.0, **kwargs)
     assert (at_zero - without).abs().max().item() < 1e-5
@@ -371,3 +376,84 @@ def test_zero_denoising_steps_is_an_argument_error(generator):
         generator.generate_texture(
             "oak", reference_image=_image(), strength=0.3, **{**SMALL, "num_inference_steps": 2}
         )
+
+
+def _controlnet(base, seed: int) -> ControlNetModel:
+    torch.manual_seed(seed)
+    return ControlNetModel.from_unet(base.unet, conditioning_embedding_out_channels=(8, 16)).eval()
+
+
+def _every_mode(generator: ChordMaterialGenerator, controlnet: ControlNetModel) -> dict[str, torch.Tensor]:
+    """One plain request of each mode (no reference image for an IP-Adapter), seeded."""
+    kwargs = {**SMALL, "output_type": "pt", "seed": 7}
+    return {
+        "text": generator.generate_texture("oak", latents=_latents(), **kwargs),
+        "img2img": generator.generate_texture("oak", reference_image=_image(2), **kwargs),
+        "inpaint": generator.generate_texture("oak", init_image=_image(3), mask=_mask(), **kwargs),
+        "controlnet": generator.generate_texture("oak", control_image=_image(4), controlnet=controlnet, **kwargs),
+    }
+
+
+def test_a_style_request_leaves_every_later_request_as_if_there_had_been_none(tokenizer_dir):
+    """After a request conditioned on a reference image through the IP-Adapter, plain requests of every mode give
+    the textures of a generator that never had an adapter (within 1e-5), and the scale of one styled request does
+    not carry over to the next (every call sets its own; no scale means 1)."""
+    never_styled = _every_mode(
+        ChordMaterialGenerator(tiny_sdxl(tokenizer_dir)), _controlnet(tiny_sdxl(tokenizer_dir), 9)
+    )
+    base = tiny_sdxl(tokenizer_dir)
+    generator, controlnet = ChordMaterialGenerator(base), _controlnet(base, 9)
+    reference = _attach_random_ip_adapter(base)
+    kwargs = {**SMALL, "output_type": "pt", "latents": _latents()}
+    styled_half = generator.generate_texture("oak", ip_adapter_image=reference, ip_adapter_scale=0.5, **kwargs)
+    after = _every_mode(generator, controlnet)
+    for mode, texture in never_styled.items():
+        assert (after[mode] - texture).abs().max().item() < 1e-5, mode
+    styled_default = generator.generate_texture("oak", ip_adapter_image=reference, **kwargs)
+    styled_one = generator.generate_texture("oak", ip_adapter_image=reference, ip_adapter_scale=1.0, **kwargs)
+    assert torch.equal(styled_default, styled_one)
+    assert (styled_half - styled_one).abs().max().item() > 1e-3  # the scale mattered, and was not kept
+    assert torch.equal(
+        generator.generate_texture("oak", ip_adapter_image=reference, ip_adapter_scale=0.5, **kwargs), styled_half
+    )
+
+
+def test_the_controlnet_is_an_argument_of_the_call_and_requests_can_run_at_once(base):
+    """Two ControlNets on one generator, the default never swapped; two requests on two threads at once (one
+    seamless with one ControlNet, one not seamless with the other) each give what they give alone, and the shared
+    modules are left unswitched."""
+    import threading
+
+    first, second = _controlnet(base, 11), _controlnet(base, 12)
+    generator = ChordMaterialGenerator(base, controlnet=first)
+    kwargs = {**SMALL, "output_type": "pt", "seed": 3, "control_image": _image(6)}
+    requests = {
+        "first, seamless": {**kwargs, "controlnet": first, "seamless": True},
+        "second, not seamless": {**kwargs, "controlnet": second, "seamless": False},
+    }
+    alone = {name: generator.generate_texture("oak", **request) for name, request in requests.items()}
+    assert (alone["first, seamless"] - alone["second, not seamless"]).abs().max().item() > 1e-3
+    assert generator.controlnet is first
+    before = {name: get_conv_padding(module) for name, module in (("unet", base.unet), ("vae", base.vae))}
+
+    results, errors, start = {}, [], threading.Barrier(2)
+
+    def run(name):
+        try:
+            start.wait(10)
+            results[name] = generator.generate_texture("oak", **requests[name])
+        except BaseException as error:  # reported by the main thread
+            errors.append(error)
+
+    threads = [threading.Thread(target=run, args=(name,)) for name in requests]
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join(120)
+    assert not errors, errors
+    for name in requests:
+        assert torch.equal(results[name], alone[name]), name
+    assert generator.controlnet is first
+    assert {name: get_conv_padding(module) for name, module in (("unet", base.unet), ("vae", base.vae))} == before
+    with pytest.raises(ValueError, match="`controlnet`"):
+        generator.generate_texture("oak", controlnet=second, **SMALL)

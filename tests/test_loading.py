@@ -1,6 +1,7 @@
-"""`chord_pipeline.loading.LoadedEstimator` across threads: the padding switch for an input that does not tile
-changes the shared Chord pipeline in place, so calls from two threads (the app with `CHORD_CONCURRENCY` > 1) must
-each run with their own padding. A tiny random Chord pipeline on the CPU."""
+"""`chord_pipeline.loading.LoadedEstimator` across threads: an input that does not tile is estimated with another
+padding for that call only (a per-call argument, nothing switched on the shared Chord pipeline), so calls from two
+threads (the app with `CHORD_CONCURRENCY` > 1) each run with their own padding, at once. A tiny random Chord
+pipeline on the CPU."""
 
 from __future__ import annotations
 
@@ -13,9 +14,10 @@ from pathlib import Path
 import pytest
 import torch
 
-from chord_pipeline.loading import NON_PERIODIC_PADDING, LoadedEstimator, estimation_lock, estimation_options
+from chord_pipeline.loading import LoadedEstimator, estimation_options
 from chord_pipeline.pipelines.chord import ChordPipeline
 from chord_pipeline.training.initialization import random_components
+from chord_pipeline.utils.seamless import get_conv_padding
 
 pytestmark = pytest.mark.usefixtures("one_thread")
 SIZE = 16
@@ -59,23 +61,24 @@ def test_a_periodic_and_a_non_periodic_call_on_two_threads_each_keep_their_paddi
     alone_periodic = maps_of(estimator.estimate(image, {}, tileable=True))
     alone_flat = maps_of(estimator.estimate(image, {}, tileable=False))
     assert (alone_periodic - alone_flat).abs().max() > 1e-3  # the two paddings give different maps
-    # The app's per-request copy: `dataclasses.replace` keeps the pipe, and so the lock.
+    # The app's per-request copy: `dataclasses.replace` keeps the pipe.
     periodic_copy = dataclasses.replace(estimator, settings={**estimator.settings})
-    assert estimation_lock(periodic_copy.pipe) is estimation_lock(estimator.pipe)
+    assert periodic_copy.pipe is estimator.pipe
+    modules_before = {name: get_conv_padding(getattr(estimator.pipe, name)) for name in ("unet", "vae")}
 
-    # Force the overlap: the non-periodic call, once switched, waits until the periodic thread has started its own
-    # call and then dawdles, so that call would run during the switch if nothing held it back.
+    # Force the overlap: the non-periodic call, inside its padding, waits until the periodic thread has started its
+    # own call and then dawdles, so the two chains run at the same time on the same networks.
     flat_inside, periodic_started = threading.Event(), threading.Event()
-    real_call = ChordPipeline.__call__
+    real_run = ChordPipeline._run_whole
 
-    def overlapping_call(self, *args, **kwargs):
-        if self.config.padding == NON_PERIODIC_PADDING:
+    def overlapping_run(self, *args, **kwargs):
+        if not args[-1]:  # `periodic`
             flat_inside.set()
             periodic_started.wait(10)
             time.sleep(0.2)
-        return real_call(self, *args, **kwargs)
+        return real_run(self, *args, **kwargs)
 
-    monkeypatch.setattr(ChordPipeline, "__call__", overlapping_call)
+    monkeypatch.setattr(ChordPipeline, "_run_whole", overlapping_run)
     results: dict[str, torch.Tensor] = {}
     errors: list[BaseException] = []
 
@@ -102,6 +105,8 @@ def test_a_periodic_and_a_non_periodic_call_on_two_threads_each_keep_their_paddi
     torch.testing.assert_close(results["periodic"], alone_periodic, atol=1e-5, rtol=0)
     torch.testing.assert_close(results["flat"], alone_flat, atol=1e-5, rtol=0)
     assert estimator.pipe.config.padding == "seamless"  # restored
+    # Nothing was switched on the shared networks.
+    assert {name: get_conv_padding(getattr(estimator.pipe, name)) for name in ("unet", "vae")} == modules_before
 
 
 # ------------------------------------------------------------------------------------------ what an estimate imports

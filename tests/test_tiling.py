@@ -246,7 +246,7 @@ def test_chord_switches_to_a_non_periodic_padding_for_one_input_and_back(golden_
         pass
 
     def record_padding(self, *args, **kwargs):  # instead of running the network
-        seen.append(self.config.padding)
+        seen.append(self._call_padding(kwargs.get("padding"), kwargs.get("tileable")))
         raise Stop
 
     with pytest.MonkeyPatch.context() as patch:

@@ -22,6 +22,16 @@ threw the fast layout away before every convolution (the convolution then conver
 `_conv_forward` is swapped for one that pads with `periodic_pad`, then convolves without padding, which is what
 `nn.Conv2d` itself computes in circular mode; switching back to zeros removes the swap.
 
+Two ways to switch, for two uses:
+
+- In place (`set_conv_padding`, `make_seamless`): the modules themselves change, for every caller, until switched
+  back. For a model one owns (a training script, a notebook).
+- For one call (`padding_scope`, `seamless_scope`): the modules are left as they are; their convolutions read the
+  padding of the scope the current thread (or task) is in from a `contextvars.ContextVar`, so two calls on two
+  threads over the same shared networks each get their own padding. The first scope over a convolution gives it a
+  forward that consults the scope (and otherwise does exactly what its `padding_mode` says); nothing else changes.
+  Pipelines shared by several requests (`ChordPipeline.__call__(padding=...)`, the SDXL generator) use this.
+
 Not covered: `nn.ConvTranspose2d` (torch only supports zero padding there; the SD / SDXL UNets and VAEs do not use
 it), 1D / 3D convolutions, other hand-written pads (e.g. the causal pads of video VAEs), and any non-convolutional
 position dependence (absolute position embeddings of DiT transformers make them non-equivariant whatever the
@@ -30,9 +40,11 @@ padding). The switch changes run-time attributes only: it is not saved by `save_
 
 from __future__ import annotations
 
+import contextlib
+import contextvars
 import types
 import warnings
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from typing import Any, Literal
 
 import torch
@@ -46,7 +58,9 @@ __all__ = [
     "get_conv_padding",
     "make_seamless",
     "memory_format_of",
+    "padding_scope",
     "periodic_pad",
+    "seamless_scope",
     "set_conv_padding",
 ]
 
@@ -160,6 +174,112 @@ def _circular_hand_pad_hook(conv: nn.Module, args: tuple[Any, ...]) -> tuple[Any
     return (periodic_pad(unpadded, _HAND_PAD), *args[1:])
 
 
+# --- Padding for one call --------------------------------------------------------------------------------------------
+
+# The padding of the current scope: id(convolution) -> "circular" / "zeros" for padded convolutions, and
+# id(hand-padding `Downsample2D`'s inner convolution) -> "circular" / "constant" for its hand pad. Empty: no scope.
+_NO_SCOPE: Mapping[int, str] = types.MappingProxyType({})
+_SCOPE: contextvars.ContextVar[Mapping[int, str]] = contextvars.ContextVar("chord_padding_scope", default=_NO_SCOPE)
+# Set on a convolution whose forward consults the scope.
+_SCOPED_ATTR = "_chord_padding_scoped"
+
+
+def _scoped_conv_forward(
+    conv: nn.Conv2d, input: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor | None
+) -> torch.Tensor:
+    """The forward of a padded convolution that follows the current scope, else its own `padding_mode`."""
+    mode = _SCOPE.get().get(id(conv), conv.padding_mode)
+    if mode == "circular":
+        return _periodic_conv_forward(conv, input, weight, bias)
+    if mode == "zeros":
+        return F.conv2d(input, weight, bias, conv.stride, conv.padding, conv.dilation, conv.groups)
+    return type(conv)._conv_forward(conv, input, weight, bias)  # "reflect" / "replicate": torch's own
+
+
+def _scoped_hand_pad_forward(
+    conv: nn.Conv2d, input: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor | None
+) -> torch.Tensor:
+    """The forward of a hand-padding `Downsample2D`'s inner convolution: in a scope, its input's last row and column
+    (the hand pad, whatever hooks made of it) are replaced by the scope's: the first row and column, or zeros."""
+    mode = _SCOPE.get().get(id(conv))
+    if mode is not None:
+        unpadded = input[..., :-1, :-1]
+        input = periodic_pad(unpadded, _HAND_PAD) if mode == "circular" else F.pad(unpadded, _HAND_PAD)
+    return type(conv)._conv_forward(conv, input, weight, bias)
+
+
+def _make_scoped(conv: nn.Conv2d, forward: Any) -> None:
+    # One attribute assignment, the same for every thread: safe to repeat, and a no-op the second time.
+    if not getattr(conv, _SCOPED_ATTR, False):
+        conv._conv_forward = types.MethodType(forward, conv)
+        setattr(conv, _SCOPED_ATTR, True)
+
+
+def _scope_modes(module: nn.Module, mode: str, hand_pad: bool) -> dict[int, str]:
+    modes: dict[int, str] = {}
+    for _, conv in _iter_convs(module):
+        _make_scoped(conv, _scoped_conv_forward)
+        modes[id(conv)] = mode
+    for name, down in _iter_hand_pads(module):
+        if not isinstance(down.conv, nn.Conv2d):
+            raise ValueError(
+                f"`{name}`'s convolution is a {type(down.conv).__name__}, not an nn.Conv2d: its hand pad can only be "
+                "switched in place (`set_conv_padding`)."
+            )
+        _make_scoped(down.conv, _scoped_hand_pad_forward)
+        modes[id(down.conv)] = "circular" if hand_pad else "constant"
+    return modes
+
+
+@contextlib.contextmanager
+def padding_scope(*settings: tuple[nn.Module, ConvPaddingMode, bool]) -> Iterator[None]:
+    """Pads the given modules' convolutions as asked for the calls made inside the block, on this thread only.
+
+    ```py
+    >>> with padding_scope((vae, "circular", True), (unet, "zeros", False)):
+    ...     latent = vae.encode(image).latent_dist.mean  # circular here; other threads see the VAE unchanged
+    ```
+
+    Args:
+        settings: `(module, mode, hand_pad)` triples: every padded `nn.Conv2d` of `module` pads in `mode`
+            (`"circular"` or `"zeros"`), and the hand pad of its `Downsample2D` layers is circular if `hand_pad`.
+
+    The modules are not switched: their state (`get_conv_padding`, `padding_mode`, hooks) stays what it was, and
+    outside the block, or on another thread, they compute exactly what that state says. Scopes nest (the inner one
+    wins for the modules it names) and are restored on exit, by exception too.
+    """
+    modes = dict(_SCOPE.get())
+    for setting in settings:
+        if not (isinstance(setting, tuple) and len(setting) == 3 and isinstance(setting[0], nn.Module)):
+            raise ValueError(f"`settings` must be (module, mode, hand_pad) triples, got {setting!r}.")
+        module, mode, hand_pad = setting
+        if not isinstance(hand_pad, bool):
+            raise ValueError(f"`hand_pad` must be a bool, got {type(hand_pad).__name__}.")
+        modes.update(_scope_modes(module, _check_mode(mode), hand_pad))
+    token = _SCOPE.set(modes)
+    try:
+        yield
+    finally:
+        _SCOPE.reset(token)
+
+
+def seamless_scope(target: Any, enabled: bool = True, components: Sequence[str] | None = None):
+    """`make_seamless` for the calls inside a `with` block on this thread only, the modules left unswitched
+    (`padding_scope`): what a pipeline shared by concurrent requests needs.
+
+    ```py
+    >>> with seamless_scope(pipe):
+    ...     image = pipe(prompt).images[0]  # tiles; a call on another thread meanwhile pads as pipe's modules say
+    ```
+
+    Arguments as `make_seamless` (the same components are switched: text and image encoders are left alone).
+    """
+    if not isinstance(enabled, bool):
+        raise ValueError(f"`enabled` must be a bool, got {type(enabled).__name__}.")
+    mode = "circular" if enabled else "zeros"
+    return padding_scope(*((module, mode, enabled) for _, module in _resolve_targets(target, components)))
+
+
 def _hand_pad_is_circular(down: Downsample2D) -> bool:
     handle = getattr(down, _HOOK_ATTR, None)
     if handle is None:
@@ -187,6 +307,8 @@ def _set_conv_mode(conv: nn.Conv2d, mode: str) -> None:
         if list(conv._reversed_padding_repeated_twice) != expected:
             conv._reversed_padding_repeated_twice = expected
     conv.padding_mode = mode
+    if getattr(conv, _SCOPED_ATTR, False):
+        return  # its forward reads the scope, then this mode
     if mode == "circular":
         conv._conv_forward = types.MethodType(_periodic_conv_forward, conv)
     else:

@@ -10,8 +10,6 @@ rather than diffusers' `BaseOutput` (its `to_tuple()` kept). `pipeline_chord` re
 from __future__ import annotations
 
 import math
-import threading
-import weakref
 from dataclasses import dataclass, fields
 from typing import TYPE_CHECKING, Any, Literal, Protocol, runtime_checkable
 
@@ -32,6 +30,7 @@ if TYPE_CHECKING:
 
 __all__ = [
     "GRID_SEARCH_VIEWS",
+    "NON_PERIODIC_PADDING",
     "OUTPUT_TYPES",
     "PADDING_MODES",
     "PADDING_PLAN",
@@ -40,7 +39,7 @@ __all__ = [
     "PaddingMode",
     "check_ambient_occlusion_strength",
     "check_estimation_arguments",
-    "estimation_lock",
+    "check_tileable_override",
     "finalize_chain_output",
 ]
 
@@ -60,6 +59,9 @@ PADDING_PLAN: dict[str, tuple[ConvPaddingMode, bool, ConvPaddingMode]] = {
     "circular": ("circular", False, "circular"),
 }
 PADDING_MODES: tuple[str, ...] = tuple(PADDING_PLAN)
+# The preset a seamless `ChordPipeline` call uses for an input that does not tile (`tileable=False`): the reference
+# demo's, whose UNet and VAE encoder hand pad do not wrap around.
+NON_PERIODIC_PADDING = "zeros"
 
 
 @dataclass
@@ -121,12 +123,25 @@ class ChordPipelineOutput:
 @runtime_checkable
 class MaterialEstimator(Protocol):
     """What every material estimator implements (`ChordPipeline`, `ClassicChordEstimator`): one call from texture
-    images to a `ChordPipelineOutput`, so the CLI, the app and the generator take either.
+    images to a `ChordPipelineOutput`, so the CLI, the app and the generator take either. Every implementation
+    accepts every argument below, by keyword, with these meanings (`tests/test_estimator_contract.py`):
 
-    `size_multiple` is the multiple a `processing_resolution` must be (1: any size). `ambient_occlusion_strength`
-    (0: no map) is the strength of the ambient occlusion computed from the integrated height (see
-    `finalize_chain_output`). Estimators may take further keyword arguments of their own (`ChordPipeline`:
-    `batch_size`, `tiled`, `tile_overlap`, `generator`).
+    - `processing_resolution`: the longer edge to work at (a multiple of `size_multiple`; `None` or 0: native).
+      Tileable inputs are resampled periodically (never wrap-padded by a partial period), so the maps tile.
+    - `light_direction`: `[3]` or `[B, 3]`, the light in the renderer's frame; estimated when `None`.
+    - `grid_search_view`: the camera of a per-pixel roughness/metalness grid search (`GRID_SEARCH_VIEWS`; `None`:
+      the estimator's default). An estimator that searches no per-pixel grid checks it and has nothing to apply
+      it to.
+    - `tiled`: keep native detail for inputs larger than `processing_resolution` (Chord: overlapping tiles; the
+      classic estimator, whose cost is linear in pixels: the whole image at native size).
+    - `output_type` (`"pil"`, `"np"`, `"pt"`), `return_dict`: as in diffusers.
+    - `ambient_occlusion_strength` (0: no map): the strength of the ambient occlusion computed from the integrated
+      height (see `finalize_chain_output`).
+    - `tileable`: `False` for an input that does not tile (no wrap-around for this call: Chord pads with
+      `NON_PERIODIC_PADDING`, the classic estimator mirrors); `None` keeps the estimator's own setting.
+
+    `size_multiple` is the multiple a `processing_resolution` must be (1: any size). Estimators may take further
+    keyword arguments of their own (`ChordPipeline`: `batch_size`, `tile_overlap`, `generator`, `padding`).
     """
 
     size_multiple: int
@@ -137,10 +152,19 @@ class MaterialEstimator(Protocol):
         processing_resolution: int | None = 1024,
         light_direction: torch.Tensor | None = None,
         grid_search_view: str | None = None,
+        tiled: bool = False,
         output_type: str = "np",
         return_dict: bool = True,
         ambient_occlusion_strength: float = DEFAULT_AMBIENT_OCCLUSION_STRENGTH,
+        tileable: bool | None = None,
     ) -> ChordPipelineOutput | tuple: ...
+
+
+def check_tileable_override(tileable: object) -> bool | None:
+    """Checks the estimators' per-call `tileable` (a bool, or `None` for the estimator's own setting)."""
+    if tileable is not None and not isinstance(tileable, bool):
+        raise ValueError(f"`tileable` must be a bool or None, got {tileable!r}.")
+    return tileable
 
 
 def check_estimation_arguments(
@@ -210,22 +234,3 @@ def finalize_chain_output(
     else:
         result = {name: value.cpu() for name, value in result.items()}
     return ChordPipelineOutput(**result, light_direction=maps["light_direction"].cpu())
-
-
-_estimation_locks: weakref.WeakKeyDictionary[Any, threading.Lock] = weakref.WeakKeyDictionary()
-_estimation_locks_guard = threading.Lock()
-
-
-def estimation_lock(pipe: Any) -> threading.Lock:
-    """The lock held around every call of the Chord pipeline `pipe` that may meet another thread's: one per pipe.
-
-    `LoadedEstimator` switches a seamless pipe's convolutions in place to `chord_pipeline.loading.NON_PERIODIC_PADDING`
-    for one input that does not tile; a call on another thread meanwhile (the app running jobs side by side) would run
-    with the wrong padding. So every `LoadedEstimator` over `pipe` (`dataclasses.replace` copies included) and
-    `ChordMaterialGenerator`'s estimates hold this lock while they call it.
-    """
-    with _estimation_locks_guard:
-        lock = _estimation_locks.get(pipe)
-        if lock is None:
-            lock = _estimation_locks[pipe] = threading.Lock()
-        return lock

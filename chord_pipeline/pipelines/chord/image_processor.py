@@ -41,6 +41,12 @@ class ChordImageProcessor:
         return tuple(max(multiple, round(edge * scale / multiple) * multiple) for edge in (height, width))
 
     @staticmethod
+    def native_size(height: int, width: int, multiple: int) -> tuple[int, int]:
+        """The size nearest to `(height, width)` whose edges are multiples of `multiple`: where a tileable image is
+        resampled to at native resolution (periodically, so it keeps its period)."""
+        return tuple(max(multiple, round(edge / multiple) * multiple) for edge in (height, width))
+
+    @staticmethod
     def resize(image: torch.Tensor, size: tuple[int, int], periodic: bool) -> torch.Tensor:
         """Antialiased bilinear resize of `[B, C, H, W]`; `periodic=True` wraps the filter taps around the borders."""
         return image_ops.resize(image, tuple(size), periodic=periodic, resample="bilinear")

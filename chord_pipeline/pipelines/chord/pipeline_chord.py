@@ -24,22 +24,24 @@ from ...physics.grid_search import search_roughness_metalness
 from ...physics.irradiance import approximate_irradiance
 from ...physics.lighting import estimate_light_direction
 from ...physics.occlusion import DEFAULT_AMBIENT_OCCLUSION_STRENGTH
-from ...utils.seamless import set_conv_padding
+from ...utils.seamless import padding_scope, set_conv_padding
 from ...utils.upsampling import set_fast_upsampling
 
 # What both estimators share lives in `estimation` (no diffusers there, so the classic estimator starts fast); the
 # names stay importable from here.
 from .estimation import GRID_SEARCH_VIEWS as GRID_SEARCH_VIEWS
-from .estimation import OUTPUT_TYPES as OUTPUT_TYPES
 from .estimation import (
+    NON_PERIODIC_PADDING,
     PADDING_MODES,
     PADDING_PLAN,
     ChordPipelineOutput,
     PaddingMode,
     check_ambient_occlusion_strength,
     check_estimation_arguments,
+    check_tileable_override,
     finalize_chain_output,
 )
+from .estimation import OUTPUT_TYPES as OUTPUT_TYPES
 from .estimation import MaterialEstimator as MaterialEstimator
 from .image_processor import ChordImageProcessor, PipelineImageInput
 
@@ -153,13 +155,30 @@ class ChordPipeline(DiffusionPipeline):
             module.compile(**compile_kwargs)
 
     def set_padding(self, padding: PaddingMode) -> None:
-        """Switches how the VAE and UNet convolutions pad (see the class docstring)."""
-        if padding not in PADDING_MODES:
-            raise ValueError(f"`padding` must be one of {PADDING_MODES}, got {padding!r}.")
-        vae_mode, hand_pad, unet_mode = PADDING_PLAN[padding]
+        """Makes `padding` the pipeline's default (its config) and switches the VAE and UNet convolutions to it in
+        place, for direct use of the modules (training, `encode` / `predict`). A call's own `padding` argument
+        switches nothing (`padding_scope`)."""
+        vae_mode, hand_pad, unet_mode = PADDING_PLAN[_check_padding(padding)]
         set_conv_padding(self.vae, vae_mode, hand_pad=hand_pad)
         set_conv_padding(self.unet, unet_mode, hand_pad=False)
         self.register_to_config(padding=padding)
+
+    def _call_padding(self, padding: str | None, tileable: bool | None) -> str:
+        """The preset of one call, from its `padding` and `tileable` arguments and the config."""
+        if padding is None:
+            padding = NON_PERIODIC_PADDING if tileable is False and self.config.padding == "seamless" else None
+        padding = _check_padding(self.config.padding if padding is None else padding)
+        if tileable is not None and tileable != (padding == "seamless"):
+            raise ValueError(
+                f"`tileable={tileable}` contradicts `padding={padding!r}`: only the 'seamless' preset wraps around."
+            )
+        return padding
+
+    def padding_scope(self, padding: PaddingMode | None = None):
+        """A context in which the VAE and the UNet pad as the preset `padding` says (default: the config's), for
+        this thread only: the modules are not switched, so concurrent calls with other paddings are unaffected."""
+        vae_mode, hand_pad, unet_mode = PADDING_PLAN[_check_padding(padding or self.config.padding)]
+        return padding_scope((self.vae, vae_mode, hand_pad), (self.unet, unet_mode, False))
 
     # ------------------------------------------------------------------------------------------------------------
     # Building blocks of the chain
@@ -234,6 +253,8 @@ class ChordPipeline(DiffusionPipeline):
         output_type: str = "np",
         return_dict: bool = True,
         ambient_occlusion_strength: float = DEFAULT_AMBIENT_OCCLUSION_STRENGTH,
+        tileable: bool | None = None,
+        padding: PaddingMode | None = None,
     ) -> ChordPipelineOutput | tuple:
         r"""
         Estimates the PBR material of each image.
@@ -243,8 +264,9 @@ class ChordPipeline(DiffusionPipeline):
                 `[C,H,W]`/`[B,C,H,W]` in [0, 1]; arrays `[H,W,C]`/`[B,H,W,C]` (uint8, uint16 or float). Images of a
                 list must share one size.
             processing_resolution (`int`, *optional*, defaults to 1024): Longer edge the chain runs at (a multiple of
-                the networks' stride); `None` or `0` means the native resolution (padded as the networks need, then
-                cropped back). Outputs always come back at the input's size.
+                the networks' stride); `None` or `0` means the native resolution (a tileable input resampled
+                periodically to the nearest multiples of the stride, others padded; both brought back). Outputs
+                always come back at the input's size.
             light_direction (`torch.Tensor`, *optional*): `[3]` or `[B, 3]`, the light in the renderer's frame; by
                 default estimated per image from the approximate irradiance.
             batch_size (`int`, defaults to 1): Images per network pass.
@@ -261,6 +283,12 @@ class ChordPipeline(DiffusionPipeline):
             ambient_occlusion_strength (`float`, defaults to 1.0): Strength of the ambient occlusion computed from the
                 integrated height (not estimated by the network): the exponent on the horizon-based visibility
                 (`chord_pipeline.physics.occlusion.ambient_occlusion`); 0 means no ambient occlusion map.
+            tileable (`bool`, *optional*): `False` for an input that does not tile: this call runs without
+                wrap-around (`padding` defaults to `NON_PERIODIC_PADDING` instead of the seamless preset). `None` (the
+                default): as the padding preset says. `True` needs the `"seamless"` preset.
+            padding (`str`, *optional*): The padding preset of this call (see the class docstring); defaults to the
+                config's. Only this call pads so: the modules are not switched (`padding_scope`), so calls on other
+                threads keep theirs.
 
         Examples:
 
@@ -278,15 +306,21 @@ class ChordPipeline(DiffusionPipeline):
             image, processing_resolution, light_direction, batch_size, output_type, grid_search_view, tile_overlap
         )  # [N,3,H,W], [N,3] or None
         check_ambient_occlusion_strength(ambient_occlusion_strength)
-        periodic = self.config.padding == "seamless"
+        padding = self._call_padding(padding, check_tileable_override(tileable))
+        periodic = padding == "seamless"
         num_images, _, height, width = images.shape
 
         # 1. Choose how to run: whole images at a processing size, or tiles at native size.
         use_tiles = tiled and processing_resolution and max(height, width) > processing_resolution
-        if use_tiles:
-            maps = self._run_tiled(images, processing_resolution, light_direction, tile_overlap, grid_search_view)
-        else:
-            maps = self._run_whole(images, processing_resolution, light_direction, batch_size, grid_search_view)
+        with self.padding_scope(padding):
+            if use_tiles:
+                maps = self._run_tiled(
+                    images, processing_resolution, light_direction, tile_overlap, grid_search_view, periodic
+                )
+            else:
+                maps = self._run_whole(
+                    images, processing_resolution, light_direction, batch_size, grid_search_view, periodic
+                )
 
         # 2. Post-processing (reference section 8), height, ambient occlusion, output format.
         output = finalize_chain_output(maps, periodic, output_type, ambient_occlusion_strength)
@@ -300,12 +334,20 @@ class ChordPipeline(DiffusionPipeline):
         light_direction: torch.Tensor | None,
         batch_size: int,
         grid_search_view: str,
+        periodic: bool,
     ) -> dict[str, torch.Tensor]:
-        """Runs the chain on whole images at the processing size, returning the maps at the input size."""
-        periodic = self.config.padding == "seamless"
+        """Runs the chain on whole images at the processing size, returning the maps at the input size.
+
+        The networks need sizes that are multiples of their stride. A tileable input is resampled periodically to one
+        (at native resolution: the nearest multiples of its size) and back, so the networks see its own period; a
+        wrap-around pad to the next multiple would make them see a torus of the wrong period. Other inputs are padded
+        by replication at native resolution, then cropped back."""
         num_images, _, height, width = images.shape
         if processing_resolution:
             size = self.image_processor.processing_size(height, width, processing_resolution, self.size_multiple)
+            work, padding = self.image_processor.resize(images, size, periodic), (0, 0)
+        elif periodic:
+            size = self.image_processor.native_size(height, width, self.size_multiple)
             work, padding = self.image_processor.resize(images, size, periodic), (0, 0)
         else:
             work, padding = self.image_processor.pad_to_multiple(images, self.size_multiple, periodic)
@@ -331,9 +373,9 @@ class ChordPipeline(DiffusionPipeline):
         light_direction: torch.Tensor | None,
         tile_overlap: float,
         grid_search_view: str,
+        periodic: bool,
     ) -> dict[str, torch.Tensor]:
         """Overlapping tiles at native resolution, blended with smooth weights; one light for the whole image."""
-        periodic = self.config.padding == "seamless"
         multiple = self.size_multiple
         num_images, _, height, width = images.shape
         if light_direction is None:
@@ -343,7 +385,7 @@ class ChordPipeline(DiffusionPipeline):
             basecolor = torch.cat([self.predict("basecolor", {"render": self.encode(item[None])}) for item in small])
             light_direction = estimate_light_direction(approximate_irradiance(small, basecolor))
         # Work at the native size rounded to the networks' multiple (a resize, so tileable images keep tiling).
-        work_size = tuple(max(multiple, round(edge / multiple) * multiple) for edge in (height, width))
+        work_size = self.image_processor.native_size(height, width, multiple)
         work = self.image_processor.resize(images, work_size, periodic)
         tile = processing_resolution
         plans = [_tile_offsets(edge, min(tile, edge), tile_overlap, multiple, periodic) for edge in work_size]
@@ -442,6 +484,12 @@ class ChordPipeline(DiffusionPipeline):
         pipe.set_fast_upsampling(True)
         logger.info(f"Loaded the Chord checkpoint {path}")
         return pipe
+
+
+def _check_padding(padding: object) -> str:
+    if padding not in PADDING_MODES:
+        raise ValueError(f"`padding` must be one of {PADDING_MODES}, got {padding!r}.")
+    return padding
 
 
 def encode_image(vae: AutoencoderKL, image: torch.Tensor) -> torch.Tensor:

@@ -49,7 +49,13 @@ from ...physics.occlusion import DEFAULT_AMBIENT_OCCLUSION_STRENGTH
 from ...physics.render import REFERENCE_AMBIENT
 from ...utils import image_ops
 from ...utils.image_ops import gaussian_blur
-from ..chord.estimation import ChordPipelineOutput, check_estimation_arguments, finalize_chain_output
+from ..chord.estimation import (
+    GRID_SEARCH_VIEWS,
+    ChordPipelineOutput,
+    check_estimation_arguments,
+    check_tileable_override,
+    finalize_chain_output,
+)
 from ..chord.image_processor import ChordImageProcessor, PipelineImageInput
 
 MODEL_NAME = "classic (no weights)"
@@ -152,29 +158,34 @@ class ClassicChordEstimator:
         image: PipelineImageInput,
         processing_resolution: int | None = 1024,
         light_direction: torch.Tensor | None = None,
+        grid_search_view: str | None = None,
+        tiled: bool = False,
         output_type: str = "np",
         return_dict: bool = True,
         ambient_occlusion_strength: float = DEFAULT_AMBIENT_OCCLUSION_STRENGTH,
         tileable: bool | None = None,
     ) -> ChordPipelineOutput | tuple:
-        """Estimates the material of each image (the `MaterialEstimator` call; arguments as `ChordPipeline.__call__`,
-        which also takes `batch_size`, `tiled`, `tile_overlap`, `generator` and `grid_search_view`: the classic
-        steps run on whole images, draw no noise and search no per-pixel grid).
+        """Estimates the material of each image: the `MaterialEstimator` call, every argument with the meaning the
+        protocol gives it.
 
+        The classic steps search no per-pixel roughness/metalness grid, so `grid_search_view` is checked and has
+        nothing to apply to. Their cost is linear in the pixels and they see the whole image at once, so `tiled`
+        (native detail for inputs larger than `processing_resolution`) estimates the whole image at native size.
         `tileable` overrides the estimator's own setting for this call (`None`: keep it): `False` for an input that
         does not tile (its borders are mirrored instead of wrapped, and the maps do not tile either)."""
+        tileable = check_tileable_override(tileable)
         if tileable is None:
             tileable = self.tileable
-        elif not isinstance(tileable, bool):
-            raise ValueError(f"`tileable` must be a bool or None, got {tileable!r}.")
+        if not isinstance(tiled, bool):
+            raise ValueError(f"`tiled` must be a bool, got {tiled!r}.")
         if processing_resolution is None:
             processing_resolution = 0
         images, light_direction = check_estimation_arguments(
-            image, processing_resolution, light_direction, output_type, "orthographic"
+            image, processing_resolution, light_direction, output_type, grid_search_view or GRID_SEARCH_VIEWS[0]
         )  # [N,3,H,W], [N,3] or None
         height, width = images.shape[-2:]
         work = images
-        if processing_resolution and max(height, width) > processing_resolution:
+        if processing_resolution and not tiled and max(height, width) > processing_resolution:
             size = self.image_processor.processing_size(height, width, processing_resolution, 1)
             work = self.image_processor.resize(images, size, tileable)
         maps = self.estimate(work, light_direction, tileable)

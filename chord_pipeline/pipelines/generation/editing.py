@@ -24,7 +24,6 @@ import torch.nn.functional as F
 from ...materials import Material
 from ...physics.height import normal_to_height
 from ...utils.image_ops import gaussian_blur, to_image_tensor, to_mask_tensor, to_pil
-from ..chord.estimation import estimation_lock
 from .outputs import GenerationOutput
 
 if TYPE_CHECKING:
@@ -276,9 +275,7 @@ def edit_material(
     weight = feather_mask(binary[0, 0], feather, periodic=material.tileable)
     composite_texture = _blend(image, repainted, weight)
 
-    estimator = generator.estimator
-    with estimation_lock(estimator):  # not while another thread switches its padding
-        estimation = estimator(composite_texture, output_type="pt", **(estimator_kwargs or {}))
+    estimation = generator.estimator(composite_texture, output_type="pt", **(estimator_kwargs or {}))
     estimate = estimation.to_materials(tileable=material.tileable, metadata=generation.record())[0]
     composite = composite_materials(
         material,

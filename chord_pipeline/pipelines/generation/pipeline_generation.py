@@ -4,8 +4,14 @@
 image), `StableDiffusionXLImg2ImgPipeline` (variations of a reference image), `StableDiffusionXLInpaintPipeline`
 (repainting a masked region) and optionally `StableDiffusionXLControlNetPipeline`. The three derived pipelines are
 made lazily with `from_pipe`, so they share the base pipeline's weights (one copy in memory). Every generation runs
-inside `make_seamless`, which pads the UNet's, VAE's and ControlNet's convolutions circularly for the duration of the
-call only: the texture tiles, and the pipelines are left as they were.
+inside `seamless_scope`, which pads the UNet's, VAE's and ControlNet's convolutions circularly for that call on its
+thread only: the texture tiles, and the modules are not switched.
+
+Each request is self-contained: it gets what it asked for whatever ran before. What the shared pipelines keep
+between calls (the IP-Adapter's scale on the UNet's attention processors, the image encoder registered on a derived
+pipeline) is set by every call under the generator's lock, and a request without a reference image on a generator
+that has an IP-Adapter runs it at scale 0 (diffusers then skips its attention: the texture is that of a generator
+that never had one). The ControlNet is an argument of the call, never swapped on the shared generator.
 
 The texture then goes through an estimator with `ChordPipeline`'s call shape (`ChordPipeline` with the real weights,
 or the weightless `ClassicChordEstimator`), which returns the `Material`.
@@ -14,6 +20,7 @@ or the weightless `ClassicChordEstimator`), which returns the `Material`.
 from __future__ import annotations
 
 import random
+import threading
 from collections.abc import Callable
 from typing import Any
 
@@ -30,10 +37,9 @@ from diffusers import (
 
 from ...materials import Material
 from ...utils.image_ops import resize_periodic, to_image_tensor, to_mask_tensor, to_pil
-from ...utils.seamless import make_seamless
-from ..chord.estimation import estimation_lock
+from ...utils.seamless import seamless_scope
 from .editing import edit_material
-from .loaders import load_controlnet
+from .loaders import load_controlnet, load_ip_adapter
 from .outputs import GeneratedTexture, GenerationOutput
 from .prompts import DEFAULT_NEGATIVE_PROMPT, TEXTURE_PROMPT_TEMPLATE, build_prompt
 
@@ -76,8 +82,11 @@ class ChordMaterialGenerator:
         controlnet (`ControlNetModel`, *optional*): Enables `control_image` (e.g. a depth or edge map to follow).
         model_id (`str`, *optional*): Recorded in the metadata; defaults to the base pipeline's `_name_or_path`.
 
-    IP-Adapter: load one on the base pipeline with diffusers' loader (`generator.base.load_ip_adapter(...)`), then
-    pass `ip_adapter_image` and `ip_adapter_scale`.
+    IP-Adapter: load one with `generator.load_ip_adapter(...)` (diffusers' loader, under the generator's lock), then
+    pass `ip_adapter_image` and `ip_adapter_scale`; requests without `ip_adapter_image` are unaffected by it.
+
+    One generator may serve several threads: the calls that use its shared pipelines run one at a time (its lock),
+    and the estimates of their textures run outside it.
 
     ```py
     >>> generator = ChordMaterialGenerator.from_pretrained("stabilityai/stable-diffusion-xl-base-1.0", device="cuda")
@@ -104,7 +113,10 @@ class ChordMaterialGenerator:
         self._estimator = estimator
         self.controlnet = controlnet
         self.model_id = model_id or getattr(base_pipeline.config, "_name_or_path", None) or "unknown"
-        self._derived: dict[str, DiffusionPipeline] = {}
+        self._derived: dict[Any, DiffusionPipeline] = {}
+        self._neutral_ip_embeds: dict[bool, list[torch.Tensor]] = {}
+        # Held while a call sets and uses what the shared pipelines keep (IP-Adapter scale, derived pipelines).
+        self._lock = threading.RLock()
         self.last_seed: int | None = None
 
     @classmethod
@@ -151,36 +163,66 @@ class ChordMaterialGenerator:
     def controlnet_pipeline(self) -> StableDiffusionXLControlNetPipeline:
         return self.pipeline_for("controlnet")
 
-    def pipeline_for(self, mode: str) -> DiffusionPipeline:
-        """The stock pipeline that runs `mode` (derived from the base pipeline on first use, weights shared)."""
+    def pipeline_for(self, mode: str, controlnet: Any | None = None) -> DiffusionPipeline:
+        """The stock pipeline that runs `mode` (derived from the base pipeline on first use, weights shared); for
+        `"controlnet"`, the one with `controlnet` (default: the generator's), one derived pipeline per ControlNet."""
         if mode not in GENERATION_MODES:
             raise ValueError(f"`mode` must be one of {GENERATION_MODES}, got {mode!r}.")
         if mode == "text":
             return self.base
-        if mode == "controlnet" and self.controlnet is None:
-            raise ValueError("`control_image` needs a ControlNet: construct the generator with `controlnet=...`.")
-        pipeline = self._derived.get(mode)
-        if pipeline is None or (mode == "controlnet" and pipeline.controlnet is not self.controlnet):
-            if mode == "img2img":
-                pipeline = StableDiffusionXLImg2ImgPipeline.from_pipe(self.base)
-            elif mode == "inpaint":
-                pipeline = StableDiffusionXLInpaintPipeline.from_pipe(self.base)
-            else:
-                pipeline = StableDiffusionXLControlNetPipeline.from_pipe(self.base, controlnet=self.controlnet)
-            # Pipelines derived later follow the progress-bar settings given to the generator.
-            pipeline.set_progress_bar_config(**getattr(self.base, "_progress_bar_config", {}))
-            self._derived[mode] = pipeline
-        # An IP-Adapter loaded on the base after the derivation registered its image encoder there only.
-        for name in ("image_encoder", "feature_extractor"):
-            base_value = getattr(self.base, name, None)
-            if hasattr(pipeline, name) and getattr(pipeline, name) is not base_value:
-                pipeline.register_modules(**{name: base_value})
+        controlnet = controlnet if controlnet is not None else self.controlnet
+        if mode == "controlnet" and controlnet is None:
+            raise ValueError(
+                "`control_image` needs a ControlNet: pass `controlnet=...` or construct the generator with it."
+            )
+        key = (mode, id(controlnet)) if mode == "controlnet" else mode
+        with self._lock:
+            pipeline = self._derived.get(key)
+            if pipeline is None or (mode == "controlnet" and pipeline.controlnet is not controlnet):
+                if mode == "img2img":
+                    pipeline = StableDiffusionXLImg2ImgPipeline.from_pipe(self.base)
+                elif mode == "inpaint":
+                    pipeline = StableDiffusionXLInpaintPipeline.from_pipe(self.base)
+                else:
+                    pipeline = StableDiffusionXLControlNetPipeline.from_pipe(self.base, controlnet=controlnet)
+                # Pipelines derived later follow the progress-bar settings given to the generator.
+                pipeline.set_progress_bar_config(**getattr(self.base, "_progress_bar_config", {}))
+                self._derived[key] = pipeline
+            # An IP-Adapter loaded on the base after the derivation registered its image encoder there only.
+            for name in ("image_encoder", "feature_extractor"):
+                base_value = getattr(self.base, name, None)
+                if hasattr(pipeline, name) and getattr(pipeline, name) is not base_value:
+                    pipeline.register_modules(**{name: base_value})
         return pipeline
 
     def set_progress_bar_config(self, **kwargs: Any) -> None:
-        self.base.set_progress_bar_config(**kwargs)
-        for pipeline in self._derived.values():
-            pipeline.set_progress_bar_config(**kwargs)
+        with self._lock:
+            self.base.set_progress_bar_config(**kwargs)
+            for pipeline in self._derived.values():
+                pipeline.set_progress_bar_config(**kwargs)
+
+    @property
+    def has_ip_adapter(self) -> bool:
+        """Whether an IP-Adapter is loaded into the (shared) UNet."""
+        unet = self.base.unet
+        return getattr(unet, "encoder_hid_proj", None) is not None and (
+            getattr(unet.config, "encoder_hid_dim_type", None) == "ip_image_proj"
+        )
+
+    def load_ip_adapter(self, reference: str | None = None, device: str | torch.device | None = None) -> None:
+        """Loads the SDXL IP-Adapter (`chord_pipeline.pipelines.generation.loaders.load_ip_adapter`: a hub id or a
+        folder; raises `ModelLoadError`) into the shared UNet, between requests (under the generator's lock), unless
+        one is loaded. Requests without `ip_adapter_image` are unaffected by it."""
+        with self._lock:
+            if self.has_ip_adapter:
+                return
+            if reference is None:
+                load_ip_adapter(self.base)
+            else:
+                load_ip_adapter(self.base, reference)
+            if device is not None:
+                self.base.to(device)
+            self._neutral_ip_embeds.clear()
 
     # --- Generation -------------------------------------------------------------------------------------------------
 
@@ -199,6 +241,7 @@ class ChordMaterialGenerator:
         strength: float | None = None,
         control_image: Any | None = None,
         controlnet_conditioning_scale: float = 1.0,
+        controlnet: Any | None = None,
         mask: Any | None = None,
         init_image: Any | None = None,
         ip_adapter_image: Any | None = None,
@@ -230,9 +273,10 @@ class ChordMaterialGenerator:
                 img2img and 0.9999 for inpainting; only valid with `reference_image` or `init_image`.
             control_image: The ControlNet condition, of size (`height`, `width`).
             controlnet_conditioning_scale (`float`): As in diffusers.
+            controlnet (`ControlNetModel`, *optional*): The ControlNet of this call (default: the generator's).
             mask, init_image: Inpainting: the image and its mask (white = repaint), of the same size.
             ip_adapter_image, ip_adapter_scale: Conditioning on an image through an IP-Adapter loaded beforehand
-                with `generator.base.load_ip_adapter(...)`.
+                with `generator.load_ip_adapter(...)`; the scale defaults to 1 (every call sets its own).
             latents (`torch.Tensor`, *optional*): Initial noise `[1, 4, height / 8, width / 8]` (with SDXL's VAE), as
                 in diffusers (in img2img the stock pipeline takes it as the already-noised start).
             output_type (`str`): `"pil"` (a `PIL.Image.Image`), `"pt"` (`[1, 3, H, W]` in [0, 1]) or `"np"`
@@ -271,13 +315,13 @@ class ChordMaterialGenerator:
             raise ValueError(f"`seed` must be an integer in [0, {_MAX_SEED}] or None, got {seed!r}.")
 
         # Mode.
-        mode = self._mode(reference_image, control_image, mask, init_image)
+        mode = self._mode(reference_image, control_image, mask, init_image, controlnet)
         if strength is not None:
             if mode not in ("img2img", "inpaint"):
                 raise ValueError("`strength` only applies with `reference_image` (img2img) or `init_image` (inpaint).")
             if isinstance(strength, bool) or not isinstance(strength, (int, float)) or not 0 < strength <= 1:
                 raise ValueError(f"`strength` must lie in (0, 1], got {strength!r}.")
-        pipeline = self.pipeline_for(mode)
+        pipeline = self.pipeline_for(mode, controlnet)
 
         kwargs: dict[str, Any] = {}
         if mode == "img2img":
@@ -340,8 +384,7 @@ class ChordMaterialGenerator:
             kwargs["latents"] = latents
 
         if ip_adapter_scale is not None or ip_adapter_image is not None:
-            self._set_ip_adapter(pipeline, ip_adapter_image, ip_adapter_scale)
-            kwargs["ip_adapter_image"] = ip_adapter_image
+            ip_adapter_scale = self._check_ip_adapter(ip_adapter_image, ip_adapter_scale)
 
         if callback_on_step_end is not None:
             kwargs["callback_on_step_end"] = callback_on_step_end
@@ -349,7 +392,8 @@ class ChordMaterialGenerator:
                 kwargs["callback_on_step_end_tensor_inputs"] = callback_on_step_end_tensor_inputs
 
         generator = torch.Generator().manual_seed(seed)
-        with make_seamless(pipeline, enabled=seamless):
+        with self._lock, seamless_scope(pipeline, enabled=seamless):
+            kwargs.update(self._ip_adapter_kwargs(pipeline, ip_adapter_image, ip_adapter_scale, guidance_scale))
             result = pipeline(
                 prompt=full_prompt,
                 negative_prompt=negative,
@@ -359,7 +403,7 @@ class ChordMaterialGenerator:
                 output_type=output_type,
                 **kwargs,
             )
-        self.last_seed = seed
+            self.last_seed = seed
         settings = {
             "steps": num_inference_steps,
             "guidance": float(guidance_scale),
@@ -400,8 +444,7 @@ class ChordMaterialGenerator:
         generation = self.generate_texture(prompt, output_type="pt", return_dict=True, **kwargs)
         image = generation.images.float().cpu().clamp(0, 1)  # [1, 3, H, W]
         estimator = self.estimator
-        with estimation_lock(estimator):  # not while another thread switches its padding
-            estimation = estimator(image, output_type="pt", **(estimator_kwargs or {}))
+        estimation = estimator(image, output_type="pt", **(estimator_kwargs or {}))
         metadata = {**generation.record(), "model": self.model_id, "estimator": _describe(estimator)}
         material = estimation.to_materials(tileable=generation.settings["seamless"], metadata=metadata)[0]
         return generation.output(to_pil(image[0]), material, metadata)
@@ -414,7 +457,7 @@ class ChordMaterialGenerator:
 
     # --- Internals --------------------------------------------------------------------------------------------------
 
-    def _mode(self, reference_image: Any, control_image: Any, mask: Any, init_image: Any) -> str:
+    def _mode(self, reference_image: Any, control_image: Any, mask: Any, init_image: Any, controlnet: Any) -> str:
         given = [
             name
             for name, value in (
@@ -434,24 +477,45 @@ class ChordMaterialGenerator:
         if reference_image is not None:
             return "img2img"
         if control_image is not None:
-            if self.controlnet is None:
-                raise ValueError("`control_image` needs a ControlNet: construct the generator with `controlnet=...`.")
+            if controlnet is None and self.controlnet is None:
+                raise ValueError(
+                    "`control_image` needs a ControlNet: pass `controlnet=...` or construct the generator with it."
+                )
             return "controlnet"
+        if controlnet is not None:
+            raise ValueError("`controlnet` only applies with `control_image`.")
         return "text"
 
-    def _set_ip_adapter(self, pipeline: DiffusionPipeline, image: Any, scale: float | None) -> None:
-        unet = pipeline.unet
-        loaded = getattr(unet, "encoder_hid_proj", None) is not None and (
-            getattr(unet.config, "encoder_hid_dim_type", None) == "ip_image_proj"
-        )
-        if not loaded:
+    def _check_ip_adapter(self, image: Any, scale: float | None) -> float:
+        if not self.has_ip_adapter:
             raise ValueError(
                 "`ip_adapter_scale` / `ip_adapter_image` need an IP-Adapter: load one first with "
-                "`generator.base.load_ip_adapter(...)`."
+                "`generator.load_ip_adapter(...)`."
             )
         if image is None:
             raise ValueError("`ip_adapter_image` is required with an IP-Adapter (the image to condition on).")
-        if scale is not None:
-            if isinstance(scale, bool) or not isinstance(scale, (int, float)) or scale < 0:
-                raise ValueError(f"`ip_adapter_scale` must be a non-negative number, got {scale!r}.")
-            pipeline.set_ip_adapter_scale(float(scale))
+        if scale is None:
+            return 1.0
+        if isinstance(scale, bool) or not isinstance(scale, (int, float)) or scale < 0:
+            raise ValueError(f"`ip_adapter_scale` must be a non-negative number, got {scale!r}.")
+        return float(scale)
+
+    def _ip_adapter_kwargs(
+        self, pipeline: DiffusionPipeline, image: Any, scale: float | None, guidance_scale: float
+    ) -> dict[str, Any]:
+        """This call's IP-Adapter arguments, its scale set on the shared UNet (under the lock): the image at its
+        scale, or, on a generator with an adapter and a call without an image, zero embeddings at scale 0 (diffusers
+        skips an adapter at scale 0: the UNet computes what it would without one)."""
+        if not self.has_ip_adapter:
+            return {}
+        if image is not None:
+            pipeline.set_ip_adapter_scale(scale)
+            return {"ip_adapter_image": image}
+        pipeline.set_ip_adapter_scale(0.0)
+        guided = guidance_scale > 1 and pipeline.unet.config.time_cond_proj_dim is None
+        if guided not in self._neutral_ip_embeds:
+            # The shapes the pipeline expects, from one encode of a grey image; the values are never used.
+            grey = PIL.Image.new("RGB", (224, 224), (128, 128, 128))
+            embeds = pipeline.prepare_ip_adapter_image_embeds(grey, None, pipeline._execution_device, 1, guided)
+            self._neutral_ip_embeds[guided] = [torch.zeros_like(e) for e in embeds]
+        return {"ip_adapter_image_embeds": self._neutral_ip_embeds[guided]}
