@@ -2,7 +2,8 @@
 
 `JobRunner.run` is the one place where a tab's work meets the UI: it turns bad input, missing models, a
 cancellation or an out-of-memory error into a clear message, publishes the material into a fresh result folder
-(removed again if anything fails, so nothing half-written is shown), and releases memory afterwards.
+(removed again if anything fails or the job is cancelled, so nothing half-written stays), and releases memory
+afterwards. Jobs are tracked by their own id, so Cancel stops the job of its own tab and session.
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ import ctypes.util
 import dataclasses
 import gc
 import inspect
+import itertools
 import logging
 import shutil
 import threading
@@ -81,8 +83,10 @@ Work = Callable[[CancelToken, "gr.Progress"], tuple[Material, str, torch.Tensor]
 
 @dataclasses.dataclass
 class _Job:
-    """A running job, as Cancel names it."""
+    """A running job: its own id, the browser session and tab that started it, and its cancellation token."""
 
+    id: int
+    session: str
     kind: str
     token: CancelToken
     started: float = dataclasses.field(default_factory=time.monotonic)
@@ -93,25 +97,34 @@ FAILED_NOTE = "**The last run failed** (the message said why). What is shown bel
 
 
 class JobRunner:
-    """Runs tab jobs with one cancellation token per browser session."""
+    """Runs tab jobs, each tracked by its own id with its own cancellation token: a session may run jobs in several
+    tabs at once, and a tab's Cancel stops that tab's job of that session only."""
 
     def __init__(self, workspace: Workspace):
         self.workspace = workspace
-        self._jobs: dict[str, _Job] = {}
+        self._jobs: dict[int, _Job] = {}
+        self._ids = itertools.count(1)
         self._lock = threading.Lock()
 
     @staticmethod
     def _session(request: gr.Request | None) -> str:
         return getattr(request, "session_hash", None) or "default"
 
-    def cancel(self, request: gr.Request | None = None) -> str:
-        """Stops the session's running job, and says which job it was."""
+    def running(self, request: gr.Request | None = None, kind: str | None = None) -> list[_Job]:
+        """The jobs of the request's session (of tab `kind`, or all), oldest first."""
         session = self._session(request)
         with self._lock:
-            job = self._jobs.get(session)
-        if job is None:
+            return [job for job in self._jobs.values() if job.session == session and kind in (None, job.kind)]
+
+    def cancel(self, request: gr.Request | None = None, kind: str | None = None) -> str:
+        """Stops the session's running job of tab `kind` (every one of the session's jobs when `kind` is None), and
+        says which job it was."""
+        jobs = self.running(request, kind)
+        if not jobs:
             return "Nothing is running."
-        job.token.cancel()
+        for job in jobs:
+            job.token.cancel()
+        job = jobs[-1]
         seconds = time.monotonic() - job.started
         return (
             f"**Cancelled** the {JOB_NAMES.get(job.kind, job.kind)} after {seconds:.0f} s; nothing was saved. "
@@ -127,12 +140,12 @@ class JobRunner:
         request: gr.Request | None,
         progress: gr.Progress | None = None,
     ) -> list[Any]:
-        """Runs `work(token, progress) -> (material, note, texture)` and returns the values of `view.outputs`."""
-        session = self._session(request)
-        job = _Job(kind, CancelToken())
+        """Runs `work(token, progress) -> (material, note, texture)` and returns the values of `view.outputs`. A job
+        that fails or is cancelled leaves no result folder behind."""
+        job = _Job(next(self._ids), self._session(request), kind, CancelToken())
         token = job.token
         with self._lock:
-            self._jobs[session] = job
+            self._jobs[job.id] = job
         folder = None
         try:
             material, note, texture = work(token, progress)
@@ -143,10 +156,9 @@ class JobRunner:
             progress_step(progress, 0.9, "Rendering the previews and the exports")
             values = view.show(folder, *controls, material=material)
             token.check()
+            folder = None  # published: kept
             return values
         except Cancelled:
-            if folder is not None:
-                shutil.rmtree(folder, ignore_errors=True)
             message = "**Cancelled.** The job was stopped; nothing was saved."
             return [gr.skip(), message, *[gr.skip()] * (len(view.outputs) - 2)]
         except InputError as err:
@@ -164,16 +176,15 @@ class JobRunner:
                 duration=ERROR_TOAST_SECONDS,
             ) from None
         except Exception as err:
-            if folder is not None:
-                shutil.rmtree(folder, ignore_errors=True)
             logger.exception("%s job failed", kind)
             raise gr.Error(
                 f"The job failed: {type(err).__name__}: {err}", title="Error", duration=ERROR_TOAST_SECONDS
             ) from None
         finally:
+            if folder is not None:  # failed or cancelled after the folder was made: nothing half-written stays
+                shutil.rmtree(folder, ignore_errors=True)
             with self._lock:
-                if self._jobs.get(session) is job:
-                    del self._jobs[session]
+                self._jobs.pop(job.id, None)
             release_memory()
 
 
@@ -266,7 +277,11 @@ def connect_job(
         concurrency_limit=context.settings.concurrency,
     )
     event.failure(lambda: FAILED_NOTE, None, view.note, api_visibility="private", queue=False)
-    cancel.click(context.jobs.cancel, None, view.note, cancels=[event], api_visibility="private", queue=False)
+
+    def cancel_job(request: gr.Request) -> str:
+        return context.jobs.cancel(request, kind)
+
+    cancel.click(cancel_job, None, view.note, cancels=[event], api_visibility="private", queue=False)
     return event
 
 

@@ -29,7 +29,6 @@ from chord_pipeline.loading import (
     load_controlnet,
     load_estimator,
     load_generator,
-    load_ip_adapter,
 )
 from chord_pipeline.models.configs import CHORD_CHECKPOINT_FILENAME, CHORD_HUB_REPO
 from chord_pipeline.models.official_checkpoint import ChordCheckpointError, ChordWeightsNotFoundError
@@ -274,7 +273,12 @@ class ModelManager:
         return f"SDXL `{self.settings.sdxl_model}` (loaded on first use)."
 
     def generator(self, controlnet: str | None = None, ip_adapter: bool = False) -> Any:
-        """The material generator, with the ControlNet of kind `controlnet` swapped in and/or the IP-Adapter loaded.
+        """The material generator, with the ControlNet of kind `controlnet` loaded and/or the IP-Adapter loaded.
+
+        One generator serves every tab and request. A request passes its ControlNet to the call
+        (`controlnet=models.controlnet(kind)`): the generator's default ControlNet (the first one loaded) is never
+        swapped under another request. The IP-Adapter stays loaded; requests without a reference image are not
+        affected by it (`ChordMaterialGenerator`).
 
         Raises:
             ModelUnavailable: SDXL (or the ControlNet / IP-Adapter) is not available; the message says how to get it.
@@ -291,10 +295,17 @@ class ModelManager:
                     raise ModelUnavailable(str(err)) from err
             generator = self._generator
             if controlnet is not None:
-                generator.controlnet = self._controlnet(controlnet)
+                model = self.controlnet(controlnet)
+                if generator.controlnet is None:
+                    generator.controlnet = model
             if ip_adapter:
                 self._load_ip_adapter(generator)
             return generator
+
+    def controlnet(self, kind: str) -> Any:
+        """The ControlNet of kind `kind`, loaded on first use (raises `ModelUnavailable`)."""
+        with self._lock:
+            return self._controlnet(kind)
 
     def _controlnet(self, kind: str) -> Any:
         if kind not in self.settings.controlnets:
@@ -318,11 +329,10 @@ class ModelManager:
         if not self.availability("ip_adapter").usable:
             raise ModelUnavailable(self.unavailable_message("ip_adapter"))
         try:
-            load_ip_adapter(generator.base, self.settings.ip_adapter)
+            generator.load_ip_adapter(self.settings.ip_adapter, device=self.device)
         except ModelLoadError as err:
             cause = f" (cause: {err.__cause__ or err})"
             raise ModelUnavailable(self.unavailable_message("ip_adapter") + cause) from err
-        generator.base.to(self.device)
         self._ip_adapter_loaded = True
 
 

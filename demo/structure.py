@@ -77,6 +77,7 @@ def structure_to_material(
     result = generator(
         prompt,
         control_image=control,
+        controlnet=context.models.controlnet(kind),
         controlnet_conditioning_scale=float(scale),
         seed=seed_value,
         num_inference_steps=int(steps),

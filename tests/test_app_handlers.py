@@ -207,6 +207,63 @@ def test_cancel_stops_the_job_and_saves_nothing(classic):
     assert classic.jobs.cancel(Request()) == "Nothing is running."
 
 
+def test_cancel_stops_its_own_tabs_job_only(classic):
+    """Jobs are tracked by their own id: with an estimate and a text job of one session running at once, the Text
+    tab's Cancel stops the text job and leaves the estimate running."""
+    import threading
+
+    class Request:
+        session_hash = "two-tabs"
+
+    estimate_running, release = threading.Event(), threading.Event()
+    outcome = {}
+
+    def estimate_work(token, progress):
+        estimate_running.set()
+        release.wait(10)
+        outcome["estimate cancelled"] = token.cancelled
+        raise RuntimeError("stop here")  # the test needs no material
+
+    def text_work(token, progress):
+        estimate_running.wait(10)
+        assert [job.kind for job in classic.jobs.running(Request())] == ["estimate", "text"]
+        message = classic.jobs.cancel(Request(), "text")
+        assert message.startswith("**Cancelled** the text-to-material job")
+        release.set()
+        token.check()
+
+    thread = threading.Thread(
+        target=lambda: pytest.raises(
+            gr.Error, classic.jobs.run, "estimate", estimate_work, _View(), CONTROLS, Request()
+        )
+    )
+    thread.start()
+    values = classic.jobs.run("text", text_work, _View(), CONTROLS, Request())
+    thread.join(20)
+    assert values[1].startswith("**Cancelled.**") and outcome == {"estimate cancelled": False}
+    assert classic.jobs.running(Request()) == []
+
+
+@pytest.mark.parametrize(
+    "failure",
+    [InputError("Texture: bad"), ModelUnavailable("SDXL is missing"), torch.cuda.OutOfMemoryError(), KeyError("x")],
+    ids=lambda error: type(error).__name__,
+)
+def test_a_failed_job_removes_what_it_had_written(classic, failure):
+    class Failing(_View):
+        @staticmethod
+        def show(folder, *args, **kwargs):
+            assert any(folder.iterdir())  # the maps were written when the failure came
+            raise failure
+
+    def work(token, progress):
+        return Material(**_flat_material()), "note", torch.rand(1, 3, 32, 32)
+
+    with pytest.raises(gr.Error):
+        classic.jobs.run("estimate", work, Failing(), CONTROLS, None)
+    assert classic.workspace.result_folders() == []
+
+
 def test_cancel_interrupts_a_diffusers_loop(tiny):
     token = CancelToken()
     steps = []

@@ -25,6 +25,8 @@ CONSTRAINTS = REPO_ROOT / "constraints"
 LOCK_EXTRAS = {"default": ("dev", "app", "notebooks"), "transformers4": ("dev",)}
 # Installed by venv and the build, never pinned by a lock.
 UNLOCKED = {"pip", "setuptools", "wheel", "chord-pipeline"}
+
+
 def _environment(python: str, platform: dict[str, str]) -> dict[str, str]:
     return {"python_version": python, "python_full_version": f"{python}.0", **platform, "extra": ""}
 

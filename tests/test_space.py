@@ -6,8 +6,8 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
-from packaging.markers import Marker
 from lock_support import PLATFORMS, locked_versions
+from packaging.markers import Marker
 
 tomllib = pytest.importorskip("tomllib")  # Python 3.11+
 
