@@ -12,7 +12,13 @@ import torch
 
 from chord_pipeline.io.images import save_image
 from chord_pipeline.pipelines.generation import ChordMaterialGenerator
-from chord_pipeline.utils.tiny_models import SIZE, tiny_controlnet, tiny_sdxl, write_tiny_tokenizer
+from chord_pipeline.utils.tiny_models import (
+    SIZE,
+    attach_tiny_ip_adapter,
+    tiny_controlnet,
+    tiny_sdxl,
+    write_tiny_tokenizer,
+)
 from demo.context import AppContext
 from demo.models import ModelManager
 from demo.settings import Settings
@@ -38,11 +44,14 @@ def classic_context(root: Path, **overrides) -> AppContext:
     return AppContext.create(app_settings(root, **overrides), extra_roots=(root / "uploads",))
 
 
-def tiny_context(root: Path, **overrides) -> AppContext:
-    """An app context whose generator is tiny random SDXL components (plus a tiny ControlNet per kind)."""
+def tiny_context(root: Path, ip_adapter: bool = False, **overrides) -> AppContext:
+    """An app context whose generator is tiny random SDXL components (plus a tiny ControlNet per kind, and with
+    `ip_adapter` a tiny random IP-Adapter already loaded, as the Style mode would load the real one)."""
     settings = app_settings(root, **overrides)
     base = tiny_sdxl(write_tiny_tokenizer(root / "tokenizer"))
     controlnet = tiny_controlnet(base.unet)
+    if ip_adapter:  # after the ControlNet, which is made from the UNet's config
+        attach_tiny_ip_adapter(base)
     manager = ModelManager(
         settings,
         generator=ChordMaterialGenerator(base),

@@ -29,6 +29,7 @@ from chord_pipeline.pipelines.generation import (
     build_prompt,
 )
 from chord_pipeline.utils.seamless import get_conv_padding
+from chord_pipeline.utils.tiny_models import attach_tiny_ip_adapter
 
 LATENT_SHIFT = 2  # a multiple of the UNet's total stride (2: two levels)
 IMAGE_SHIFT = LATENT_SHIFT * VAE_SCALE
@@ -306,52 +307,11 @@ def test_constructor_validates(base):
         ChordMaterialGenerator(base, estimator=3)
 
 
-def _random_ip_adapter(unet, embed_dim: int, generator: torch.Generator) -> dict[str, dict[str, torch.Tensor]]:
-    """A random IP-Adapter state dict in the layout diffusers' loader reads: an image projection to 4 tokens, and
-    `to_k_ip`/`to_v_ip` for every cross-attention layer, numbered 1, 3, 5, ... in processor order."""
-    cross = unet.config.cross_attention_dim
-
-    def rand(*shape: int) -> torch.Tensor:
-        return torch.randn(*shape, generator=generator) * 0.2
-
-    image_proj = {"proj.weight": rand(4 * cross, embed_dim), "proj.bias": rand(4 * cross)}
-    image_proj |= {"norm.weight": torch.ones(cross), "norm.bias": torch.zeros(cross)}
-    ip_layers, key = {}, 1
-    for name in unet.attn_processors:
-        if name.endswith("attn2.processor"):
-            hidden = unet.get_submodule(name.removesuffix(".processor")).to_k.out_features
-            ip_layers[f"{key}.to_k_ip.weight"] = rand(hidden, cross)
-            ip_layers[f"{key}.to_v_ip.weight"] = rand(hidden, cross)
-            key += 2
-    return {"image_proj": image_proj, "ip_adapter": ip_layers}
-
-
 def _attach_random_ip_adapter(base) -> PIL.Image.Image:
-    """Loads a random IP-Adapter (and a tiny CLIP image encoder) into `base` with diffusers' loader; returns a
-    reference image for it."""
-    from transformers import CLIPImageProcessor, CLIPVisionConfig, CLIPVisionModelWithProjection
-
-    torch.manual_seed(3)
-    embed_dim = 16
-    encoder = CLIPVisionModelWithProjection(
-        CLIPVisionConfig(
-            hidden_size=16,
-            intermediate_size=32,
-            num_hidden_layers=1,
-            num_attention_heads=2,
-            image_size=32,
-            patch_size=8,
-            projection_dim=embed_dim,
-        )
-    ).eval()
-    base.register_modules(
-        image_encoder=encoder, feature_extractor=CLIPImageProcessor(size={"shortest_edge": 32}, crop_size=32)
-    )
-    state = _random_ip_adapter(base.unet, embed_dim, torch.Generator().manual_seed(4))
-    base.load_ip_adapter(state, subfolder="", weight_name="", image_encoder_folder=None)
-    return PIL.Image.fromarray(
-        (torch.rand(32, 32, 3, generator=torch.Generator().manual_seed(5)) * 255).byte().numpy()
-    )
+    """Loads a random IP-Adapter into `base` (`attach_tiny_ip_adapter`); returns a reference image for it."""
+    attach_tiny_ip_adapter(base)
+    noise = torch.rand(32, 32, 3, generator=torch.Generator().manual_seed(5))
+    return PIL.Image.fromarray((noise * 255).byte().numpy())
 
 
 def test_ip_adapter_scale_zero_equals_no_adapter(base):

@@ -11,6 +11,8 @@ folder from a byte-level vocab with no merges (every byte is a token), which `CL
   size that is a multiple of 4 (`SIZE` = 32 is the size the test suite uses).
 - `tiny_controlnet(unet)`: a ControlNet made from that UNet, with random (not zero) output convolutions, so its
   condition visibly changes the result.
+- `attach_tiny_ip_adapter(pipeline)`: a random IP-Adapter (and a tiny CLIP image encoder) loaded into an SDXL
+  pipeline with diffusers' own loader, as `load_ip_adapter` would load the real one.
 - `write_tiny_tokenizer(folder)`: the tokenizer files alone.
 
 ```py
@@ -186,3 +188,45 @@ def tiny_controlnet(unet: UNet2DConditionModel, seed: int = 0, scale: float = 0.
         for conv in zero_convs:
             conv.weight.copy_(torch.randn(conv.weight.shape, generator=generator) * scale)
     return controlnet
+
+
+def attach_tiny_ip_adapter(pipeline: StableDiffusionXLPipeline, seed: int = 3, embed_dim: int = 16) -> None:
+    """Loads a random IP-Adapter into `pipeline` with diffusers' loader: a tiny CLIP image encoder (registered as
+    the pipeline's `image_encoder` and `feature_extractor`), an image projection to 4 tokens, and `to_k_ip` /
+    `to_v_ip` for every cross-attention layer (numbered 1, 3, 5, ... in processor order, the layout the loader
+    reads)."""
+    from transformers import CLIPImageProcessor, CLIPVisionConfig, CLIPVisionModelWithProjection
+
+    generator = torch.Generator().manual_seed(seed)
+    torch.manual_seed(seed)
+    encoder = CLIPVisionModelWithProjection(
+        CLIPVisionConfig(
+            hidden_size=16,
+            intermediate_size=32,
+            num_hidden_layers=1,
+            num_attention_heads=2,
+            image_size=32,
+            patch_size=8,
+            projection_dim=embed_dim,
+        )
+    ).eval()
+    pipeline.register_modules(
+        image_encoder=encoder, feature_extractor=CLIPImageProcessor(size={"shortest_edge": 32}, crop_size=32)
+    )
+    unet = pipeline.unet
+    cross = unet.config.cross_attention_dim
+
+    def rand(*shape: int) -> torch.Tensor:
+        return torch.randn(*shape, generator=generator) * 0.2
+
+    image_proj = {"proj.weight": rand(4 * cross, embed_dim), "proj.bias": rand(4 * cross)}
+    image_proj |= {"norm.weight": torch.ones(cross), "norm.bias": torch.zeros(cross)}
+    layers, key = {}, 1
+    for name in unet.attn_processors:
+        if name.endswith("attn2.processor"):
+            hidden = unet.get_submodule(name.removesuffix(".processor")).to_k.out_features
+            layers[f"{key}.to_k_ip.weight"] = rand(hidden, cross)
+            layers[f"{key}.to_v_ip.weight"] = rand(hidden, cross)
+            key += 2
+    state = {"image_proj": image_proj, "ip_adapter": layers}
+    pipeline.load_ip_adapter(state, subfolder="", weight_name="", image_encoder_folder=None)
