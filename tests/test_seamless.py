@@ -7,7 +7,9 @@ check is also run with the switch off, or with only part of it on, to show that 
 
 from __future__ import annotations
 
+import contextlib
 import copy
+import threading
 from collections.abc import Callable
 from types import SimpleNamespace
 
@@ -18,7 +20,13 @@ from diffusers import AutoencoderKL, DDPMScheduler, DiffusionPipeline, UNet2DCon
 from diffusers.models.downsampling import Downsample2D
 from torch import nn
 
-from chord_pipeline.utils.seamless import get_conv_padding, make_seamless, set_conv_padding
+from chord_pipeline.utils.seamless import (
+    get_conv_padding,
+    make_seamless,
+    padding_scope,
+    seamless_scope,
+    set_conv_padding,
+)
 
 EQUIVARIANT_TOL = 1e-5
 # A broken equivariance shows up as O(1) differences at the borders of these randomly initialised models.
@@ -434,3 +442,86 @@ def test_circular_convs_keep_channels_last_and_switch_back_to_torchs_own_forward
     set_conv_padding(conv, "zeros")
     assert "_conv_forward" not in vars(conv)
     torch.testing.assert_close(conv(image), F.conv2d(image, conv.weight, conv.bias, padding=1), rtol=0, atol=1e-6)
+
+
+# --- Padding for one call (padding_scope / seamless_scope) -----------------------------------------------------------
+
+
+def _vae_round_trip(vae: AutoencoderKL) -> torch.Tensor:
+    with torch.no_grad():
+        return vae.decode(vae.encode(_image()).latent_dist.mean).sample
+
+
+def test_scope_computes_what_the_in_place_switch_computes_and_switches_nothing(vae):
+    plain = _vae_round_trip(vae)
+    state = get_conv_padding(vae)
+    with seamless_scope(vae):
+        scoped = _vae_round_trip(vae)
+        assert get_conv_padding(vae) == state  # the modules are not switched
+    assert torch.equal(_vae_round_trip(vae), plain)  # after the block: as before, bit for bit
+    with make_seamless(vae):
+        switched = _vae_round_trip(vae)
+    assert torch.equal(scoped, switched)
+    encode = _encode(vae)
+    with seamless_scope(vae):
+        assert _shift_error(encode, _image(), IMAGE_SHIFT, LATENT_SHIFT) < EQUIVARIANT_TOL
+
+
+def test_scope_overrides_an_in_place_switch_both_ways(vae):
+    """A zero-padded call on a model switched to circular in place (hand pad included), and the other way round."""
+    zeros = _vae_round_trip(vae)
+    make_seamless(vae)
+    circular = _vae_round_trip(vae)
+    with seamless_scope(vae, enabled=False):
+        assert torch.equal(_vae_round_trip(vae), zeros)
+    make_seamless(vae, enabled=False)
+    with seamless_scope(vae):
+        assert torch.equal(_vae_round_trip(vae), circular)
+    assert torch.equal(_vae_round_trip(vae), zeros)
+
+
+def test_scopes_nest_and_restore_after_an_exception(vae):
+    zeros, circular = _vae_round_trip(vae), None
+    with seamless_scope(vae):
+        circular = _vae_round_trip(vae)
+        with seamless_scope(vae, enabled=False):
+            assert torch.equal(_vae_round_trip(vae), zeros)
+        assert torch.equal(_vae_round_trip(vae), circular)
+    with pytest.raises(RuntimeError), seamless_scope(vae):
+        raise RuntimeError
+    assert torch.equal(_vae_round_trip(vae), zeros)
+
+
+def test_a_scope_is_its_threads_own(vae):
+    """Two threads on one model at once, one in a circular scope, one in none: each computes its own padding."""
+    zeros = _vae_round_trip(vae)
+    with make_seamless(vae):
+        circular = _vae_round_trip(vae)
+    inside, results = threading.Barrier(2), {}
+
+    def run(name: str, scoped: bool) -> None:
+        with seamless_scope(vae, enabled=scoped) if scoped else contextlib.nullcontext():
+            inside.wait(10)  # both threads are in their block before either computes
+            results[name] = _vae_round_trip(vae)
+            inside.wait(10)
+
+    threads = [threading.Thread(target=run, args=(name, name == "scoped")) for name in ("scoped", "plain")]
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join(60)
+    assert torch.equal(results["scoped"], circular) and torch.equal(results["plain"], zeros)
+
+
+def test_padding_scope_checks_its_arguments(vae):
+    with pytest.raises(ValueError, match="`settings`"):
+        with padding_scope(vae):
+            pass
+    with pytest.raises(ValueError, match="`mode`"):
+        with padding_scope((vae, "reflect", False)):
+            pass
+    with pytest.raises(ValueError, match="`hand_pad`"):
+        with padding_scope((vae, "circular", "yes")):
+            pass
+    with pytest.raises(ValueError, match="`enabled`"):
+        seamless_scope(vae, enabled=1)
