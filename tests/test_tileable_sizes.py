@@ -146,3 +146,21 @@ def test_classic_maps_of_a_shifted_input_are_the_shifted_maps(path):
         assert (getattr(shifted, name) - expected).abs().max() <= 2e-3, name
     assert (shifted.roughness - out.roughness.roll(shift, dims=(-2, -1))).abs().mean() <= 0.01
     assert (shifted.metalness == out.metalness.roll(shift, dims=(-2, -1))).float().mean() >= 0.995
+
+
+def test_a_calls_padding_equals_the_in_place_switch_with_the_loaders_fast_paths():
+    """The loaders turn on channels-last and the sub-pixel upsamplers, whose forward pads by itself: a call's own
+    `padding` (modules unswitched) must compute what switching the modules in place computes."""
+    unet, vae, scheduler = random_components("tiny", seed=0)
+    pipe = ChordPipeline(unet=unet.eval(), vae=vae.eval(), scheduler=scheduler, padding="zeros").to(torch.float64)
+    pipe.set_memory_format(torch.channels_last)
+    assert pipe.unet.num_upsamplers and pipe.vae is not None
+    pipe.set_fast_upsampling(True)
+    pipe.set_progress_bar_config(disable=True)
+    image = periodic_noise(32, 32, seed=5)
+    kwargs = {"processing_resolution": 0, "light_direction": FIXED_LIGHT, "output_type": "pt"}
+    per_call = pipe(image, padding="seamless", grid_search_view="orthographic", **kwargs)
+    pipe.set_padding("seamless")
+    in_place = pipe(image, grid_search_view="orthographic", **kwargs)
+    for name in MAPS:
+        assert torch.equal(getattr(per_call, name), getattr(in_place, name)), name

@@ -55,6 +55,7 @@ from torch import nn
 __all__ = [
     "CONV_PADDING_MODES",
     "ConvPaddingMode",
+    "effective_padding_mode",
     "get_conv_padding",
     "make_seamless",
     "memory_format_of",
@@ -184,11 +185,18 @@ _SCOPE: contextvars.ContextVar[Mapping[int, str]] = contextvars.ContextVar("chor
 _SCOPED_ATTR = "_chord_padding_scoped"
 
 
+def effective_padding_mode(conv: nn.Conv2d) -> str:
+    """How `conv` pads now, on this thread: the current scope's mode for it (`padding_scope`), else its own
+    `padding_mode`. Code that computes a convolution's forward another way (the sub-pixel upsamplers of
+    `chord_pipeline.utils.upsampling`) reads this, never `padding_mode` alone."""
+    return _SCOPE.get().get(id(conv), conv.padding_mode)
+
+
 def _scoped_conv_forward(
     conv: nn.Conv2d, input: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor | None
 ) -> torch.Tensor:
     """The forward of a padded convolution that follows the current scope, else its own `padding_mode`."""
-    mode = _SCOPE.get().get(id(conv), conv.padding_mode)
+    mode = effective_padding_mode(conv)
     if mode == "circular":
         return _periodic_conv_forward(conv, input, weight, bias)
     if mode == "zeros":

@@ -30,7 +30,7 @@ import torch.nn.functional as F
 from diffusers.models.upsampling import Upsample2D
 from torch import nn
 
-from .seamless import memory_format_of, periodic_pad
+from .seamless import effective_padding_mode, memory_format_of, periodic_pad
 
 __all__ = ["set_fast_upsampling", "subpixel_kernels", "upsample_conv"]
 
@@ -100,7 +100,7 @@ def _plain_conv(upsampler: Upsample2D) -> nn.Conv2d | None:
         and conv.padding == (1, 1)
         and conv.dilation == (1, 1)
         and conv.groups == 1
-        and conv.padding_mode in ("zeros", "circular")
+        and effective_padding_mode(conv) in ("zeros", "circular")
         and not (conv._forward_hooks or conv._forward_pre_hooks)
     )
     return conv if plain else None
@@ -111,7 +111,8 @@ def _fast_forward(self: Upsample2D, hidden_states: torch.Tensor, output_size=Non
     default_size = output_size is None or tuple(output_size) == tuple(2 * s for s in hidden_states.shape[-2:])
     if conv is None or not default_size or args or kwargs or hidden_states.shape[1] != self.channels:
         return type(self).forward(self, hidden_states, output_size, *args, **kwargs)
-    return upsample_conv(hidden_states, conv.weight, conv.bias, periodic=conv.padding_mode == "circular")
+    periodic = effective_padding_mode(conv) == "circular"  # the padding of this call's scope, if any
+    return upsample_conv(hidden_states, conv.weight, conv.bias, periodic=periodic)
 
 
 def set_fast_upsampling(module: nn.Module, enabled: bool = True) -> int:
