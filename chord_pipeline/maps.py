@@ -26,6 +26,7 @@ __all__ = [
     "MAP_LABELS",
     "MAP_NAMES",
     "MAP_PROPERTIES",
+    "REQUIRED_MAPS",
     "NOISE_INPUT",
     "SD2_PROMPT_TOKEN_IDS",
     "TARGETS",
@@ -71,6 +72,8 @@ MAP_NAMES: tuple[str, ...] = tuple(MAP_PROPERTIES)
 MAP_CHANNELS: dict[str, int] = {name: spec.channels for name, spec in MAP_PROPERTIES.items()}
 MAP_COLOR_SPACES: dict[str, str] = {name: spec.color_space for name, spec in MAP_PROPERTIES.items()}
 MAP_LABELS: dict[str, str] = {name: spec.label for name, spec in MAP_PROPERTIES.items()}
+# The maps a `Material` requires: every map but ambient occlusion.
+REQUIRED_MAPS: tuple[str, ...] = MAP_NAMES[:5]
 
 
 @dataclass(frozen=True)

@@ -15,23 +15,19 @@ import ast
 from dataclasses import dataclass
 from pathlib import Path
 
-import pytest
-
 REPO_ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = "chord_pipeline"
 
 LAYERS: tuple[tuple[str, ...], ...] = (
     ("physics", "utils", "models", "maps"),
     ("io",),
-    ("materials", "material", "procedural", "examples"),
+    ("materials", "procedural", "examples"),
     ("pipelines", "loading"),
     ("data", "evaluation"),
     ("training",),
     ("cli", "__main__"),
 )
 APP_LAYER = len(LAYERS)  # demo/ and app.py
-# Deprecated aliases kept at their old paths for users; each re-exports from its new, higher home and warns.
-DEPRECATED_ALIASES = frozenset({"chord_pipeline.io.export", "chord_pipeline.io.gltf", "chord_pipeline.io.preview"})
 
 
 @dataclass(frozen=True)
@@ -108,7 +104,7 @@ def test_imports_point_down() -> None:
     upward = []
     for item in ALL_IMPORTS:
         source, target = layer_of(item.module), layer_of(item.target)
-        if source is None or item.module in DEPRECATED_ALIASES:
+        if source is None:
             continue
         if target is None:
             upward.append(f"{item.module}:{item.line} imports the package root ({item.names}); import the module")
@@ -138,14 +134,44 @@ def test_the_app_never_imports_the_command_line() -> None:
     )
 
 
-@pytest.mark.parametrize("alias", sorted(DEPRECATED_ALIASES))
-def test_deprecated_aliases_warn(alias: str) -> None:
-    import importlib
-    import sys
+def alias_reason(path: Path) -> str | None:
+    """Why the module at `path` is an alias of another (a module that only re-exports names defined elsewhere, or
+    that answers old names with a deprecation warning), or None. Nothing released needs an alias."""
+    tree = ast.parse(path.read_text(encoding="utf-8"))
+    body = [node for node in tree.body if not (isinstance(node, ast.Expr) and isinstance(node.value, ast.Constant))]
+    for node in body:
+        if (
+            isinstance(node, ast.FunctionDef)
+            and node.name == "__getattr__"
+            and "DeprecationWarning" in ast.unparse(node)
+        ):
+            return "answers old names with a DeprecationWarning"
+    if path.name != "__init__.py" and body:
+        own = [
+            node
+            for node in body
+            if not isinstance(node, (ast.Import, ast.ImportFrom))
+            and not (isinstance(node, ast.Assign) and [ast.unparse(t) for t in node.targets] == ["__all__"])
+            and not (isinstance(node, ast.Expr) and "warn" in ast.unparse(node))
+        ]
+        if not own:
+            return "only re-exports names defined elsewhere"
+    return None
 
-    sys.modules.pop(alias, None)
-    with pytest.warns(DeprecationWarning, match=alias.rpartition(".")[2]):
-        importlib.import_module(alias)
+
+def test_no_module_is_an_alias() -> None:
+    aliases = [f"{module_name(path)}: {why}" for path in source_files() if (why := alias_reason(path))]
+    assert not aliases, "alias modules (import from the real home instead):\n" + "\n".join(aliases)
+
+
+def test_the_alias_check_finds_both_kinds(tmp_path: Path) -> None:
+    reexport = tmp_path / "old.py"
+    reexport.write_text('"""Old home."""\nfrom .new import thing\n\n__all__ = ["thing"]\n')
+    moved = tmp_path / "moved.py"
+    moved.write_text("def __getattr__(name):\n    import warnings\n    warnings.warn('x', DeprecationWarning)\n")
+    real = tmp_path / "real.py"
+    real.write_text("from .new import thing\n\nVALUE = thing()\n")
+    assert alias_reason(reexport) and alias_reason(moved) and alias_reason(real) is None
 
 
 def test_the_checker_sees_an_upward_and_a_private_import(tmp_path: Path) -> None:

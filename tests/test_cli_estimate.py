@@ -14,9 +14,9 @@ import torch
 from PIL import Image
 
 from chord_pipeline import Material, load_glb, load_image
-from chord_pipeline.cli import estimate as estimate_cli
 from chord_pipeline.cli import main
 from chord_pipeline.cli.estimate import collect_images, output_names
+from chord_pipeline.loading import LoadedEstimator
 from chord_pipeline.utils import devices
 
 MAPS = ("basecolor", "normal", "height", "roughness", "metalness")
@@ -393,14 +393,14 @@ def test_unexpected_errors_are_reported_per_image(
     golden_dir: Path, tmp_path: Path, capsys: pytest.CaptureFixture, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     images = [write_image(tmp_path / "in" / f"{name}.png", seed=i) for i, name in enumerate("ab")]
-    original = estimate_cli.Estimator.estimate
+    original = LoadedEstimator.estimate
 
     def flaky(self, image, metadata):
         if metadata["name"] == "a":
             raise RuntimeError("something broke")
         return original(self, image, metadata)
 
-    monkeypatch.setattr(estimate_cli.Estimator, "estimate", flaky)
+    monkeypatch.setattr(LoadedEstimator, "estimate", flaky)
     assert main(["estimate", str(tmp_path / "in"), "--out", str(tmp_path / "out"), *model_args(golden_dir)]) == 1
     captured = capsys.readouterr()
     assert "a.png: unexpected RuntimeError: something broke" in captured.out
@@ -410,7 +410,7 @@ def test_unexpected_errors_are_reported_per_image(
     def interrupt(self, image, metadata):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(estimate_cli.Estimator, "estimate", interrupt)
+    monkeypatch.setattr(LoadedEstimator, "estimate", interrupt)
     assert main(["estimate", str(tmp_path / "in"), "--out", str(tmp_path / "out2"), *model_args(golden_dir)]) == 130
     assert "interrupted after 0 written" in capsys.readouterr().out
 

@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 import torch
 from PIL import Image
-from sdxl_tiny import tiny_sdxl, write_tiny_tokenizer
 
 from chord_pipeline import Material
 from chord_pipeline.cli import main
 from chord_pipeline.cli.generate import record_tiling, slugify
+from chord_pipeline.utils.tiny_models import tiny_sdxl, write_tiny_tokenizer
 
 MAPS = ("basecolor", "normal", "height", "roughness", "metalness")
 

@@ -6,7 +6,6 @@ import numpy as np
 import PIL.Image
 import pytest
 import torch
-from sdxl_tiny import SIZE, tiny_sdxl, write_tiny_tokenizer
 
 from chord_pipeline.materials import Material
 from chord_pipeline.physics.height import height_to_normal, normal_to_height
@@ -20,6 +19,7 @@ from chord_pipeline.pipelines.generation.control import (
 )
 from chord_pipeline.pipelines.generation.editing import composite_materials, edit_material, feather_mask
 from chord_pipeline.utils.image_ops import gaussian_blur
+from chord_pipeline.utils.tiny_models import SIZE, tiny_sdxl, write_tiny_tokenizer
 
 FEATHER = 2.0
 

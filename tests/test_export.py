@@ -1,4 +1,4 @@
-"""Tests for chord_pipeline.io.export: engine profiles and zipped exports."""
+"""Tests for chord_pipeline.materials.export: engine profiles and zipped exports."""
 
 from __future__ import annotations
 

@@ -18,7 +18,6 @@ import torch
 from diffusers import (
     ControlNetModel,
 )
-from sdxl_tiny import LATENT, SIZE, VAE_SCALE, tiny_sdxl, write_tiny_tokenizer
 
 from chord_pipeline.materials import Material
 from chord_pipeline.pipelines.generation import (
@@ -29,7 +28,14 @@ from chord_pipeline.pipelines.generation import (
     build_prompt,
 )
 from chord_pipeline.utils.seamless import get_conv_padding
-from chord_pipeline.utils.tiny_models import attach_tiny_ip_adapter
+from chord_pipeline.utils.tiny_models import (
+    LATENT,
+    SIZE,
+    VAE_SCALE,
+    attach_tiny_ip_adapter,
+    tiny_sdxl,
+    write_tiny_tokenizer,
+)
 
 LATENT_SHIFT = 2  # a multiple of the UNet's total stride (2: two levels)
 IMAGE_SHIFT = LATENT_SHIFT * VAE_SCALE

@@ -1,4 +1,4 @@
-"""Tests for chord_pipeline.io.gltf: the glb export, its glTF structure, and reading it back."""
+"""Tests for chord_pipeline.materials.gltf: the glb export, its glTF structure, and reading it back."""
 
 from __future__ import annotations
 

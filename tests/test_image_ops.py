@@ -2,9 +2,6 @@
 
 from __future__ import annotations
 
-import importlib
-import warnings
-
 import numpy as np
 import PIL.Image
 import pytest
@@ -107,17 +104,7 @@ def test_gaussian_blur_is_exact_and_anisotropic():
         gaussian_blur(image, -1.0)
 
 
-def test_old_names_keep_working():
-    from chord_pipeline.utils import seamless
-
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", DeprecationWarning)
-        from chord_pipeline.utils import filters
-
-    with pytest.warns(DeprecationWarning, match="ConvPaddingMode"):
-        assert seamless.PaddingMode is seamless.ConvPaddingMode
-    with pytest.warns(DeprecationWarning, match="image_ops"):
-        assert importlib.reload(filters).gaussian_blur is gaussian_blur
+def test_the_procedural_blur_is_the_image_blur():
     from chord_pipeline.procedural.noise import blur
 
     assert blur is gaussian_blur

@@ -1,4 +1,4 @@
-"""Tests for chord_pipeline.material.Material: validation, conversions, and atomic save/load."""
+"""Tests for chord_pipeline.materials.Material: validation, conversions, and atomic save/load."""
 
 from __future__ import annotations
 

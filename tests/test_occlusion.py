@@ -22,7 +22,7 @@ from chord_pipeline.physics.occlusion import (
     horizon_occlusion,
     horizon_offsets,
 )
-from chord_pipeline.pipelines.chord.pipeline_chord import finalize_chain_output
+from chord_pipeline.pipelines.chord.estimation import finalize_chain_output
 from chord_pipeline.pipelines.classic import ClassicChordEstimator
 
 SIZE = 64

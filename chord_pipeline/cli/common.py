@@ -30,15 +30,6 @@ class ExitCode(enum.IntEnum):
     INTERRUPTED = 130
 
 
-EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_NO_MODEL, EXIT_INTERRUPTED = (
-    ExitCode.OK,
-    ExitCode.FAILED,
-    ExitCode.USAGE,
-    ExitCode.NO_MODEL,
-    ExitCode.INTERRUPTED,
-)
-
-
 class UsageError(Exception):
     """Bad options or nothing to do (exit code 2)."""
 
@@ -107,7 +98,7 @@ def estimator_from_args(args: argparse.Namespace, prog: str, announce: bool = Tr
             **options,
         )
     except (ChordWeightsNotFoundError, ChordCheckpointError, EstimatorLoadError) as err:
-        raise CommandError(EXIT_NO_MODEL, str(err)) from err
+        raise CommandError(ExitCode.NO_MODEL, str(err)) from err
     if estimator.name == "classic" and announce:
         # Said even with --quiet: the materials are a rough analytic estimate, not Chord's.
         write_line(
@@ -117,7 +108,7 @@ def estimator_from_args(args: argparse.Namespace, prog: str, announce: bool = Tr
     if args.resolution and args.resolution % estimator.size_multiple:
         multiple = estimator.size_multiple
         message = f"--resolution must be 0 or a multiple of {multiple} for this model, got {args.resolution}."
-        raise CommandError(EXIT_USAGE, message)
+        raise CommandError(ExitCode.USAGE, message)
     return estimator
 
 

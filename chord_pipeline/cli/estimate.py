@@ -58,20 +58,6 @@ GRID_SEARCH_VIEW_CHOICES: tuple[str, ...] = ("perspective", "orthographic")
 TILEABLE_OPTIONS: dict[str, bool | str] = {"auto": "auto", "yes": True, "no": False}
 
 
-def __getattr__(name: str):
-    # Deprecated: the loader moved to `chord_pipeline.loading` (`Estimator` is `LoadedEstimator` there).
-    if name in ("Estimator", "load_estimator", "classic_estimator", "EstimatorLoadError", "CHECKPOINT_ENV"):
-        import warnings
-
-        from .. import loading
-
-        warnings.warn(
-            f"`chord_pipeline.cli.estimate.{name}` moved to `chord_pipeline.loading`", DeprecationWarning, stacklevel=2
-        )
-        return getattr(loading, "LoadedEstimator" if name == "Estimator" else name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-
-
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     from ..utils.tiling import TILEABLE_THRESHOLD
 

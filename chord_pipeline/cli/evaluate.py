@@ -35,7 +35,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from .common import EXIT_FAILED, EXIT_NO_MODEL, EXIT_OK, EXIT_USAGE, Console, UsageError
+from .common import Console, ExitCode, UsageError
 from .options import add_device_arguments, command_parser, int_at_least
 
 ESTIMATOR_CHOICES: tuple[str, ...] = ("classic", "classic-previous", "trivial", "chord")
@@ -307,7 +307,7 @@ def _run_folders(args: argparse.Namespace, console: Console, lpips) -> tuple[int
             f"no material folder of {str(args.pred_dir)!r} has a namesake in "
             f"{str(args.gt_dir)!r} (PRED_DIR: {predicted_only or 'none'}; GT_DIR: {truth_only or 'none'})"
         )
-        return EXIT_USAGE
+        return ExitCode.USAGE
     method = args.pred_dir.resolve().name or str(args.pred_dir)
     per_material: dict[str, dict[str, float | str]] = {}
     failed: dict[str, str] = {}
@@ -347,7 +347,7 @@ def _run_folders(args: argparse.Namespace, console: Console, lpips) -> tuple[int
         "unmatched": {"predicted_only": predicted_only, "ground_truth_only": truth_only},
         "skipped": skipped,
     }
-    return (EXIT_FAILED if failed else EXIT_OK), "\n".join(lines), report
+    return (ExitCode.FAILED if failed else ExitCode.OK), "\n".join(lines), report
 
 
 def _load(material_class, path: Path, label: str):
@@ -380,10 +380,10 @@ def _run_procedural(args: argparse.Namespace, console: Console, lpips) -> tuple[
         estimators = load_estimators(args)
     except (ChordWeightsNotFoundError, ChordCheckpointError, EstimatorLoadError) as error:
         console.error(str(error))
-        return EXIT_NO_MODEL
+        return ExitCode.NO_MODEL
     except ValueError as error:  # a bad --device or --dtype
         console.error(str(error))
-        return EXIT_USAGE
+        return ExitCode.USAGE
     groups = args.families or list(_group_names(args.test_set))
     note(f"making the test set: {_groups_phrase(groups)} x {_count(len(args.seeds), 'seed')}")
     materials = benchmark_materials(args.test_set, args.size, args.seeds, groups)
@@ -423,7 +423,7 @@ def _run_procedural(args: argparse.Namespace, console: Console, lpips) -> tuple[
     results.settings["label"] = method_label(results.settings)
     report = {**_header("procedural", results.settings), **results.to_dict()}
     report["settings"] = results.settings
-    return (EXIT_FAILED if results.failed else EXIT_OK), "\n".join(lines), report
+    return (ExitCode.FAILED if results.failed else ExitCode.OK), "\n".join(lines), report
 
 
 # ------------------------------------------------------------------------------------------------------ run
@@ -439,7 +439,7 @@ def run(args: argparse.Namespace) -> int:
         _validate(args)
     except UsageError as error:
         console.error(str(error))
-        return EXIT_USAGE
+        return ExitCode.USAGE
     lpips = False if args.no_lpips else LPIPS()
     if lpips is not False and not lpips.available:
         console.note(f"note: LPIPS skipped: {lpips.reason}")
@@ -451,7 +451,7 @@ def run(args: argparse.Namespace) -> int:
         md_path, json_path = write_results(args.out, markdown, report)
     except OSError as error:
         console.error(f"could not write the results into {str(args.out)!r}: {error}")
-        return EXIT_FAILED
+        return ExitCode.FAILED
     # The main table and what failed; the per-family and per-material tables are in the file.
     sections = markdown.split("\n## ")
     shown = [sections[0].rstrip(), *(s.rstrip() for s in sections[1:] if s.startswith(("Failed", "Unmatched")))]

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import argparse
 
-from .common import EXIT_NO_MODEL, EXIT_OK, EXIT_USAGE, write_line
+from .common import ExitCode, write_line
 
 _SCRIPTS = {
     "train": ("chord_pipeline.training.train_chord", "train the Chord estimator (single-step or pre-training phase)"),
@@ -45,13 +45,13 @@ def run(args: argparse.Namespace) -> int:
     try:
         options = script.parse_args(args.script_args)
     except SystemExit as exit_:  # argparse: --help (0) or bad options (2)
-        return EXIT_OK if exit_.code in (0, None) else EXIT_USAGE
+        return ExitCode.OK if exit_.code in (0, None) else ExitCode.USAGE
     try:
         script.main(options)
     except (PerceptualWeightsUnavailable, ChordWeightsNotFoundError, ModelLoadError) as error:
         write_line(f"{args.prog_name}: {error}")
-        return EXIT_NO_MODEL
+        return ExitCode.NO_MODEL
     except ValueError as error:
         write_line(f"{args.prog_name}: {error}")
-        return EXIT_USAGE
-    return EXIT_OK
+        return ExitCode.USAGE
+    return ExitCode.OK

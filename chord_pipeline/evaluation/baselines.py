@@ -19,8 +19,8 @@ from ..physics.grid_search import search_roughness_metalness
 from ..physics.height import height_to_normal
 from ..physics.lighting import chord_light
 from ..physics.render import Lights, render
+from ..pipelines.chord.estimation import ChordPipelineOutput, check_estimation_arguments, finalize_chain_output
 from ..pipelines.chord.image_processor import ChordImageProcessor, PipelineImageInput
-from ..pipelines.chord.pipeline_chord import ChordPipelineOutput, check_estimation_arguments, finalize_chain_output
 from ..utils import image_ops
 from ..utils.image_ops import gaussian_blur
 

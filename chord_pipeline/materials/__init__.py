@@ -9,6 +9,7 @@
 This layer sits above the file codecs of `chord_pipeline.io` and below the pipelines.
 """
 
+from ..maps import MAP_CHANNELS, MAP_COLOR_SPACES, MAP_NAMES, REQUIRED_MAPS
 from .container import Material
 from .export import EXPORT_PROFILES, TEXTURE_BUILDERS, export_material, zip_material
 from .folder import (
@@ -23,7 +24,6 @@ from .folder import (
     write_material_folder,
 )
 from .gltf import export_glb, load_glb
-from .schema import MAP_CHANNELS, MAP_COLOR_SPACES, MAP_NAMES, REQUIRED_MAPS
 
 __all__ = [
     "EXPORT_PROFILES",

@@ -14,11 +14,11 @@ from typing import Any
 
 import torch
 
+from ..maps import MAP_CHANNELS, MAP_NAMES, REQUIRED_MAPS
 from ..physics.normals import NORMAL_CONVENTIONS, convert_normal_convention
 from ..utils.preview import seam_score, tile_preview
 from ..utils.validation import check_image_tensor, check_same_size
 from .folder import read_material_folder, write_material_folder
-from .schema import MAP_CHANNELS, MAP_NAMES, REQUIRED_MAPS
 
 __all__ = ["Material"]
 

@@ -34,12 +34,12 @@ from typing import Any
 import torch
 
 from ..io.images import save_image
+from ..maps import MAP_COLOR_SPACES, MAP_PROPERTIES
 from ..utils.files import atomic_file
 from ..utils.version import __version__
 from .container import Material
 from .folder import HEIGHT_MEANING, SIDECAR_NAME
 from .gltf import export_glb
-from .schema import MAP_COLOR_SPACES, MAP_PROPERTIES
 
 __all__ = [
     "EXPORT_PROFILES",

@@ -23,11 +23,11 @@ from typing import Any
 import torch
 
 from ..io.images import load_image, save_image
+from ..maps import MAP_CHANNELS, MAP_COLOR_SPACES, MAP_NAMES, MAP_PROPERTIES, REQUIRED_MAPS
 from ..physics.color import linear_to_srgb, srgb_to_linear
 from ..physics.normals import NORMAL_CONVENTIONS
 from ..utils.files import atomic_write_bytes, staged_folder
 from ..utils.version import __version__
-from .schema import MAP_CHANNELS, MAP_COLOR_SPACES, MAP_NAMES, MAP_PROPERTIES, REQUIRED_MAPS
 
 __all__ = [
     "HEIGHT_MEANING",

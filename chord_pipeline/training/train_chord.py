@@ -78,7 +78,7 @@ VALIDATION_MAPS: tuple[str, ...] = ("basecolor", "normal", "roughness", "metalne
 
 def build_parser() -> argparse.ArgumentParser:
     from ..evaluation.benchmark import LIGHTINGS, TEST_SEEDS
-    from ..pipelines.chord.pipeline_chord import GRID_SEARCH_VIEWS, PADDING_MODES
+    from ..pipelines.chord.estimation import GRID_SEARCH_VIEWS, PADDING_MODES
     from .losses import PAPER_PERCEPTUAL_WEIGHT, PAPER_RENDER_LIGHTS
 
     parser = training_parser(

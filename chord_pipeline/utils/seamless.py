@@ -43,7 +43,6 @@ from __future__ import annotations
 import contextlib
 import contextvars
 import types
-import warnings
 from collections.abc import Iterator, Mapping, Sequence
 from typing import Any, Literal
 
@@ -526,16 +525,3 @@ class make_seamless:
             f"make_seamless({where}, enabled={self.enabled}, convs_switched={self.num_convs_switched}, "
             f"hand_pads_switched={self.num_hand_pads_switched}{state})"
         )
-
-
-def __getattr__(name: str) -> Any:
-    # `PaddingMode` was this module's name for `ConvPaddingMode`; it clashed with the pipeline's padding presets.
-    if name == "PaddingMode":
-        warnings.warn(
-            "`chord_pipeline.utils.seamless.PaddingMode` is deprecated; use `ConvPaddingMode` (a `ChordPipeline`'s "
-            "padding presets are `chord_pipeline.pipelines.chord.pipeline_chord.PaddingMode`).",
-            DeprecationWarning,
-            stacklevel=2,
-        )
-        return ConvPaddingMode
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -27,9 +27,7 @@ from ...physics.occlusion import DEFAULT_AMBIENT_OCCLUSION_STRENGTH
 from ...utils.seamless import padding_scope, set_conv_padding
 from ...utils.upsampling import set_fast_upsampling
 
-# What both estimators share lives in `estimation` (no diffusers there, so the classic estimator starts fast); the
-# names stay importable from here.
-from .estimation import GRID_SEARCH_VIEWS as GRID_SEARCH_VIEWS
+# What both estimators share lives in `estimation` (no diffusers there, so the classic estimator starts fast).
 from .estimation import (
     NON_PERIODIC_PADDING,
     PADDING_MODES,
@@ -41,8 +39,6 @@ from .estimation import (
     check_tileable_override,
     finalize_chain_output,
 )
-from .estimation import OUTPUT_TYPES as OUTPUT_TYPES
-from .estimation import MaterialEstimator as MaterialEstimator
 from .image_processor import ChordImageProcessor, PipelineImageInput
 
 logger = logging.get_logger(__name__)
