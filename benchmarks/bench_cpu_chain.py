@@ -34,7 +34,7 @@ def build_straightforward(dtype: torch.dtype):
     from diffusers import AutoencoderKL, UNet2DConditionModel
 
     from chord_pipeline.models.configs import SD21_BASE_UNET_CONFIG, SD21_BASE_VAE_CONFIG
-    from chord_pipeline.utils.seamless import set_conv_padding
+    from chord_pipeline.models.seamless import set_conv_padding
 
     config = {key: value for key, value in SD21_BASE_UNET_CONFIG.items() if not key.startswith("_")}
     with init_empty_weights():

@@ -141,7 +141,7 @@ def main() -> None:
 
     from diffusers import EulerDiscreteScheduler
 
-    from chord_pipeline.utils.seamless import make_seamless
+    from chord_pipeline.models.seamless import make_seamless
 
     start = time.perf_counter()
     unet, vae = build(device, dtype)

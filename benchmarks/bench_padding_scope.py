@@ -27,8 +27,8 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu")
     args = parser.parse_args(argv)
 
+    from chord_pipeline.models.seamless import effective_padding_mode, set_conv_padding
     from chord_pipeline.pipelines.chord.estimation import PADDING_PLAN
-    from chord_pipeline.utils.seamless import effective_padding_mode, set_conv_padding
 
     pipe, _ = build_pipeline(args.device, torch.float32)
     image = torch.rand(1, 3, args.size, args.size, generator=torch.Generator().manual_seed(0)).to(args.device)

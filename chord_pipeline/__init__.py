@@ -6,6 +6,7 @@ integration) and materials on disk are importable from here.
 
 from .io.images import load_image, save_image
 from .materials import MAP_NAMES, Material, export_glb, export_material, load_glb, zip_material
+from .materials.preview import seam_score, tile_preview
 from .physics.color import linear_to_srgb, srgb_to_linear
 from .physics.grid_search import METALNESS_CANDIDATES, ROUGHNESS_CANDIDATES, search_roughness_metalness
 from .physics.height import height_to_normal, normal_to_height
@@ -13,7 +14,6 @@ from .physics.irradiance import approximate_irradiance
 from .physics.lighting import estimate_light_direction
 from .physics.normals import convert_normal_convention, decode_normal, encode_normal, renormalize_normal
 from .physics.render import Lights, relight, render
-from .utils.preview import seam_score, tile_preview
 from .utils.version import __version__ as __version__
 
 # The diffusion parts import diffusers (slow); they load on first access. diffusers' `from_pretrained` also finds
@@ -23,11 +23,11 @@ _LAZY = {
     "ChordPipelineOutput": ".pipelines.chord",
     "ChordImageProcessor": ".pipelines.chord",
     "LegoUNet2DConditionModel": ".models.lego_unet",
-    "make_seamless": ".utils.seamless",
-    "seamless_scope": ".utils.seamless",
-    "make_tileable": ".utils.tiling",
-    "tileability": ".utils.tiling",
-    "is_tileable": ".utils.tiling",
+    "make_seamless": ".models.seamless",
+    "seamless_scope": ".models.seamless",
+    "make_tileable": ".materials.tiling",
+    "tileability": ".materials.tiling",
+    "is_tileable": ".materials.tiling",
     "ClassicChordEstimator": ".pipelines.classic",
     "MaterialEstimator": ".pipelines.chord",
     "ChordMaterialGenerator": ".pipelines.generation",

@@ -6,7 +6,7 @@ This is the product's central decision, made in one place for every front end: `
 - `load_estimator(choice="auto", ...)` returns a `LoadedEstimator`: the estimator itself (a `MaterialEstimator`),
   its name, why it was chosen, whether its maps tile and the size multiple it needs. `"auto"` takes Chord when
   weights are configured or available to this user (local file, hub cache, or a download), else the classic
-  estimator, and says so. Its `estimate` also decides whether each input tiles (`chord_pipeline.utils.tiling`):
+  estimator, and says so. Its `estimate` also decides whether each input tiles (`chord_pipeline.materials.tiling`):
   an input that does not is estimated without wrap-around (or made tileable first, when asked), and its material
   says so.
 - `load_generator(model, controlnet=..., loras=..., ip_adapter=..., ...)` returns a `ChordMaterialGenerator`.
@@ -27,6 +27,7 @@ from typing import TYPE_CHECKING, Any
 import torch
 
 from .materials import Material
+from .materials.tiling import TILEABLE_CHOICES, TilingDecision, check_tileable_setting, decide_tiling
 from .models import official_checkpoint
 from .models.configs import CHORD_HUB_REPO
 from .models.official_checkpoint import ChordCheckpointError, ChordWeightsNotFoundError
@@ -57,7 +58,6 @@ from .utils.hub import (
     hub_load_kwargs,
     missing_weights_message,
 )
-from .utils.tiling import TILEABLE_CHOICES, TilingDecision, check_tileable_setting, decide_tiling
 
 if TYPE_CHECKING:
     from .pipelines.chord import ChordPipeline
@@ -143,7 +143,7 @@ class LoadedEstimator:
         """One `[1, 3, H, W]` image in [0, 1] -> its `Material`, with `metadata` (plus the light it was lit by, the
         `options` and the tiling decision).
 
-        Whether the input tiles is decided first (`chord_pipeline.utils.tiling.decide_tiling`): measured from its
+        Whether the input tiles is decided first (`chord_pipeline.materials.tiling.decide_tiling`): measured from its
         own seam score (`tileable="auto"`) or as given. One that does not is made tileable first when
         `make_tileable`, else estimated without wrap-around (the classic estimator mirrors its borders, Chord pads
         with `NON_PERIODIC_PADDING` for this call). The material is `tileable` only when its maps really tile: the
@@ -289,8 +289,8 @@ def load_estimator(
             `"--estimator classic"`, the app `"CHORD_ESTIMATOR=classic"`).
         tileable: Whether inputs tile: `"auto"` (measure each input's own seam score; one that does not tile is
             estimated without wrap-around and its material is not tileable), `True` or `False` (for every input).
-        make_tileable: Make an input that does not tile tileable first (`chord_pipeline.utils.tiling.make_tileable`)
-            instead of estimating it as it is.
+        make_tileable: Make an input that does not tile tileable first
+            (`chord_pipeline.materials.tiling.make_tileable`) instead of estimating it as it is.
         ambient_occlusion_strength: Strength of the ambient occlusion computed from the height (0: no AO map).
             These three are the estimator's `options`, recorded with each material as `metadata["options"]`.
 

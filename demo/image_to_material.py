@@ -2,7 +2,7 @@
 tileable result is estimated. Needs SDXL (and the IP-Adapter for the style mode); the tab says how to get them.
 
 Offline (no SDXL) the reference itself becomes the material: made tileable when it does not tile
-(`chord_pipeline.utils.tiling.make_tileable`, no weights) and estimated, so a phone photo of a wall gives a
+(`chord_pipeline.materials.tiling.make_tileable`, no weights) and estimated, so a phone photo of a wall gives a
 seamless material. To estimate an existing texture exactly as it is, use the Estimate tab."""
 
 import gradio as gr
@@ -10,7 +10,7 @@ import torch
 
 from chord_pipeline.io.images import load_image
 from chord_pipeline.materials import Material
-from chord_pipeline.utils.tiling import decide_tiling
+from chord_pipeline.materials.tiling import decide_tiling
 
 from .context import AppContext, CancelToken, connect_job, progress_step
 from .files import InputError, image_upload

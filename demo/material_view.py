@@ -19,9 +19,9 @@ from chord_pipeline.maps import MAP_PROPERTIES
 from chord_pipeline.materials import MAP_NAMES, Material
 from chord_pipeline.materials.export import EXPORT_PROFILES, zip_material
 from chord_pipeline.materials.gltf import export_glb
+from chord_pipeline.materials.preview import relit_tiling
 from chord_pipeline.physics.lighting import CHORD_LIGHT_AZIMUTH
 from chord_pipeline.physics.render import Lights, relight
-from chord_pipeline.utils.preview import relit_tiling
 
 from .files import InputError, Workspace
 

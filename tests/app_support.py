@@ -11,14 +11,14 @@ import numpy as np
 import torch
 
 from chord_pipeline.io.images import save_image
-from chord_pipeline.pipelines.generation import ChordMaterialGenerator
-from chord_pipeline.utils.tiny_models import (
+from chord_pipeline.models.tiny_models import (
     SIZE,
     attach_tiny_ip_adapter,
     tiny_controlnet,
     tiny_sdxl,
     write_tiny_tokenizer,
 )
+from chord_pipeline.pipelines.generation import ChordMaterialGenerator
 from demo.context import AppContext
 from demo.models import ModelManager
 from demo.settings import Settings

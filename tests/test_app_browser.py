@@ -99,7 +99,7 @@ def preview_seam(page, element: str) -> float:
     import torch
     from PIL import Image
 
-    from chord_pipeline.utils.preview import inner_seam_score
+    from chord_pipeline.materials.preview import inner_seam_score
 
     source = page.locator(f"{element} img").get_attribute("src")
     image = np.asarray(Image.open(io.BytesIO(page.request.get(source).body())).convert("RGB"), dtype=np.float32)

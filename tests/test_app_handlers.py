@@ -14,7 +14,7 @@ from app_support import classic_context, editor_value, free_port, texture, tiny_
 
 from chord_pipeline.io.images import load_image  # noqa: E402
 from chord_pipeline.materials import MAP_NAMES, Material  # noqa: E402
-from chord_pipeline.utils.tiny_models import SIZE  # noqa: E402
+from chord_pipeline.models.tiny_models import SIZE  # noqa: E402
 from demo import edit, estimate, image_to_material, structure, text_to_material  # noqa: E402
 from demo.context import Cancelled, CancelToken  # noqa: E402
 from demo.files import InputError, mask_from_editor  # noqa: E402
@@ -333,8 +333,8 @@ def test_image_style_needs_the_ip_adapter(tiny):
 
 
 def test_image_offline_makes_the_reference_tileable_and_estimates_it(classic, monkeypatch):
+    from chord_pipeline.materials.preview import seam_score
     from chord_pipeline.utils import tiling
-    from chord_pipeline.utils.preview import seam_score
 
     made = []
     original = tiling._tileable_batch

@@ -25,7 +25,7 @@ from app_support import editor_value, texture, tiny_context, upload  # noqa: E40
 
 import app as chord_app  # noqa: E402
 from chord_pipeline.io.images import load_image, save_image  # noqa: E402
-from chord_pipeline.utils.tiny_models import SIZE  # noqa: E402
+from chord_pipeline.models.tiny_models import SIZE  # noqa: E402
 from demo.app_shell import launch_kwargs  # noqa: E402
 
 VIEW = {"azimuth": 135.0, "elevation": 45.0, "light": "directional", "shape": "sphere", "profile": "gltf"}

@@ -15,13 +15,17 @@ import ast
 from dataclasses import dataclass
 from pathlib import Path
 
+import pytest
+
 REPO_ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = "chord_pipeline"
 
 LAYERS: tuple[tuple[str, ...], ...] = (
-    ("physics", "utils", "models", "maps"),
+    ("utils",),  # no physics, no diffusers
+    ("physics", "maps"),
+    ("models",),  # networks and module surgery: seamless padding, sub-pixel upsampling, the official layout
     ("io",),
-    ("materials", "procedural", "examples"),
+    ("materials", "procedural", "examples"),  # a material, its previews, tiling, exports; procedural materials
     ("pipelines", "loading"),
     ("data", "evaluation"),
     ("training",),
@@ -179,5 +183,82 @@ def test_the_checker_sees_an_upward_and_a_private_import(tmp_path: Path) -> None
     probe = tmp_path / "probe.py"
     probe.write_text("from ..cli.common import UsageError\nfrom .render import _private\n", encoding="utf-8")
     items = imports_of(probe, f"{PACKAGE}.physics.probe")
-    assert [(layer_of(i.module), layer_of(i.target)) for i in items] == [(0, 6), (0, 0)]
+    physics, cli = layer_of(f"{PACKAGE}.physics"), layer_of(f"{PACKAGE}.cli")
+    assert [(layer_of(i.module), layer_of(i.target)) for i in items] == [(physics, cli), (physics, physics)]
     assert items[1].names == ("_private",) and items[1].target == f"{PACKAGE}.physics.render"
+
+
+LAYER_PAIRS = [(low, high) for high in range(len(LAYERS)) for low in range(high)]
+
+
+@pytest.mark.parametrize("low, high", LAYER_PAIRS, ids=lambda index: "-".join(LAYERS[index]))
+def test_an_import_from_any_higher_layer_is_caught(tmp_path: Path, low: int, high: int) -> None:
+    """For every pair of layers, a module of the lower one importing the higher one (at module level or inside a
+    function, where an import would only dodge a cycle) is an upward import."""
+    target = f"{PACKAGE}.{LAYERS[high][0]}"
+    probe = tmp_path / "probe.py"
+    probe.write_text(f"import {target}\n\n\ndef lazy():\n    import {target}\n", encoding="utf-8")
+    items = imports_of(probe, f"{PACKAGE}.{LAYERS[low][0]}.probe")
+    assert [(layer_of(i.module), layer_of(i.target)) for i in items] == [(low, high), (low, high)]
+
+
+def type_checking_lines(path: Path) -> set[int]:
+    """The lines of a file's `if TYPE_CHECKING:` blocks (imports for annotations only: never run)."""
+    lines: set[int] = set()
+    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+        if isinstance(node, ast.If) and "TYPE_CHECKING" in ast.unparse(node.test):
+            lines.update(range(node.body[0].lineno, node.body[-1].end_lineno + 1))
+    return lines
+
+
+def import_graph() -> dict[str, set[str]]:
+    """Module -> the package's modules it imports when it runs (anywhere in it, not for annotations only),
+    submodules resolved to their files."""
+    graph: dict[str, set[str]] = {}
+    skipped = {module_name(path): type_checking_lines(path) for path in source_files()}
+    for item in ALL_IMPORTS:
+        if item.line in skipped.get(item.module, ()):
+            continue
+        target = item.target
+        while target and not is_module(target):
+            target = target.rpartition(".")[0]
+        if target and target != item.module:
+            graph.setdefault(item.module, set()).add(target)
+    return graph
+
+
+def find_cycle(graph: dict[str, set[str]]) -> list[str] | None:
+    """One cycle of `graph` (its modules in order), or None."""
+    state: dict[str, int] = {}  # 1: on the current path, 2: done
+    path: list[str] = []
+
+    def visit(node: str) -> list[str] | None:
+        state[node] = 1
+        path.append(node)
+        for nxt in sorted(graph.get(node, ())):
+            if state.get(nxt) == 1:
+                return path[path.index(nxt) :] + [nxt]
+            if nxt not in state and (cycle := visit(nxt)):
+                return cycle
+        path.pop()
+        state[node] = 2
+        return None
+
+    for node in sorted(graph):
+        if node not in state and (cycle := visit(node)):
+            return cycle
+    return None
+
+
+def test_the_drawing_of_the_package_has_no_cycle() -> None:
+    """No module imports, through any chain of imports (lazy ones inside functions included), itself."""
+    graph = {module: {t for t in targets if t.split(".")[0] == PACKAGE} for module, targets in import_graph().items()}
+    # A package's __init__ that lists its modules is not a cycle with them.
+    graph = {m: {t for t in ts if not (m.startswith(t + ".") and is_module(t))} for m, ts in graph.items()}
+    cycle = find_cycle(graph)
+    assert cycle is None, "import cycle: " + " -> ".join(cycle or [])
+
+
+def test_the_cycle_check_finds_one() -> None:
+    assert find_cycle({"a": {"b"}, "b": {"c"}, "c": {"a"}}) == ["a", "b", "c", "a"]
+    assert find_cycle({"a": {"b"}, "b": {"c"}}) is None

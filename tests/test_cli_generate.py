@@ -13,7 +13,7 @@ from PIL import Image
 from chord_pipeline import Material
 from chord_pipeline.cli import main
 from chord_pipeline.cli.generate import record_tiling, slugify
-from chord_pipeline.utils.tiny_models import tiny_sdxl, write_tiny_tokenizer
+from chord_pipeline.models.tiny_models import tiny_sdxl, write_tiny_tokenizer
 
 MAPS = ("basecolor", "normal", "height", "roughness", "metalness")
 

@@ -8,6 +8,7 @@ import pytest
 import torch
 
 from chord_pipeline.materials import Material
+from chord_pipeline.models.tiny_models import SIZE, tiny_sdxl, write_tiny_tokenizer
 from chord_pipeline.physics.height import height_to_normal, normal_to_height
 from chord_pipeline.pipelines.generation import ChordMaterialGenerator, GenerationOutput
 from chord_pipeline.pipelines.generation.control import (
@@ -19,7 +20,6 @@ from chord_pipeline.pipelines.generation.control import (
 )
 from chord_pipeline.pipelines.generation.editing import composite_materials, edit_material, feather_mask
 from chord_pipeline.utils.image_ops import gaussian_blur
-from chord_pipeline.utils.tiny_models import SIZE, tiny_sdxl, write_tiny_tokenizer
 
 FEATHER = 2.0
 

@@ -24,10 +24,10 @@ from chord_pipeline.evaluation.metrics import (
 )
 from chord_pipeline.evaluation.sets import TEST_SETS, benchmark_materials, set_groups
 from chord_pipeline.evaluation.unseen import UNSEEN_KINDS, unseen_material, unseen_test_set
+from chord_pipeline.materials.preview import seam_score
 from chord_pipeline.physics.color import srgb_to_linear
 from chord_pipeline.physics.height import height_to_normal
 from chord_pipeline.procedural import FAMILIES
-from chord_pipeline.utils.preview import seam_score
 
 pytestmark = pytest.mark.usefixtures("one_thread")
 

@@ -20,21 +20,21 @@ from diffusers import (
 )
 
 from chord_pipeline.materials import Material
-from chord_pipeline.pipelines.generation import (
-    DEFAULT_NEGATIVE_PROMPT,
-    TEXTURE_PROMPT_TEMPLATE,
-    ChordMaterialGenerator,
-    GenerationOutput,
-    build_prompt,
-)
-from chord_pipeline.utils.seamless import get_conv_padding
-from chord_pipeline.utils.tiny_models import (
+from chord_pipeline.models.seamless import get_conv_padding
+from chord_pipeline.models.tiny_models import (
     LATENT,
     SIZE,
     VAE_SCALE,
     attach_tiny_ip_adapter,
     tiny_sdxl,
     write_tiny_tokenizer,
+)
+from chord_pipeline.pipelines.generation import (
+    DEFAULT_NEGATIVE_PROMPT,
+    TEXTURE_PROMPT_TEMPLATE,
+    ChordMaterialGenerator,
+    GenerationOutput,
+    build_prompt,
 )
 
 LATENT_SHIFT = 2  # a multiple of the UNet's total stride (2: two levels)

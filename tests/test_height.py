@@ -7,6 +7,7 @@ import math
 import pytest
 import torch
 
+from chord_pipeline.materials.preview import seam_score
 from chord_pipeline.physics.height import (
     height_to_normal,
     integrate_gradients_periodic,
@@ -14,7 +15,6 @@ from chord_pipeline.physics.height import (
     normal_to_height,
 )
 from chord_pipeline.physics.normals import encode_normal
-from chord_pipeline.utils.preview import seam_score
 
 SIZES = [(64, 64), (48, 80), (37, 51)]
 # (row frequency, column frequency, phase, amplitude): integer frequencies make every term periodic on the torus.

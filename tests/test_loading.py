@@ -15,9 +15,9 @@ import pytest
 import torch
 
 from chord_pipeline.loading import LoadedEstimator, estimation_options
+from chord_pipeline.models.seamless import get_conv_padding
 from chord_pipeline.pipelines.chord import ChordPipeline
 from chord_pipeline.training.initialization import random_components
-from chord_pipeline.utils.seamless import get_conv_padding
 
 pytestmark = pytest.mark.usefixtures("one_thread")
 SIZE = 16

@@ -36,13 +36,13 @@ from diffusers.models.upsampling import Upsample2D
 
 from chord_pipeline import Material, seam_score
 from chord_pipeline.materials.gltf import export_glb, load_glb
+from chord_pipeline.models.seamless import get_conv_padding
 from chord_pipeline.physics.grid_search import search_roughness_metalness
 from chord_pipeline.physics.irradiance import approximate_irradiance
 from chord_pipeline.physics.lighting import estimate_light_direction
 from chord_pipeline.physics.normals import renormalize_normal
 from chord_pipeline.pipelines.chord import ChordPipeline, ChordPipelineOutput
 from chord_pipeline.training.initialization import random_components
-from chord_pipeline.utils.seamless import get_conv_padding
 
 pytestmark = pytest.mark.usefixtures("one_thread")
 

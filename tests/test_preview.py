@@ -5,10 +5,10 @@ import torch
 
 from chord_pipeline import seam_score, tile_preview
 from chord_pipeline.examples import example_maps
+from chord_pipeline.materials.preview import inner_seam_score, relit_tiling
 from chord_pipeline.physics.lighting import Lights
 from chord_pipeline.physics.render import relight
 from chord_pipeline.procedural import generate_material
-from chord_pipeline.utils.preview import inner_seam_score, relit_tiling
 
 
 def _grid(height: int, width: int) -> tuple[torch.Tensor, torch.Tensor]:

@@ -10,6 +10,7 @@ import pytest
 import torch
 
 from chord_pipeline import Material
+from chord_pipeline.materials.preview import seam_score
 from chord_pipeline.physics.color import srgb_to_linear
 from chord_pipeline.physics.height import height_to_normal
 from chord_pipeline.physics.render import Lights, render
@@ -32,7 +33,6 @@ from chord_pipeline.procedural.noise import (
     value_noise,
     worley,
 )
-from chord_pipeline.utils.preview import seam_score
 
 MAP_CHANNELS = {"basecolor": 3, "normal": 3, "height": 1, "roughness": 1, "metalness": 1, "ambient_occlusion": 1}
 SEAM_MAPS = ("basecolor", "height", "roughness", "normal")

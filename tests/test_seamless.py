@@ -1,4 +1,4 @@
-"""Tests of `chord_pipeline.utils.seamless`: circular padding makes tiny diffusers models tile, reversibly.
+"""Tests of `chord_pipeline.models.seamless`: circular padding makes tiny diffusers models tile, reversibly.
 
 The models are tiny, randomly initialised (seeded) diffusers `AutoencoderKL` / `UNet2DConditionModel` instances built
 in code. Equivariance under circular shifts (by multiples of the total stride) is exactly what tiling needs: each
@@ -20,7 +20,7 @@ from diffusers import AutoencoderKL, DDPMScheduler, DiffusionPipeline, UNet2DCon
 from diffusers.models.downsampling import Downsample2D
 from torch import nn
 
-from chord_pipeline.utils.seamless import (
+from chord_pipeline.models.seamless import (
     get_conv_padding,
     make_seamless,
     padding_scope,
@@ -421,7 +421,7 @@ def test_invalid_arguments_raise_value_error_naming_them(call, argument):
 @pytest.mark.parametrize("pads", [(1, 1, 1, 1), (0, 1, 0, 1), (2, 3, 1, 4), (5, 0, 0, 6)])
 @pytest.mark.parametrize("layout", [torch.contiguous_format, torch.channels_last])
 def test_periodic_pad_is_circular_padding_in_the_input_layout(pads, layout):
-    from chord_pipeline.utils.seamless import periodic_pad
+    from chord_pipeline.models.seamless import periodic_pad
 
     image = torch.randn(2, 3, 6, 7).to(memory_format=layout)
     padded = periodic_pad(image, pads)

@@ -13,14 +13,14 @@ import torch
 
 from chord_pipeline import generate_material, load_image, make_tileable, seam_score
 from chord_pipeline.loading import NON_PERIODIC_PADDING, classic_estimator
-from chord_pipeline.utils.image_ops import resize, resize_periodic
-from chord_pipeline.utils.tiling import (
+from chord_pipeline.materials.tiling import (
     TILEABLE_THRESHOLD,
     decide_tiling,
     is_tileable,
     min_error_path,
     tileability,
 )
+from chord_pipeline.utils.image_ops import resize, resize_periodic
 
 pytestmark = pytest.mark.usefixtures("one_thread")
 

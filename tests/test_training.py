@@ -312,7 +312,7 @@ def test_stable_diffusion_folder_initialisation(tmp_path):
     from transformers import CLIPTextConfig, CLIPTextModel, CLIPTokenizer
 
     from chord_pipeline.models.configs import TARGET_PROMPTS
-    from chord_pipeline.utils.tiny_models import write_tiny_tokenizer
+    from chord_pipeline.models.tiny_models import write_tiny_tokenizer
 
     folder = tmp_path / "sd-tiny"
     _tiny_stock_unet().save_pretrained(folder / "unet")

@@ -20,6 +20,7 @@ from chord_pipeline.cli import main as cli_main
 from chord_pipeline.data import ProceduralMaterialDataset, render_training_image
 from chord_pipeline.evaluation.lights import chord_light
 from chord_pipeline.materials import Material
+from chord_pipeline.models.tiny_models import tiny_sdxl
 from chord_pipeline.pipelines.generation import ChordMaterialGenerator
 from chord_pipeline.pipelines.generation.prompts import TEXTURE_PROMPT_TEMPLATE
 from chord_pipeline.training.data import LIBRARY_METADATA, TextureCaptionDataset, render_texture_library
@@ -30,7 +31,6 @@ from chord_pipeline.training.train_text_to_texture_lora_sdxl import (
     prompt_for,
     sdxl_time_ids,
 )
-from chord_pipeline.utils.tiny_models import tiny_sdxl
 
 SIZE = 32
 

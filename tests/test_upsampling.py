@@ -1,4 +1,4 @@
-"""The sub-pixel upsampler (`chord_pipeline.utils.upsampling`): the same function as nearest 2x upsampling followed
+"""The sub-pixel upsampler (`chord_pipeline.models.upsampling`): the same function as nearest 2x upsampling followed
 by a 3x3 convolution, in every padding and layout, and only where it is exactly that."""
 
 from __future__ import annotations
@@ -10,8 +10,8 @@ from diffusers import AutoencoderKL
 from diffusers.models.upsampling import Upsample2D
 from torch import nn
 
-from chord_pipeline.utils.seamless import periodic_pad, set_conv_padding
-from chord_pipeline.utils.upsampling import set_fast_upsampling, subpixel_kernels, upsample_conv
+from chord_pipeline.models.seamless import periodic_pad, set_conv_padding
+from chord_pipeline.models.upsampling import set_fast_upsampling, subpixel_kernels, upsample_conv
 
 
 def _reference(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor, periodic: bool) -> torch.Tensor:
@@ -82,7 +82,7 @@ def test_anything_but_the_plain_case_runs_the_original_forward(monkeypatch):
     x = torch.randn(1, 3, 4, 4, dtype=torch.float64)
     set_fast_upsampling(upsampler)
     calls = []
-    import chord_pipeline.utils.upsampling as upsampling
+    import chord_pipeline.models.upsampling as upsampling
 
     original = upsampling.upsample_conv
     monkeypatch.setattr(

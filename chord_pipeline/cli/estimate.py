@@ -59,7 +59,7 @@ TILEABLE_OPTIONS: dict[str, bool | str] = {"auto": "auto", "yes": True, "no": Fa
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
-    from ..utils.tiling import TILEABLE_THRESHOLD
+    from ..materials.tiling import TILEABLE_THRESHOLD
 
     summary = "estimate PBR materials (basecolor, normal, height, roughness, metalness) from texture images"
     parser = command_parser(subparsers, "estimate", summary, __doc__)

@@ -40,7 +40,7 @@ if TYPE_CHECKING:
     import PIL.Image
 
     from ..materials import Material
-    from ..utils.tiling import TilingDecision
+    from ..materials.tiling import TilingDecision
 
 TEXTURE_NAME = "texture.png"
 _MAX_SEED = 2**32 - 1
@@ -189,8 +189,8 @@ def record_tiling(material: Material, texture: PIL.Image.Image, periodic_estimat
     """Marks `material` tileable only when its maps tile (the texture was generated seamless, so the material came
     out `tileable`; the texture's own seam score says it tiles; the estimator is periodic) and records the texture's
     tiling in its metadata, as `chord estimate` records an input's. Returns the decision about the texture."""
+    from ..materials.tiling import decide_tiling
     from ..utils.image_ops import to_image_tensor
-    from ..utils.tiling import decide_tiling
 
     tiling = decide_tiling(to_image_tensor(texture, "texture"))
     material.tileable = material.tileable and tiling.tiles and periodic_estimate

@@ -15,8 +15,8 @@ from typing import Any
 import torch
 
 from ..maps import MAP_CHANNELS, MAP_NAMES, REQUIRED_MAPS
+from ..materials.preview import seam_score, tile_preview
 from ..physics.normals import NORMAL_CONVENTIONS, convert_normal_convention
-from ..utils.preview import seam_score, tile_preview
 from ..utils.validation import check_image_tensor, check_same_size
 from .folder import read_material_folder, write_material_folder
 
@@ -192,7 +192,7 @@ class Material:
         return tile_preview(self._map(map_name).unsqueeze(0), repeats)[0]
 
     def seam_scores(self) -> dict[str, float]:
-        """Wrap-around seam score of every present map (see `chord_pipeline.utils.preview.seam_score`).
+        """Wrap-around seam score of every present map (see `chord_pipeline.materials.preview.seam_score`).
 
         Returns:
             A dict from map name to its score: about 1 where the map tiles seamlessly, well above 1 where the seam

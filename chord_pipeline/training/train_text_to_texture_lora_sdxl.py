@@ -237,8 +237,8 @@ def main(args: argparse.Namespace) -> LoraTrainingResult:
     from peft import LoraConfig
     from peft.utils import get_peft_model_state_dict, set_peft_model_state_dict
 
+    from ..models.seamless import set_conv_padding
     from ..pipelines.generation.pipeline_generation import ChordMaterialGenerator
-    from ..utils.seamless import set_conv_padding
     from .data import LIBRARY_METADATA, TextureCaptionDataset, render_texture_library
     from .initialization import ModelLoadError
 

@@ -26,7 +26,7 @@ from ...utils.validation import check_light_direction
 from .image_processor import ChordImageProcessor, PipelineImageInput
 
 if TYPE_CHECKING:
-    from ...utils.seamless import ConvPaddingMode
+    from ...models.seamless import ConvPaddingMode
 
 __all__ = [
     "GRID_SEARCH_VIEWS",

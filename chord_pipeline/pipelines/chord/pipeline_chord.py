@@ -20,12 +20,12 @@ from ...models.configs import (
 )
 from ...models.lego_unet import LegoUNet2DConditionModel
 from ...models.official_checkpoint import resolve_checkpoint
+from ...models.seamless import padding_scope, set_conv_padding
+from ...models.upsampling import set_fast_upsampling
 from ...physics.grid_search import search_roughness_metalness
 from ...physics.irradiance import approximate_irradiance
 from ...physics.lighting import estimate_light_direction
 from ...physics.occlusion import DEFAULT_AMBIENT_OCCLUSION_STRENGTH
-from ...utils.seamless import padding_scope, set_conv_padding
-from ...utils.upsampling import set_fast_upsampling
 
 # What both estimators share lives in `estimation` (no diffusers there, so the classic estimator starts fast).
 from .estimation import (
@@ -114,7 +114,7 @@ class ChordPipeline(DiffusionPipeline):
         `torch.channels_last` (what `from_official_checkpoint` and `from_pretrained` give; the constructor leaves the
         modules it is given as they are, e.g. while they train) is the layout oneDNN and cuDNN convolve fastest, and
         it carries through the chain: each convolution's output keeps its weight's layout, and the periodic padding
-        keeps its input's (`chord_pipeline.utils.seamless.periodic_pad`). On this project's 2-core AVX-512 CPU it
+        keeps its input's (`chord_pipeline.models.seamless.periodic_pad`). On this project's 2-core AVX-512 CPU it
         makes the real-size VAE decode 1.7x and the UNet 2.2x faster in float32 (README, Performance); results
         differ from `torch.contiguous_format` by float rounding only.
         """
@@ -127,7 +127,7 @@ class ChordPipeline(DiffusionPipeline):
 
     def set_fast_upsampling(self, enabled: bool = True) -> None:
         """Computes the UNet's and the VAE decoder's upsamplers (nearest 2x, then a 3x3 convolution) in the sub-pixel
-        form, four 2x2 convolutions at the input's resolution (`chord_pipeline.utils.upsampling`): the same function
+        form, four 2x2 convolutions at the input's resolution (`chord_pipeline.models.upsampling`): the same function
         for 16/36 of the multiply-adds, float rounding aside. `from_official_checkpoint` and `from_pretrained` turn
         it on (as they set the memory format); `enabled=False` restores the original computation."""
         for module in (self.unet, self.vae):

@@ -36,8 +36,8 @@ from diffusers import (
 )
 
 from ...materials import Material
+from ...models.seamless import seamless_scope
 from ...utils.image_ops import resize_periodic, to_image_tensor, to_mask_tensor, to_pil
-from ...utils.seamless import seamless_scope
 from .editing import edit_material
 from .loaders import load_controlnet, load_ip_adapter
 from .outputs import GeneratedTexture, GenerationOutput

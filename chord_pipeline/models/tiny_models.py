@@ -17,7 +17,7 @@ folder from a byte-level vocab with no merges (every byte is a token), which `CL
 
 ```py
 >>> from chord_pipeline.pipelines.generation import ChordMaterialGenerator
->>> from chord_pipeline.utils.tiny_models import tiny_sdxl
+>>> from chord_pipeline.models.tiny_models import tiny_sdxl
 >>> generator = ChordMaterialGenerator(tiny_sdxl())
 >>> result = generator("oak planks", height=64, width=64, num_inference_steps=2, seed=0)  # random-weight plumbing
 ```

@@ -1,6 +1,6 @@
 """Whether an image tiles, and making a photo tileable.
 
-- `tileability(image)` is the image's own seam score (`chord_pipeline.utils.preview.seam_score`): the step across
+- `tileability(image)` is the image's own seam score (`chord_pipeline.materials.preview.seam_score`): the step across
   its wrap-around edges relative to the steps right beside them. A tileable texture scores about 1; a photo or a
   crop that does not tile scores well above. `is_tileable` compares it with `TILEABLE_THRESHOLD`.
 - `make_tileable(image)` turns a photo that does not tile into a seamless texture of the same size, scale and look,
@@ -26,9 +26,9 @@ import numpy as np
 import PIL.Image
 import torch
 
-from .image_ops import gaussian_blur, resize, to_image_tensor, to_pil_images
+from ..utils.image_ops import gaussian_blur, resize, to_image_tensor, to_pil_images
+from ..utils.validation import check_image_tensor
 from .preview import seam_score
-from .validation import check_image_tensor
 
 __all__ = [
     "MAKE_TILEABLE_MIN_SIZE",

@@ -187,7 +187,7 @@ _SCOPED_ATTR = "_chord_padding_scoped"
 def effective_padding_mode(conv: nn.Conv2d) -> str:
     """How `conv` pads now, on this thread: the current scope's mode for it (`padding_scope`), else its own
     `padding_mode`. Code that computes a convolution's forward another way (the sub-pixel upsamplers of
-    `chord_pipeline.utils.upsampling`) reads this, never `padding_mode` alone."""
+    `chord_pipeline.models.upsampling`) reads this, never `padding_mode` alone."""
     return _SCOPE.get().get(id(conv), conv.padding_mode)
 
 

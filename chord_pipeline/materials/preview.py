@@ -12,7 +12,7 @@ from ..physics.color import linear_to_srgb, srgb_to_linear
 from ..physics.lighting import Lights
 from ..physics.normals import convert_normal_convention, encode_normal
 from ..physics.render import RenderMode, render
-from .validation import check_image_tensor
+from ..utils.validation import check_image_tensor
 
 __all__ = ["inner_seam_score", "relit_tiling", "seam_score", "tile_preview"]
 
