@@ -139,6 +139,7 @@ class LoadedEstimator:
         tileable: bool | str | None = None,
         make_tileable: bool | None = None,
         decision: TilingDecision | None = None,
+        callback_on_step_end: Any | None = None,
     ) -> Material:
         """One `[1, 3, H, W]` image in [0, 1] -> its `Material`, with `metadata` (plus the light it was lit by, the
         `options` and the tiling decision).
@@ -154,6 +155,8 @@ class LoadedEstimator:
             tileable, make_tileable: Override the `options` of the same names for this call (`None`: keep them).
             decision: `decide_tiling(image, tileable, make_tileable)` when the caller has made it already (to show
                 the image that was estimated, say), so that it is not made twice; used as it is.
+            callback_on_step_end: Called after each of Chord's chain steps (`ChordPipeline.__call__`; the app's
+                Cancel raises from it); the classic estimator has no steps and never calls it.
         """
         options = estimation_options(
             self.options["tileable"] if tileable is None else tileable,
@@ -165,7 +168,7 @@ class LoadedEstimator:
         elif not isinstance(decision, TilingDecision):
             raise ValueError(f"`decision` must be a TilingDecision or None, got {type(decision).__name__}.")
         periodic = self.tileable and decision.tiles
-        output = self._call(decision.image, periodic)
+        output = self._call(decision.image, periodic, callback_on_step_end)
         metadata = {
             **metadata,
             "light_direction": [float(v) for v in output.light_direction[0].tolist()],
@@ -174,13 +177,16 @@ class LoadedEstimator:
         }
         return output.to_materials(tileable=periodic, metadata=metadata)[0]
 
-    def _call(self, image: torch.Tensor, periodic: bool):
+    def _call(self, image: torch.Tensor, periodic: bool, callback_on_step_end: Any | None = None):
         """The estimator on `image` with `call_kwargs`, without wrap-around unless `periodic`.
 
         Both estimators take that choice as a per-call argument (`tileable`; Chord then pads with
         `NON_PERIODIC_PADDING` for this call only) and switch nothing shared, so calls from several threads (the app
         running jobs side by side) each keep their own padding without a lock."""
-        return self.pipe(image, **self.call_kwargs, output_type="pt", tileable=periodic)
+        kwargs = {**self.call_kwargs, "output_type": "pt", "tileable": periodic}
+        if callback_on_step_end is not None and self.name == "chord":
+            kwargs["callback_on_step_end"] = callback_on_step_end
+        return self.pipe(image, **kwargs)
 
 
 def _check_choice(name: str, value: object, choices: Sequence[object]) -> None:

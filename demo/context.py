@@ -66,6 +66,16 @@ class CancelToken:
         if self.cancelled:
             raise Cancelled()
 
+    def chain_callback(self) -> Callable[..., dict]:
+        """A `callback_on_step_end` for the Chord chain: once cancelled, the running estimate stops after its current
+        step (it raises `Cancelled`, which stops this call only, not another job's on the same pipeline)."""
+
+        def callback(pipeline: Any, step: int, target: str, callback_kwargs: dict) -> dict:
+            self.check()
+            return callback_kwargs
+
+        return callback
+
     def diffusers_callback(self) -> Callable[..., dict]:
         """A `callback_on_step_end` that stops a diffusers pipeline's loop once cancelled."""
 

@@ -67,7 +67,9 @@ def edit_region(
         raise InputError(f"Texture: SDXL needs sides that are multiples of 8, got {width}x{height}; crop it first.")
     progress_step(progress, 0.05, "Estimating the texture's material")
     estimator = context.models.estimator()
-    original = estimator.estimate(texture, {"name": "edited", "source": "edit tab"})
+    original = estimator.estimate(
+        texture, {"name": "edited", "source": "edit tab"}, callback_on_step_end=token.chain_callback()
+    )
     token.check()
     if backend == BACKENDS[1]:
         match = match_prompt(prompt)

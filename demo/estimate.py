@@ -38,7 +38,11 @@ def estimate_material(
         )
     estimator = dataclasses.replace(estimator, settings={**estimator.settings, "processing_resolution": resolution})
     progress_step(progress, 0.1, "Estimating the material")
-    material = estimator.estimate(tensor, {"source": Path(image).name, "name": Path(image).stem[:48] or "material"})
+    material = estimator.estimate(
+        tensor,
+        {"source": Path(image).name, "name": Path(image).stem[:48] or "material"},
+        callback_on_step_end=token.chain_callback(),
+    )
     height, width = material.size
     details = {"size": f"{width}x{height}", "processing resolution": resolution or "native"}
     tiling = material.metadata.get("tiling", {})

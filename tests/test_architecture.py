@@ -262,3 +262,24 @@ def test_the_drawing_of_the_package_has_no_cycle() -> None:
 def test_the_cycle_check_finds_one() -> None:
     assert find_cycle({"a": {"b"}, "b": {"c"}, "c": {"a"}}) == ["a", "b", "c", "a"]
     assert find_cycle({"a": {"b"}, "b": {"c"}}) is None
+
+
+def external_imports_of(path: Path) -> set[str]:
+    """The top-level names of the third-party modules a file imports (anywhere in it)."""
+    found = set()
+    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+        if isinstance(node, ast.Import):
+            found.update(alias.name.split(".")[0] for alias in node.names)
+        elif isinstance(node, ast.ImportFrom) and not node.level and node.module:
+            found.add(node.module.split(".")[0])
+    return found
+
+
+def test_utils_imports_no_diffusion_library() -> None:
+    """The bottom layer is what any part may use without paying for diffusers or transformers (seconds to import)."""
+    heavy = {"diffusers", "transformers", "accelerate", "peft"}
+    found = {
+        module_name(path): sorted(external_imports_of(path) & heavy)
+        for path in sorted((REPO_ROOT / PACKAGE / "utils").rglob("*.py"))
+    }
+    assert not {module: names for module, names in found.items() if names}

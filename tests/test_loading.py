@@ -177,3 +177,23 @@ def test_estimating_with_the_classic_estimator_imports_neither_diffusers_nor_tra
                 if target.startswith("chord_pipeline") and package_file(target) is not None:
                     pending.append([*chain, target])
     assert reached in chains  # the walk followed the imports
+
+
+def test_the_apps_cancel_stops_a_running_chord_estimate(estimator: LoadedEstimator) -> None:
+    """The app passes its cancellation token's chain callback: Cancel during the chain stops the estimate after the
+    current step (without the callback it could only stop between jobs)."""
+    pytest.importorskip("gradio")
+    from demo.context import Cancelled, CancelToken
+
+    token, steps = CancelToken(), []
+
+    def cancel_during_the_first_step(pipe, step, target, tensors):
+        steps.append(target)
+        token.cancel()
+        return token.chain_callback()(pipe, step, target, tensors)
+
+    image = torch.rand(1, 3, SIZE, SIZE, generator=torch.Generator().manual_seed(1))
+    with pytest.raises(Cancelled):
+        estimator.estimate(image, {}, callback_on_step_end=cancel_during_the_first_step)
+    assert steps == ["basecolor"]
+    assert not estimator.pipe.interrupt and estimator.estimate(image, {}).size == (SIZE, SIZE)

@@ -675,3 +675,76 @@ def test_compiled_networks_give_the_same_results(small):
     assert list(pipe.unet.state_dict()) == keys
     for name, actual, reference in zip(("encode", "predict"), compiled, expected, strict=True):
         assert (actual - reference).abs().max() < 1e-4, name
+
+
+# ---------------------------------------------------------------------------------------------------------------------
+# Callbacks and interrupt (diffusers' `callback_on_step_end`)
+
+
+def test_step_callback_sees_each_step_and_can_replace_a_map(tiny, small):
+    seen = []
+
+    def record(pipe, step, target, tensors):
+        seen.append((step, target, sorted(tensors)))
+        if target == "basecolor":
+            return {"basecolor": torch.full_like(tensors["basecolor"], 0.25)}
+        return tensors
+
+    out = tiny(small, processing_resolution=0, output_type="pt", callback_on_step_end=record)
+    assert seen == [
+        (0, "basecolor", ["basecolor"]),
+        (1, "normal", ["basecolor", "normal"]),
+        (2, "rou_met", ["basecolor", "normal", "rou_met"]),
+    ]
+    assert torch.equal(out.basecolor, torch.full_like(out.basecolor, 0.25))  # the replaced map fed the rest
+    plain = tiny(small, processing_resolution=0, output_type="pt")
+    assert _max(out.normal, plain.normal) > 1e-4  # the normal step ran on the replaced basecolor (its irradiance)
+    with pytest.raises(ValueError, match="`callback_on_step_end_tensor_inputs`"):
+        tiny(small, callback_on_step_end=record, callback_on_step_end_tensor_inputs=["latents"])
+
+
+def test_interrupt_stops_this_call_only(tiny, small):
+    """`pipe._interrupt = True` in a callback stops that call after its step; the next call and a call on another
+    thread at the same time run to the end."""
+    import threading
+
+    from chord_pipeline.pipelines.chord.estimation import ChainInterrupted
+
+    def stop(pipe, step, target, tensors):
+        pipe._interrupt = True
+        assert pipe.interrupt
+        return tensors
+
+    with pytest.raises(ChainInterrupted, match="after step 0"):
+        tiny(small, processing_resolution=0, callback_on_step_end=stop)
+    assert not tiny.interrupt
+    expected = tiny(small, processing_resolution=0, output_type="pt")
+
+    both_inside, results, errors = threading.Barrier(2), {}, []
+
+    def interrupting(pipe, step, target, tensors):
+        both_inside.wait(30)
+        pipe._interrupt = True
+        return tensors
+
+    def waiting(pipe, step, target, tensors):
+        if step == 0:
+            both_inside.wait(30)
+        return tensors
+
+    def run(name, callback):
+        try:
+            results[name] = tiny(small, processing_resolution=0, output_type="pt", callback_on_step_end=callback)
+        except BaseException as error:  # reported by the main thread
+            errors.append((name, type(error).__name__))
+
+    threads = [
+        threading.Thread(target=run, args=("interrupted", interrupting)),
+        threading.Thread(target=run, args=("other", waiting)),
+    ]
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join(120)
+    assert errors == [("interrupted", "ChainInterrupted")]
+    assert torch.equal(results["other"].basecolor, expected.basecolor)

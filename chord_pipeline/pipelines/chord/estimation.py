@@ -34,6 +34,7 @@ __all__ = [
     "OUTPUT_TYPES",
     "PADDING_MODES",
     "PADDING_PLAN",
+    "ChainInterrupted",
     "ChordPipelineOutput",
     "MaterialEstimator",
     "PaddingMode",
@@ -62,6 +63,11 @@ PADDING_MODES: tuple[str, ...] = tuple(PADDING_PLAN)
 # The preset a seamless `ChordPipeline` call uses for an input that does not tile (`tileable=False`): the reference
 # demo's, whose UNet and VAE encoder hand pad do not wrap around.
 NON_PERIODIC_PADDING = "zeros"
+
+
+class ChainInterrupted(Exception):
+    """A `callback_on_step_end` interrupted a call (`pipe._interrupt = True`): a material needs every chain step, so
+    the call stops with this instead of returning part of one."""
 
 
 @dataclass

@@ -1,5 +1,7 @@
 """ChordPipeline: PBR material estimation from a texture image with a chain of single-step diffusion predictions."""
 
+import contextvars
+import itertools
 import math
 import os
 from collections.abc import Callable
@@ -32,6 +34,7 @@ from .estimation import (
     NON_PERIODIC_PADDING,
     PADDING_MODES,
     PADDING_PLAN,
+    ChainInterrupted,
     ChordPipelineOutput,
     PaddingMode,
     check_ambient_occlusion_strength,
@@ -42,6 +45,8 @@ from .estimation import (
 from .image_processor import ChordImageProcessor, PipelineImageInput
 
 logger = logging.get_logger(__name__)
+# The pipelines (by id) whose current call on this thread a callback interrupted (`ChordPipeline.interrupt`).
+_INTERRUPTED: contextvars.ContextVar[frozenset[int]] = contextvars.ContextVar("chord_interrupted", default=frozenset())
 
 EXAMPLE_DOC_STRING = """
 Examples:
@@ -197,13 +202,34 @@ class ChordPipeline(DiffusionPipeline):
         light_direction: torch.Tensor | None = None,
         grid_search_view: str = "perspective",
         progress=None,
+        on_step: Callable[[str, dict[str, torch.Tensor]], None] | None = None,
     ) -> dict[str, torch.Tensor]:
         """The three chain steps on a batch at processing size, `[B, 3, H, W]` in [0, 1]; returns the raw decoded maps
-        and intermediates (`basecolor`, `approxIrr`, `light_direction`, `normal`, `approxRM`, `rou_met`)."""
+        and intermediates (`basecolor`, `approxIrr`, `light_direction`, `normal`, `approxRM`, `rou_met`). `on_step`
+        as in `run_chord_chain`, after the progress bar advances."""
         image = image.to(device=self._execution_device, dtype=torch.float32)
-        return run_chord_chain(
-            image, self.encode, self.predict, light_direction, grid_search_view, on_step=lambda: _advance(progress)
-        )
+
+        def after_step(target: str, chain: dict[str, torch.Tensor]) -> None:
+            _advance(progress)
+            if on_step is not None:
+                on_step(target, chain)
+
+        return run_chord_chain(image, self.encode, self.predict, light_direction, grid_search_view, on_step=after_step)
+
+    @property
+    def interrupt(self) -> bool:
+        """Whether a `callback_on_step_end` asked this call to stop (`pipe._interrupt = True`, as in diffusers). It is
+        the calling thread's own: a call on another thread over the same pipeline is not stopped."""
+        return id(self) in _INTERRUPTED.get()
+
+    @property
+    def _interrupt(self) -> bool:
+        return self.interrupt
+
+    @_interrupt.setter
+    def _interrupt(self, value: bool) -> None:
+        current = _INTERRUPTED.get()
+        _INTERRUPTED.set(current | {id(self)} if value else current - {id(self)})
 
     # ------------------------------------------------------------------------------------------------------------
     # The call
@@ -251,6 +277,8 @@ class ChordPipeline(DiffusionPipeline):
         ambient_occlusion_strength: float = DEFAULT_AMBIENT_OCCLUSION_STRENGTH,
         tileable: bool | None = None,
         padding: PaddingMode | None = None,
+        callback_on_step_end: Callable[..., dict[str, torch.Tensor] | None] | None = None,
+        callback_on_step_end_tensor_inputs: list[str] | None = None,
     ) -> ChordPipelineOutput | tuple:
         r"""
         Estimates the PBR material of each image.
@@ -285,6 +313,14 @@ class ChordPipeline(DiffusionPipeline):
             padding (`str`, *optional*): The padding preset of this call (see the class docstring); defaults to the
                 config's. Only this call pads so: the modules are not switched (`padding_scope`), so calls on other
                 threads keep theirs.
+            callback_on_step_end (`Callable`, *optional*): Called after each chain step (three per image or tile)
+                as in diffusers, `callback_on_step_end(pipe, step_index, target, callback_kwargs)`: `target` is the
+                map just predicted (`"basecolor"`, `"normal"`, `"rou_met"`) and `callback_kwargs` holds the tensors
+                of the chain named in `callback_on_step_end_tensor_inputs` (decoded maps and intermediates, at
+                processing size). The dict it returns replaces those tensors for the rest of the chain. Setting
+                `pipe._interrupt = True` in it stops the call after that step with `ChainInterrupted` (a material
+                needs every step, so nothing partial is returned); so does raising any exception.
+            callback_on_step_end_tensor_inputs (`list[str]`, *optional*): Defaults to the three maps.
 
         Examples:
 
@@ -306,22 +342,56 @@ class ChordPipeline(DiffusionPipeline):
         periodic = padding == "seamless"
         num_images, _, height, width = images.shape
 
+        on_step = self._step_callback(callback_on_step_end, callback_on_step_end_tensor_inputs)
+
         # 1. Choose how to run: whole images at a processing size, or tiles at native size.
         use_tiles = tiled and processing_resolution and max(height, width) > processing_resolution
-        with self.padding_scope(padding):
-            if use_tiles:
-                maps = self._run_tiled(
-                    images, processing_resolution, light_direction, tile_overlap, grid_search_view, periodic
-                )
-            else:
-                maps = self._run_whole(
-                    images, processing_resolution, light_direction, batch_size, grid_search_view, periodic
-                )
+        self._interrupt = False
+        try:
+            with self.padding_scope(padding):
+                if use_tiles:
+                    maps = self._run_tiled(
+                        images,
+                        processing_resolution,
+                        light_direction,
+                        tile_overlap,
+                        grid_search_view,
+                        periodic,
+                        on_step,
+                    )
+                else:
+                    maps = self._run_whole(
+                        images, processing_resolution, light_direction, batch_size, grid_search_view, periodic, on_step
+                    )
+        finally:
+            self._interrupt = False
 
         # 2. Post-processing (reference section 8), height, ambient occlusion, output format.
         output = finalize_chain_output(maps, periodic, output_type, ambient_occlusion_strength)
         self.maybe_free_model_hooks()
         return output if return_dict else output.to_tuple()
+
+    def _step_callback(self, callback: Callable | None, tensor_inputs: list[str] | None):
+        """The `on_step` of one call: `callback_on_step_end` with the chain's tensors, then the interrupt check."""
+        if callback is None:
+            return None
+        if not callable(callback):
+            raise ValueError(f"`callback_on_step_end` must be callable, got {type(callback).__name__}.")
+        names = list(TARGETS) if tensor_inputs is None else tensor_inputs
+        allowed = (*TARGETS, "approxIrr", "approxRM", "light_direction")
+        if isinstance(names, str) or any(name not in allowed for name in names):
+            raise ValueError(f"`callback_on_step_end_tensor_inputs` must name chain tensors {allowed}, got {names!r}.")
+        steps = itertools.count()
+        timestep = self.scheduler.config.num_train_timesteps - 1
+
+        def on_step(target: str, chain: dict[str, torch.Tensor]) -> None:
+            step = next(steps)
+            outputs = callback(self, step, target, {name: chain[name] for name in names if name in chain}) or {}
+            chain.update({name: value for name, value in outputs.items() if name in names and name in chain})
+            if self.interrupt:
+                raise ChainInterrupted(f"interrupted after step {step} ({target}; the chain runs at t = {timestep})")
+
+        return on_step
 
     def _run_whole(
         self,
@@ -331,6 +401,7 @@ class ChordPipeline(DiffusionPipeline):
         batch_size: int,
         grid_search_view: str,
         periodic: bool,
+        on_step: Callable | None = None,
     ) -> dict[str, torch.Tensor]:
         """Runs the chain on whole images at the processing size, returning the maps at the input size.
 
@@ -353,7 +424,7 @@ class ChordPipeline(DiffusionPipeline):
             for start in range(0, num_images, batch_size):
                 chunk = slice(start, start + batch_size)
                 light = light_direction[chunk] if light_direction is not None else None
-                raw = self.run_chain(work[chunk], light, grid_search_view, progress)
+                raw = self.run_chain(work[chunk], light, grid_search_view, progress, on_step)
                 for name in (*TARGETS, "light_direction"):
                     outputs.setdefault(name, []).append(raw[name].float().cpu())
         maps = {name: torch.cat(values) for name, values in outputs.items()}
@@ -370,6 +441,7 @@ class ChordPipeline(DiffusionPipeline):
         tile_overlap: float,
         grid_search_view: str,
         periodic: bool,
+        on_step: Callable | None = None,
     ) -> dict[str, torch.Tensor]:
         """Overlapping tiles at native resolution, blended with smooth weights; one light for the whole image."""
         multiple = self.size_multiple
@@ -396,7 +468,11 @@ class ChordPipeline(DiffusionPipeline):
                     crop = work[:, :, rows][:, :, :, cols]
                     for index in range(num_images):
                         raw = self.run_chain(
-                            crop[index : index + 1], light_direction[index : index + 1], grid_search_view, progress
+                            crop[index : index + 1],
+                            light_direction[index : index + 1],
+                            grid_search_view,
+                            progress,
+                            on_step,
                         )
                         for name in sums:
                             contribution = raw[name].float().cpu() * window
@@ -524,7 +600,7 @@ def run_chord_chain(
     predict: Callable[[str, dict[str, torch.Tensor]], torch.Tensor],
     light_direction: torch.Tensor | None = None,
     grid_search_view: str = "perspective",
-    on_step: Callable[[], None] | None = None,
+    on_step: Callable[[str, dict[str, torch.Tensor]], None] | None = None,
 ) -> dict[str, torch.Tensor]:
     """The chain of rendering decomposition (paper section 4.2.2, reference section 3), one function for inference
     and training: each step's decoded prediction feeds the next.
@@ -539,7 +615,8 @@ def run_chord_chain(
         predict: `(target, {input kind: latent})` -> decoded prediction `[B, 3, H, W]` in [0, 1].
         light_direction: `[B, 3]` light for the grid search; estimated from the approximate irradiance if None.
         grid_search_view: Camera of the roughness/metalness search.
-        on_step: Called after each of the three predictions (progress bars).
+        on_step: Called after each of the three predictions with its target and the chain so far (the decoded
+            maps and intermediates by name), which it may update (progress bars, `callback_on_step_end`).
 
     Returns:
         The raw decoded maps and intermediates: `basecolor`, `approxIrr`, `light_direction`, `normal` (before
@@ -554,7 +631,7 @@ def run_chord_chain(
                 latents[kind] = encode(chain[kind])  # [B,4,h,w]
         chain[target] = predict(target, {kind: latents[kind] for kind in kinds})  # [B,3,H,W]
         if on_step is not None:
-            on_step()
+            on_step(target, chain)
     del chain["render"]
     return chain
 
