@@ -19,7 +19,12 @@ from ..physics.grid_search import search_roughness_metalness
 from ..physics.height import height_to_normal
 from ..physics.lighting import chord_light
 from ..physics.render import Lights, render
-from ..pipelines.chord.estimation import ChordPipelineOutput, check_estimation_arguments, finalize_chain_output
+from ..pipelines.chord.estimation import (
+    ChordPipelineOutput,
+    check_estimation_arguments,
+    finalize_chain_output,
+    prepare_estimation_inputs,
+)
 from ..pipelines.chord.image_processor import ChordImageProcessor, PipelineImageInput
 from ..utils import image_ops
 from ..utils.image_ops import gaussian_blur
@@ -94,9 +99,8 @@ class PreviousClassicEstimator:
         """Estimates the material of each image (arguments as `ClassicChordEstimator.__call__`; `None` or 0 as the
         processing resolution: the native size)."""
         processing_resolution = processing_resolution or 0
-        images, light_direction = check_estimation_arguments(
-            image, processing_resolution, light_direction, output_type, grid_search_view
-        )  # [N,3,H,W], [N,3] or None
+        images, light_direction = prepare_estimation_inputs(image, light_direction)  # [N,3,H,W], [N,3] or None
+        check_estimation_arguments(images, processing_resolution, light_direction, output_type, grid_search_view)
         height, width = images.shape[-2:]
         work = images
         if processing_resolution and max(height, width) > processing_resolution:

@@ -42,6 +42,7 @@ __all__ = [
     "check_estimation_arguments",
     "check_tileable_override",
     "finalize_chain_output",
+    "prepare_estimation_inputs",
 ]
 
 # The pipeline's `padding` option: a preset naming which of its networks pad circularly, not a convolution's
@@ -147,7 +148,9 @@ class MaterialEstimator(Protocol):
       `NON_PERIODIC_PADDING`, the classic estimator mirrors); `None` keeps the estimator's own setting.
 
     `size_multiple` is the multiple a `processing_resolution` must be (1: any size). Estimators may take further
-    keyword arguments of their own (`ChordPipeline`: `batch_size`, `tile_overlap`, `generator`, `padding`).
+    keyword arguments of their own (`ChordPipeline`: `batch_size`, `tile_overlap`, `padding`,
+    `callback_on_step_end`). None draws noise (the chain is single-step and deterministic), so none takes a
+    `generator`.
     """
 
     size_multiple: int
@@ -174,14 +177,14 @@ def check_tileable_override(tileable: object) -> bool | None:
 
 
 def check_estimation_arguments(
-    image: PipelineImageInput,
+    images: torch.Tensor,
     processing_resolution: int,
     light_direction: torch.Tensor | None,
     output_type: str,
     grid_search_view: str,
-) -> tuple[torch.Tensor, torch.Tensor | None]:
-    """The argument checks every estimator shares (`ChordPipeline`, the classic one): returns the images as
-    `[N, 3, H, W]` in [0, 1] and the light direction as `[N, 3]` (or `None`)."""
+) -> None:
+    """The argument checks every estimator shares (`ChordPipeline`, the classic one), on the images as the image
+    processor gave them (`[N, 3, H, W]`): raises a `ValueError` that names the argument; converts nothing."""
     if not isinstance(processing_resolution, int) or processing_resolution < 0:
         raise ValueError(
             f"`processing_resolution` must be a non-negative integer (0 = native), got {processing_resolution!r}."
@@ -190,6 +193,15 @@ def check_estimation_arguments(
         raise ValueError(f"`output_type` must be one of {OUTPUT_TYPES}, got {output_type!r}.")
     if grid_search_view not in GRID_SEARCH_VIEWS:
         raise ValueError(f"`grid_search_view` must be one of {GRID_SEARCH_VIEWS}, got {grid_search_view!r}.")
+    if light_direction is not None:
+        check_light_direction(light_direction, images.shape[0])
+
+
+def prepare_estimation_inputs(
+    image: PipelineImageInput, light_direction: torch.Tensor | None
+) -> tuple[torch.Tensor, torch.Tensor | None]:
+    """The conversions every estimator shares: the images as `[N, 3, H, W]` float32 in [0, 1] (the image
+    processor), the light as `[N, 3]` float32 (or `None`). Raises a `ValueError` naming a bad `image` or light."""
     images = ChordImageProcessor.to_tensor(image)  # [N,3,H,W]
     if light_direction is not None:
         light_direction = check_light_direction(light_direction, images.shape[0]).float()

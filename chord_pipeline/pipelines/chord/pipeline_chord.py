@@ -41,6 +41,7 @@ from .estimation import (
     check_estimation_arguments,
     check_tileable_override,
     finalize_chain_output,
+    prepare_estimation_inputs,
 )
 from .image_processor import ChordImageProcessor, PipelineImageInput
 
@@ -236,19 +237,17 @@ class ChordPipeline(DiffusionPipeline):
 
     def check_inputs(
         self,
-        image: PipelineImageInput,
+        images: torch.Tensor,
         processing_resolution: int,
         light_direction: torch.Tensor | None,
         batch_size: int,
         output_type: str,
         grid_search_view: str,
         tile_overlap: float,
-    ) -> torch.Tensor:
-        """Validates every argument (raising `ValueError` that names it); returns the images as a tensor `[N,3,H,W]`
-        and the light direction as `[N, 3]` (or `None`)."""
-        images, light_direction = check_estimation_arguments(
-            image, processing_resolution, light_direction, output_type, grid_search_view
-        )
+    ) -> None:
+        """Validates every argument, raising a `ValueError` that names it; converts nothing (the image processor
+        made `images`, `[N, 3, H, W]`, from the call's input)."""
+        check_estimation_arguments(images, processing_resolution, light_direction, output_type, grid_search_view)
         if processing_resolution and processing_resolution % self.size_multiple:
             raise ValueError(
                 f"`processing_resolution` must be a multiple of {self.size_multiple} (the networks' total stride), "
@@ -258,7 +257,6 @@ class ChordPipeline(DiffusionPipeline):
             raise ValueError(f"`batch_size` must be a positive integer, got {batch_size!r}.")
         if not isinstance(tile_overlap, (int, float)) or not 0.0 <= tile_overlap < 0.9:
             raise ValueError(f"`tile_overlap` must be a fraction in [0, 0.9), got {tile_overlap!r}.")
-        return images, light_direction
 
     @torch.no_grad()
     @replace_example_docstring(EXAMPLE_DOC_STRING)
@@ -271,7 +269,6 @@ class ChordPipeline(DiffusionPipeline):
         tiled: bool = False,
         tile_overlap: float = 0.25,
         grid_search_view: str | None = None,
-        generator: torch.Generator | list[torch.Generator] | None = None,
         output_type: str = "np",
         return_dict: bool = True,
         ambient_occlusion_strength: float = DEFAULT_AMBIENT_OCCLUSION_STRENGTH,
@@ -300,8 +297,6 @@ class ChordPipeline(DiffusionPipeline):
                 textures.
             tile_overlap (`float`, defaults to 0.25): Overlap between neighbouring tiles, as a fraction of a tile.
             grid_search_view (`str`, *optional*): `"perspective"` or `"orthographic"`; defaults to the config's.
-            generator (`torch.Generator`, *optional*): Accepted for API symmetry; the single-step chain is
-                deterministic and draws no noise.
             output_type (`str`, defaults to `"np"`): `"pil"`, `"np"` or `"pt"`.
             return_dict (`bool`, defaults to `True`): Return a `ChordPipelineOutput` instead of a tuple.
             ambient_occlusion_strength (`float`, defaults to 1.0): Strength of the ambient occlusion computed from the
@@ -334,9 +329,11 @@ class ChordPipeline(DiffusionPipeline):
             processing_resolution = 0
         if grid_search_view is None:
             grid_search_view = self.config.grid_search_view
-        images, light_direction = self.check_inputs(
-            image, processing_resolution, light_direction, batch_size, output_type, grid_search_view, tile_overlap
-        )  # [N,3,H,W], [N,3] or None
+        images, light = prepare_estimation_inputs(image, light_direction)  # [N,3,H,W], [N,3] or None
+        self.check_inputs(
+            images, processing_resolution, light, batch_size, output_type, grid_search_view, tile_overlap
+        )
+        light_direction = light
         check_ambient_occlusion_strength(ambient_occlusion_strength)
         padding = self._call_padding(padding, check_tileable_override(tileable))
         periodic = padding == "seamless"

@@ -55,6 +55,7 @@ from ..chord.estimation import (
     check_estimation_arguments,
     check_tileable_override,
     finalize_chain_output,
+    prepare_estimation_inputs,
 )
 from ..chord.image_processor import ChordImageProcessor, PipelineImageInput
 
@@ -180,9 +181,9 @@ class ClassicChordEstimator:
             raise ValueError(f"`tiled` must be a bool, got {tiled!r}.")
         if processing_resolution is None:
             processing_resolution = 0
-        images, light_direction = check_estimation_arguments(
-            image, processing_resolution, light_direction, output_type, grid_search_view or GRID_SEARCH_VIEWS[0]
-        )  # [N,3,H,W], [N,3] or None
+        images, light_direction = prepare_estimation_inputs(image, light_direction)  # [N,3,H,W], [N,3] or None
+        view = grid_search_view or GRID_SEARCH_VIEWS[0]
+        check_estimation_arguments(images, processing_resolution, light_direction, output_type, view)
         height, width = images.shape[-2:]
         work = images
         if processing_resolution and not tiled and max(height, width) > processing_resolution:
