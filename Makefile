@@ -16,7 +16,7 @@ LOCK_EXTRAS_transformers4 := dev
 PYTEST_ARGS ?=
 LINT_PATHS := $(wildcard chord_pipeline tests benchmarks demo notebooks app.py)
 
-.PHONY: run notebooks test test-slow test-weights test-compat test-latest lock lint bench browser-deps clean
+.PHONY: run notebooks test test-fast test-slow test-weights test-compat test-latest lock lint bench browser-deps clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -35,12 +35,18 @@ run: $(VENV)/.installed-app
 notebooks: $(VENV)/.installed-notebooks
 	$(BIN)/jupyter lab notebooks/
 
+# Every test (CI runs this). The browser test needs `make browser-deps` once.
 test: $(VENV)/.installed-dev,app,notebooks
 	$(BIN)/ruff check $(LINT_PATHS)
+	CHORD_LOCK=$(LOCK) $(BIN)/python -m pytest -m "not weights" $(PYTEST_ARGS)
+
+# The edit-test loop: everything but the tests marked slow (subprocesses, the browser, notebooks, the load test,
+# training runs, the app session).
+test-fast: $(VENV)/.installed-dev,app,notebooks
 	CHORD_LOCK=$(LOCK) $(BIN)/python -m pytest -m "not slow and not weights" $(PYTEST_ARGS)
 
 test-slow: $(VENV)/.installed-dev,app,notebooks
-	$(BIN)/python -m pytest -m "slow" $(PYTEST_ARGS)
+	$(BIN)/python -m pytest -m "slow and not weights" $(PYTEST_ARGS)
 
 # Checks with the published weights (CHORD_CHECKPOINT=path/to/chord_v1.safetensors, or the hub cache).
 test-weights: $(VENV)/.installed-dev,app,notebooks
@@ -50,14 +56,14 @@ test-weights: $(VENV)/.installed-dev,app,notebooks
 # notebook extras (gradio and jupyter follow the default set).
 test-compat:
 	$(MAKE) .venv-tf4/.installed-dev VENV=.venv-tf4 LOCK=constraints/transformers4.txt
-	CHORD_LOCK=constraints/transformers4.txt .venv-tf4/bin/python -m pytest -m "not slow and not weights" $(PYTEST_ARGS)
+	CHORD_LOCK=constraints/transformers4.txt .venv-tf4/bin/python -m pytest -m "not weights" $(PYTEST_ARGS)
 
 # The suite on the newest releases the pyproject admits, in its own venv: the check before moving the locks
 # (`make lock`). Its torch is the newest too unless TORCH_SPEC says otherwise.
 test-latest:
 	rm -rf .venv-latest
 	$(MAKE) .venv-latest/.installed-dev,app,notebooks VENV=.venv-latest LOCK=
-	.venv-latest/bin/python -m pytest -m "not slow and not weights" $(PYTEST_ARGS)
+	.venv-latest/bin/python -m pytest -m "not weights" $(PYTEST_ARGS)
 
 # Re-resolve every lock from the pyproject and constraints/<set>.in: the newest releases that fit, for Linux, macOS
 # and Windows from Python $(LOCK_PYTHON) on (uv comes with the dev extra). Then run `make test test-compat`.
@@ -73,6 +79,7 @@ lint: $(VENV)/.installed-dev,app,notebooks
 
 bench: $(VENV)/.installed-dev
 	$(BIN)/python benchmarks/bench_grid_search.py
+	$(BIN)/python benchmarks/bench_procedural.py
 
 # Debian's Chromium for the browser test (tests/test_app_browser.py); Playwright drives it, never its own download.
 browser-deps:

@@ -25,6 +25,10 @@ from chord_pipeline.io.images import save_image  # noqa: E402
 from chord_pipeline.physics.render import Lights  # noqa: E402
 from chord_pipeline.procedural import generate_material  # noqa: E402
 
+# A subprocess, a browser, a notebook kernel, a load or a whole session: `make test` and CI run it, `make test-fast`
+# does not.
+pytestmark = pytest.mark.slow
+
 CHROMIUM_CANDIDATES = ("chromium", "chromium-browser")
 # As root, and on a machine whose network is closed: no sandbox, no GPU, no background connections.
 CHROMIUM_ARGS = [

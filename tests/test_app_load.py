@@ -21,6 +21,10 @@ from chord_pipeline.io.images import load_image, save_image  # noqa: E402
 from chord_pipeline.loading import classic_estimator  # noqa: E402
 from demo.examples import EXAMPLE_MATERIALS  # noqa: E402
 
+# A subprocess, a browser, a notebook kernel, a load or a whole session: `make test` and CI run it, `make test-fast`
+# does not.
+pytestmark = pytest.mark.slow
+
 CONTROLS = (135.0, 45.0, "directional", "sphere", "gltf", "8-bit")
 BURST = 20
 SIZE = 512

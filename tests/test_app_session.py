@@ -28,6 +28,10 @@ from chord_pipeline.io.images import load_image, save_image  # noqa: E402
 from chord_pipeline.models.tiny_models import SIZE  # noqa: E402
 from demo.app_shell import launch_kwargs  # noqa: E402
 
+# A subprocess, a browser, a notebook kernel, a load or a whole session: `make test` and CI run it, `make test-fast`
+# does not.
+pytestmark = pytest.mark.slow
+
 VIEW = {"azimuth": 135.0, "elevation": 45.0, "light": "directional", "shape": "sphere", "profile": "gltf"}
 VIEW |= {"bits": "8-bit"}
 

@@ -415,6 +415,7 @@ def test_unexpected_errors_are_reported_per_image(
     assert "interrupted after 0 written" in capsys.readouterr().out
 
 
+@pytest.mark.slow  # a subprocess
 def test_entry_point_subprocess(golden_dir: Path, tmp_path: Path) -> None:
     write_image(tmp_path / "in" / "a.png")
     (tmp_path / "in" / "broken.png").write_text("not an image")

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import math
-import time
 
 import pytest
 import torch
@@ -344,20 +343,3 @@ def test_renders_are_finite_and_not_constant(materials, family) -> None:
     assert image.shape == (1, 2, 3, 64, 64)
     assert torch.isfinite(image).all()
     assert image[0, 0].std() > 1e-3 and image[0, 1].std() > 1e-3
-
-
-@pytest.mark.slow
-@pytest.mark.parametrize("family", list(FAMILIES))
-def test_512_pixels_in_under_a_second_and_a_half(family) -> None:
-    threads = torch.get_num_threads()
-    # One thread: on a shared 2-core machine a second thread that has to wait for a busy core slows torch down.
-    torch.set_num_threads(1)
-    try:
-        generate_material(family, 64)
-        # CPU time, not wall time: with one thread it is the work done, which other processes cannot stretch.
-        start = time.process_time()
-        generate_material(family, 512, seed=1)
-        elapsed = time.process_time() - start
-    finally:
-        torch.set_num_threads(threads)
-    assert elapsed < 1.5, elapsed

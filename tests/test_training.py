@@ -506,6 +506,7 @@ def smoke_run(tmp_path_factory):
     return main(args)
 
 
+@pytest.mark.slow  # a training run (the smoke run: 200 steps)
 def test_smoke_training_lowers_the_loss_and_raises_held_out_psnr(smoke_run):
     losses = [loss for _, loss in smoke_run.losses]
     assert len(losses) == SMOKE_STEPS and smoke_run.global_step == SMOKE_STEPS
@@ -522,6 +523,7 @@ def test_smoke_training_lowers_the_loss_and_raises_held_out_psnr(smoke_run):
     assert end["val/normal/angular_error"] < start["val/normal/angular_error"]
 
 
+@pytest.mark.slow  # a training run (the smoke run)
 def test_smoke_run_outputs(smoke_run):
     """Checkpoints pruned to the limit; the final folder and the checkpoint load into ChordPipeline with the trained
     weights; the phase's unused `noise` input stayed as initialised; metrics.jsonl holds every step."""
@@ -543,6 +545,7 @@ def test_smoke_run_outputs(smoke_run):
     assert sum("val/mean_psnr" in record for record in records) == 2
 
 
+@pytest.mark.slow  # a training run (the smoke run)
 def test_fine_tuning_starts_from_a_chord_checkpoint(smoke_run, tmp_path):
     """`--chord_checkpoint` takes a checkpoint-N folder: one step from there moves away from exactly those weights.
     The perceptual terms run with a VGG-16 from a local safetensors file."""
@@ -644,6 +647,7 @@ def _free_port() -> int:
         return sock.getsockname()[1]
 
 
+@pytest.mark.slow  # an `accelerate launch` of two processes
 def test_two_accelerate_processes_end_with_identical_weights(tmp_path):
     """`accelerate launch` with 2 CPU processes: each trains on its own batches (different losses) and the
     gradients are synchronised (identical weights, changed from the initialisation)."""
