@@ -333,8 +333,8 @@ def test_image_style_needs_the_ip_adapter(tiny):
 
 
 def test_image_offline_makes_the_reference_tileable_and_estimates_it(classic, monkeypatch):
+    from chord_pipeline.materials import tiling
     from chord_pipeline.materials.preview import seam_score
-    from chord_pipeline.utils import tiling
 
     made = []
     original = tiling._tileable_batch
