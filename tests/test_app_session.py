@@ -11,7 +11,6 @@ IP-Adapter's scale, the ControlNet, the padding) leaks into the next.
 from __future__ import annotations
 
 import json
-import threading
 import zipfile
 from pathlib import Path
 
@@ -22,6 +21,7 @@ gr = pytest.importorskip("gradio")
 gradio_client = pytest.importorskip("gradio_client")
 
 from app_support import editor_value, texture, tiny_context, upload  # noqa: E402
+from concurrency import run_at_once  # noqa: E402
 
 import app as chord_app  # noqa: E402
 from chord_pipeline.io.images import load_image, save_image  # noqa: E402
@@ -135,22 +135,11 @@ def test_a_session_of_every_tab_then_two_clients_at_once(tmp_path):
 
         # Two clients at once (the app runs two jobs side by side).
         clients = {name: served.client() for name in ("text, second client", "structure, second client")}
-        errors: list[BaseException] = []
-        start = threading.Barrier(len(clients))
-
-        def run(name: str) -> None:
-            try:
-                start.wait(30)
-                results[name] = _call(clients[name], requests[name])
-            except BaseException as error:  # reported by the main thread
-                errors.append(error)
-
-        threads = [threading.Thread(target=run, args=(name,)) for name in clients]
-        for thread in threads:
-            thread.start()
-        for thread in threads:
-            thread.join(300)
+        at_once, errors = run_at_once(
+            {name: (lambda name=name: _call(clients[name], requests[name])) for name in clients}, timeout=300
+        )
         assert not errors, errors
+        results.update(at_once)
     finally:
         served.close()
 

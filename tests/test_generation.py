@@ -15,6 +15,7 @@ import numpy as np
 import PIL.Image
 import pytest
 import torch
+from concurrency import run_at_once
 from diffusers import (
     ControlNetModel,
 )
@@ -388,8 +389,6 @@ def test_the_controlnet_is_an_argument_of_the_call_and_requests_can_run_at_once(
     """Two ControlNets on one generator, the default never swapped; two requests on two threads at once (one
     seamless with one ControlNet, one not seamless with the other) each give what they give alone, and the shared
     modules are left unswitched."""
-    import threading
-
     first, second = _controlnet(base, 11), _controlnet(base, 12)
     generator = ChordMaterialGenerator(base, controlnet=first)
     kwargs = {**SMALL, "output_type": "pt", "seed": 3, "control_image": _image(6)}
@@ -402,20 +401,12 @@ def test_the_controlnet_is_an_argument_of_the_call_and_requests_can_run_at_once(
     assert generator.controlnet is first
     before = {name: get_conv_padding(module) for name, module in (("unet", base.unet), ("vae", base.vae))}
 
-    results, errors, start = {}, [], threading.Barrier(2)
-
-    def run(name):
-        try:
-            start.wait(10)
-            results[name] = generator.generate_texture("oak", **requests[name])
-        except BaseException as error:  # reported by the main thread
-            errors.append(error)
-
-    threads = [threading.Thread(target=run, args=(name,)) for name in requests]
-    for thread in threads:
-        thread.start()
-    for thread in threads:
-        thread.join(120)
+    results, errors = run_at_once(
+        {
+            name: (lambda request=request: generator.generate_texture("oak", **request))
+            for name, request in requests.items()
+        }
+    )
     assert not errors, errors
     for name in requests:
         assert torch.equal(results[name], alone[name]), name

@@ -32,6 +32,7 @@ import PIL.Image
 import pygltflib
 import pytest
 import torch
+from concurrency import run_at_once
 from diffusers.models.upsampling import Upsample2D
 
 from chord_pipeline import Material, seam_score
@@ -720,7 +721,7 @@ def test_interrupt_stops_this_call_only(tiny, small):
     assert not tiny.interrupt
     expected = tiny(small, processing_resolution=0, output_type="pt")
 
-    both_inside, results, errors = threading.Barrier(2), {}, []
+    both_inside = threading.Barrier(2)
 
     def interrupting(pipe, step, target, tensors):
         both_inside.wait(30)
@@ -732,19 +733,9 @@ def test_interrupt_stops_this_call_only(tiny, small):
             both_inside.wait(30)
         return tensors
 
-    def run(name, callback):
-        try:
-            results[name] = tiny(small, processing_resolution=0, output_type="pt", callback_on_step_end=callback)
-        except BaseException as error:  # reported by the main thread
-            errors.append((name, type(error).__name__))
+    def call(callback):
+        return lambda: tiny(small, processing_resolution=0, output_type="pt", callback_on_step_end=callback)
 
-    threads = [
-        threading.Thread(target=run, args=("interrupted", interrupting)),
-        threading.Thread(target=run, args=("other", waiting)),
-    ]
-    for thread in threads:
-        thread.start()
-    for thread in threads:
-        thread.join(120)
-    assert errors == [("interrupted", "ChainInterrupted")]
+    results, errors = run_at_once({"interrupted": call(interrupting), "other": call(waiting)})
+    assert list(errors) == ["interrupted"] and errors["interrupted"].startswith("ChainInterrupted")
     assert torch.equal(results["other"].basecolor, expected.basecolor)
