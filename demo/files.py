@@ -19,7 +19,7 @@ import numpy as np
 import torch
 from PIL import Image
 
-from chord_pipeline.io.images import load_image
+from chord_pipeline.io.images import load_image, probe_image
 
 from .settings import Settings
 
@@ -47,14 +47,11 @@ def check_upload_file(path: Path, argument: str, settings: Settings) -> str | No
     `None` when the app can use it."""
     if path.stat().st_size > settings.max_file_size:
         return f"{argument}: the file is over the {settings.max_file_mb} MB limit."
-    if path.suffix.lower() == ".exr":
-        return None
     try:
-        with Image.open(path) as image:
-            width, height = image.size
-            image.verify()
-    except (OSError, ValueError, SyntaxError, Image.DecompressionBombError):
+        header = probe_image(path, verify=True)  # EXR files too: their size is checked like the others'
+    except ValueError:
         return f"{argument}: {NOT_AN_IMAGE}"
+    width, height = header.width, header.height
     if min(width, height) < MIN_SIDE:
         return f"{argument}: the image is {width}x{height} pixels; it must be at least {MIN_SIDE} px on each side."
     if max(width, height) > settings.max_resolution:

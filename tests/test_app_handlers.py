@@ -504,6 +504,21 @@ def test_upload_messages_name_the_input_never_the_server_path(classic):
     assert upload_limits(classic.settings).endswith("up to 256 px a side and 64 MB")
 
 
+def test_exr_uploads_are_checked_like_the_others(classic):
+    """An EXR's size is read from its header too (`probe_image`): before, any EXR passed the upload check."""
+    from demo.files import NOT_AN_IMAGE, check_upload_file
+
+    large = Path(upload(_root(classic), "large.exr", torch.rand(3, 8, 300)))
+    assert "the largest side allowed here is 256 px" in check_upload_file(large, "Texture", classic.settings)
+    assert (
+        check_upload_file(Path(upload(_root(classic), "ok.exr", torch.rand(3, 32, 32))), "Texture", classic.settings)
+        is None
+    )
+    fake = large.with_name("fake.exr")
+    fake.write_bytes(b"\x76\x2f\x31\x01" + bytes(16))
+    assert check_upload_file(fake, "Texture", classic.settings) == f"Texture: {NOT_AN_IMAGE}"
+
+
 def test_model_manager_with_the_hub_unreachable(tmp_path, monkeypatch):
     """Behind a firewall (downloads allowed, no HF_HUB_OFFLINE) every model reads as unavailable after one short
     probe, the backends fall back, and nothing waits on download retries."""

@@ -13,7 +13,7 @@ import torch
 from PIL import Image, ImageFile, ImageOps
 
 from chord_pipeline.io import images
-from chord_pipeline.io.images import encode_image, load_image, save_image, to_pil
+from chord_pipeline.io.images import encode_image, load_image, probe_image, save_image, to_pil
 
 
 @pytest.fixture
@@ -365,3 +365,30 @@ def test_to_pil_modes():
     assert torch.equal(load_image(to_pil(tensor))[0], tensor)
     with pytest.raises(ValueError, match="`tensor`"):
         to_pil(torch.rand(3, 4, 5) * 2)
+
+
+# --- The header probe ------------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("suffix, fmt", [(".png", "PNG"), (".jpg", "JPEG"), (".exr", "EXR"), (".tif", "TIFF")])
+def test_probe_reads_format_and_size_from_the_header(tmp_path, suffix, fmt):
+    path = save_image(tmp_path / f"map{suffix}", torch.rand(3, 20, 30))
+    header = probe_image(path, verify=True)
+    assert (header.format, header.width, header.height) == (fmt, 30, 20)
+
+
+def test_probe_names_the_file_that_is_not_an_image(tmp_path):
+    text = tmp_path / "notes.png"
+    text.write_text("not an image")
+    empty = tmp_path / "empty.png"
+    empty.write_bytes(b"")
+    fake_exr = tmp_path / "fake.exr"
+    fake_exr.write_bytes(b"\x76\x2f\x31\x01" + b"\x00" * 16)
+    truncated = tmp_path / "truncated.png"
+    truncated.write_bytes(save_image(tmp_path / "whole.png", torch.rand(3, 64, 64)).read_bytes()[:-40])
+    for path in (text, empty, fake_exr, tmp_path / "missing.png"):
+        with pytest.raises(ValueError, match=path.name):
+            probe_image(path)
+    assert probe_image(truncated).width == 64  # the header alone is intact
+    with pytest.raises(ValueError, match="truncated"):
+        probe_image(truncated, verify=True)

@@ -32,8 +32,8 @@ from typing import Any
 
 import numpy as np
 import torch
-from PIL import Image
 
+from ..io.images import probe_image
 from ..materials import MAP_NAMES, REQUIRED_MAPS, SIDECAR_NAME, Material, find_map_files
 from ..physics.normals import NORMAL_CONVENTIONS
 from ..procedural import FAMILIES, generate_material, sample_params
@@ -48,7 +48,6 @@ logger = logging.getLogger(__name__)
 TARGET_MAPS: tuple[str, ...] = ("basecolor", "normal", "height", "roughness", "metalness")
 CAPTION_FILE = "caption.txt"
 _MAX_SEED = 2**63 - 1
-_EXR_MAGIC = b"\x76\x2f\x31\x01"
 
 
 def item_generator(seed: int, index: int) -> torch.Generator:
@@ -217,18 +216,11 @@ def is_material_folder(folder: str | os.PathLike) -> bool:
 
 
 def _header_problem(path: Path) -> str | None:
-    """Why `path` is not a readable image (judged from its header only), or None."""
+    """Why `path` is not a readable image (judged from its header only: `probe_image`), or None."""
     try:
-        if path.suffix.lower() == ".exr":
-            with open(path, "rb") as handle:
-                if handle.read(4) != _EXR_MAGIC:
-                    return f"{path.name} is not an OpenEXR file"
-            return None
-        # Opening parses the header only; the pixels are decoded when the material is loaded.
-        with Image.open(path):
-            pass
-    except Exception as err:  # any failure to parse means the file is unusable, whatever Pillow raises
-        return f"{path.name} is not a readable image ({type(err).__name__}: {err})"
+        probe_image(path)
+    except ValueError as err:
+        return f"{path.name} is not a readable image ({err})"
     return None
 
 

@@ -13,9 +13,12 @@ half-written image behind.
 
 from __future__ import annotations
 
+import contextlib
 import io
 import os
 import warnings
+from collections.abc import Iterator
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -26,7 +29,7 @@ from ..utils import image_ops
 from ..utils.files import atomic_write_bytes
 from ..utils.validation import check_image_tensor
 
-__all__ = ["IMAGE_EXTENSIONS", "encode_image", "load_image", "save_image", "to_pil"]
+__all__ = ["IMAGE_EXTENSIONS", "ImageHeader", "encode_image", "load_image", "probe_image", "save_image", "to_pil"]
 
 # Extensions `save_image` can write (and `load_image` can read; it reads anything Pillow can identify, too).
 IMAGE_EXTENSIONS: tuple[str, ...] = (".png", ".exr", ".tif", ".tiff", ".jpg", ".jpeg")
@@ -196,6 +199,21 @@ def _decode_file(path: Path) -> np.ndarray:
     return _decode_bytes(path.read_bytes(), source)
 
 
+@contextlib.contextmanager
+def _pillow_errors(source: str) -> Iterator[None]:
+    """Pillow's ways of failing on a file, as one `ValueError` that names `source` and says what is wrong."""
+    try:
+        yield
+    except UnidentifiedImageError as err:
+        raise ValueError(f"{source} is not an image (unrecognised format, or the file is corrupt).") from err
+    except Image.DecompressionBombError as err:
+        raise ValueError(
+            f"{source} is too large for Pillow's safety limit (PIL.Image.MAX_IMAGE_PIXELS): {err}"
+        ) from err
+    except (OSError, SyntaxError, EOFError, IndexError) as err:
+        raise ValueError(f"{source} is truncated or corrupt: {err}") from err
+
+
 def _decode_bytes(data: bytes, source: str) -> np.ndarray:
     """An encoded image file's content -> float32 `[H, W, C]` in [0, 1]."""
     if not data:
@@ -207,7 +225,7 @@ def _decode_bytes(data: bytes, source: str) -> np.ndarray:
         warnings.warn(
             "PIL.ImageFile.LOAD_TRUNCATED_IMAGES is True: truncated JPEG files cannot be detected.", stacklevel=3
         )
-    try:
+    with _pillow_errors(source):
         with Image.open(io.BytesIO(data)) as img:
             fmt = img.format
             high_precision = img.mode in _HIGH_PRECISION_MODES or any(
@@ -224,15 +242,52 @@ def _decode_bytes(data: bytes, source: str) -> np.ndarray:
             else:
                 img.load()
                 array = _pil_to_array(img, source)
-    except UnidentifiedImageError as err:
-        raise ValueError(f"{source} is not an image (unrecognised format, or the file is corrupt).") from err
-    except Image.DecompressionBombError as err:
-        raise ValueError(
-            f"{source} is too large for Pillow's safety limit (PIL.Image.MAX_IMAGE_PIXELS): {err}"
-        ) from err
-    except (OSError, SyntaxError, EOFError, IndexError) as err:
-        raise ValueError(f"{source} is truncated or corrupt: {err}") from err
     return _orient(array, orientation)
+
+
+@dataclass(frozen=True)
+class ImageHeader:
+    """What an image file's header says: its format (`"PNG"`, `"JPEG"`, `"EXR"`, ...) and size in pixels."""
+
+    format: str
+    width: int
+    height: int
+
+
+def probe_image(path: str | os.PathLike, verify: bool = False) -> ImageHeader:
+    """Reads an image file's header only (no pixels are decoded): the one check of "is this an image, and how
+    large" for folders of materials, uploads and inputs.
+
+    Args:
+        path: The file.
+        verify: Also walk the file's structure as Pillow's `verify` does (every PNG chunk and its CRC), which
+            catches truncation without decoding; EXR files are checked by their header.
+
+    Raises:
+        ValueError: The file is missing, empty or not an image this package can read; the message names the file.
+    """
+    path = Path(path)
+    source = f"`image` file {str(path)!r}"
+    if not path.is_file():
+        raise ValueError(f"{source} does not exist or is not a file.")
+    with open(path, "rb") as handle:
+        magic = handle.read(4)
+    if not magic:
+        raise ValueError(f"{source} is empty.")
+    if magic == _EXR_MAGIC:
+        import OpenEXR
+
+        try:
+            with OpenEXR.File(str(path), header_only=True) as exr:
+                (left, top), (right, bottom) = exr.header()["dataWindow"]
+        except Exception as err:  # OpenEXR raises its own errors for any unreadable header
+            raise ValueError(f"{source} is not a readable OpenEXR file: {err}") from err
+        return ImageHeader("EXR", int(right - left + 1), int(bottom - top + 1))
+    with _pillow_errors(source), Image.open(path) as img:
+        header = ImageHeader(img.format or "unknown", *img.size)
+        if verify:
+            img.verify()
+    return header
 
 
 def load_image(
