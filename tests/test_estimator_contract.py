@@ -9,25 +9,18 @@ import math
 import numpy as np
 import pytest
 import torch
+from chord_support import tiny_chord
 
-from chord_pipeline.pipelines.chord import ChordPipeline, ChordPipelineOutput
+from chord_pipeline.pipelines.chord import ChordPipelineOutput
 from chord_pipeline.pipelines.chord.estimation import MaterialEstimator
 from chord_pipeline.pipelines.classic import ClassicChordEstimator
-from chord_pipeline.training.initialization import random_components
 
 pytestmark = pytest.mark.usefixtures("one_thread")
 
 DECLARED = [name for name in inspect.signature(MaterialEstimator.__call__).parameters if name != "self"]
 
 
-def _chord() -> ChordPipeline:
-    unet, vae, scheduler = random_components("tiny", seed=0)
-    pipe = ChordPipeline(unet=unet.eval(), vae=vae.eval(), scheduler=scheduler, padding="seamless")
-    pipe.set_progress_bar_config(disable=True)
-    return pipe
-
-
-ESTIMATORS = {"chord": _chord, "classic": ClassicChordEstimator}
+ESTIMATORS = {"chord": tiny_chord, "classic": ClassicChordEstimator}
 
 
 @pytest.fixture(scope="module", params=list(ESTIMATORS))

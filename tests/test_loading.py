@@ -13,11 +13,11 @@ from pathlib import Path
 
 import pytest
 import torch
+from chord_support import tiny_chord
 
 from chord_pipeline.loading import LoadedEstimator, estimation_options
 from chord_pipeline.models.seamless import get_conv_padding
 from chord_pipeline.pipelines.chord import ChordPipeline
-from chord_pipeline.training.initialization import random_components
 
 pytestmark = pytest.mark.usefixtures("one_thread")
 SIZE = 16
@@ -27,9 +27,7 @@ REPO_ROOT = Path(__file__).resolve().parents[1]
 @pytest.fixture(scope="module")
 def estimator() -> LoadedEstimator:
     """A seamless tiny Chord pipeline (random weights, total stride 4) as `load_estimator` would wrap it."""
-    unet, vae, scheduler = random_components("tiny", seed=0)
-    pipe = ChordPipeline(unet=unet.eval(), vae=vae.eval(), scheduler=scheduler, padding="seamless")
-    pipe.set_progress_bar_config(disable=True)
+    pipe = tiny_chord("seamless")
     settings = {
         "processing_resolution": SIZE,
         "padding": "seamless",

@@ -20,10 +20,10 @@ import math
 
 import pytest
 import torch
+from chord_support import tiny_chord
 
 from chord_pipeline.pipelines.chord import ChordPipeline
 from chord_pipeline.pipelines.classic import ClassicChordEstimator
-from chord_pipeline.training.initialization import random_components
 from chord_pipeline.utils.image_ops import resize_periodic
 
 pytestmark = pytest.mark.usefixtures("one_thread")
@@ -52,10 +52,7 @@ def periodic_noise(height: int, width: int, seed: int) -> torch.Tensor:
 
 @pytest.fixture(scope="module")
 def chord64() -> ChordPipeline:
-    unet, vae, scheduler = random_components("tiny", seed=0)
-    pipe = ChordPipeline(unet=unet.eval(), vae=vae.eval(), scheduler=scheduler, padding="seamless")
-    pipe = pipe.to(torch.float64)
-    pipe.set_progress_bar_config(disable=True)
+    pipe = tiny_chord("seamless", torch.float64)
     assert pipe.size_multiple == 4
     return pipe
 
@@ -151,12 +148,10 @@ def test_classic_maps_of_a_shifted_input_are_the_shifted_maps(path):
 def test_a_calls_padding_equals_the_in_place_switch_with_the_loaders_fast_paths():
     """The loaders turn on channels-last and the sub-pixel upsamplers, whose forward pads by itself: a call's own
     `padding` (modules unswitched) must compute what switching the modules in place computes."""
-    unet, vae, scheduler = random_components("tiny", seed=0)
-    pipe = ChordPipeline(unet=unet.eval(), vae=vae.eval(), scheduler=scheduler, padding="zeros").to(torch.float64)
+    pipe = tiny_chord("zeros", torch.float64)
     pipe.set_memory_format(torch.channels_last)
     assert pipe.unet.num_upsamplers and pipe.vae is not None
     pipe.set_fast_upsampling(True)
-    pipe.set_progress_bar_config(disable=True)
     image = periodic_noise(32, 32, seed=5)
     kwargs = {"processing_resolution": 0, "light_direction": FIXED_LIGHT, "output_type": "pt"}
     per_call = pipe(image, padding="seamless", grid_search_view="orthographic", **kwargs)

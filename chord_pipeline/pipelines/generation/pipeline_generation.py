@@ -37,6 +37,7 @@ from diffusers import (
 
 from ...materials import Material
 from ...models.seamless import seamless_scope
+from ...utils.hub import DEFAULT_IP_ADAPTER
 from ...utils.image_ops import resize_periodic, to_image_tensor, to_mask_tensor, to_pil
 from .editing import edit_material
 from .loaders import load_controlnet, load_ip_adapter
@@ -209,17 +210,14 @@ class ChordMaterialGenerator:
             getattr(unet.config, "encoder_hid_dim_type", None) == "ip_image_proj"
         )
 
-    def load_ip_adapter(self, reference: str | None = None, device: str | torch.device | None = None) -> None:
+    def load_ip_adapter(self, reference: str = DEFAULT_IP_ADAPTER, device: str | torch.device | None = None) -> None:
         """Loads the SDXL IP-Adapter (`chord_pipeline.pipelines.generation.loaders.load_ip_adapter`: a hub id or a
         folder; raises `ModelLoadError`) into the shared UNet, between requests (under the generator's lock), unless
         one is loaded. Requests without `ip_adapter_image` are unaffected by it."""
         with self._lock:
             if self.has_ip_adapter:
                 return
-            if reference is None:
-                load_ip_adapter(self.base)
-            else:
-                load_ip_adapter(self.base, reference)
+            load_ip_adapter(self.base, reference)
             if device is not None:
                 self.base.to(device)
             self._neutral_ip_embeds.clear()
