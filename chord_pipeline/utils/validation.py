@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import torch
@@ -12,6 +13,69 @@ def check_bool(name: str, value: object) -> bool:
     if not isinstance(value, bool):
         raise ValueError(f"`{name}` must be a bool, got {value!r}.")
     return value
+
+
+def check_int(
+    name: str,
+    value: object,
+    minimum: int | None = None,
+    maximum: int | None = None,
+    expected: str | None = None,
+) -> int:
+    """`value` as an int if it is one (a bool is not) within `[minimum, maximum]` (inclusive; `None`: unbounded).
+
+    `expected` words what is allowed for the message (default: from the bounds), which names `name`.
+    """
+    if (
+        isinstance(value, bool)
+        or not isinstance(value, int)
+        or (minimum is not None and value < minimum)
+        or (maximum is not None and value > maximum)
+    ):
+        raise ValueError(f"`{name}` must be {expected or _describe('an integer', minimum, maximum)}, got {value!r}.")
+    return int(value)
+
+
+def check_number(
+    name: str,
+    value: object,
+    minimum: float | None = None,
+    maximum: float | None = None,
+    *,
+    exclusive_minimum: bool = False,
+    exclusive_maximum: bool = False,
+    expected: str | None = None,
+) -> float:
+    """`value` as a float if it is a finite real number (a bool is not) within the bounds (`None`: unbounded).
+
+    NaN and infinity always fail. `expected` words what is allowed for the message (default: from the bounds).
+    """
+    ok = not isinstance(value, bool) and isinstance(value, (int, float)) and math.isfinite(value)
+    if ok and minimum is not None:
+        ok = value > minimum if exclusive_minimum else value >= minimum
+    if ok and maximum is not None:
+        ok = value < maximum if exclusive_maximum else value <= maximum
+    if not ok:
+        words = expected or _describe("a finite number", minimum, maximum, exclusive_minimum, exclusive_maximum)
+        raise ValueError(f"`{name}` must be {words}, got {value!r}.")
+    return float(value)
+
+
+def _describe(
+    kind: str,
+    minimum: float | None,
+    maximum: float | None,
+    exclusive_minimum: bool = False,
+    exclusive_maximum: bool = False,
+) -> str:
+    if minimum is not None and maximum is not None:
+        left, right = "(" if exclusive_minimum else "[", ")" if exclusive_maximum else "]"
+        return f"{kind} in {left}{minimum}, {maximum}{right}"
+    if minimum is not None:
+        return f"{kind} {'>' if exclusive_minimum else '>='} {minimum}"
+    if maximum is not None:
+        return f"{kind} {'<' if exclusive_maximum else '<='} {maximum}"
+    return kind
 
 
 def check_image_tensor(
