@@ -179,8 +179,8 @@ def worker(path: Path, dtype_name: str, mode: str) -> dict:
     import torch
 
     from chord_pipeline.models import loading_official
+    from chord_pipeline.models.loading_official import compute_prompt_embeddings
     from chord_pipeline.pipelines.chord import ChordPipeline
-    from chord_pipeline.pipelines.chord.pipeline_chord import compute_prompt_embeddings
 
     result = {"import": time.perf_counter() - start, "threads": torch.get_num_threads()}
     dtype = getattr(torch, dtype_name)

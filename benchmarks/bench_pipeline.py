@@ -80,8 +80,8 @@ def timed(function, spent: list[float], device: str = "cpu"):
 
 def instrument(pipe, device: str) -> dict[str, list[float]]:
     """Wraps the chain's building blocks so each call's wall time is recorded per stage."""
+    import chord_pipeline.pipelines.chord.chain as chain
     import chord_pipeline.pipelines.chord.estimation as estimation
-    import chord_pipeline.pipelines.chord.pipeline_chord as chain
 
     times: dict[str, list[float]] = collections.defaultdict(list)
     pipe.encode = timed(pipe.encode, times["vae encode"], device)

@@ -19,7 +19,7 @@ from chord_pipeline.maps import (
 )
 from chord_pipeline.physics.lighting import CHORD_LIGHT, CHORD_LIGHT_AZIMUTH, LIGHT_ELEVATION, chord_light
 from chord_pipeline.physics.render import Lights
-from chord_pipeline.pipelines.chord.pipeline_chord import chain_input, run_chord_chain
+from chord_pipeline.pipelines.chord.chain import chain_input, run_chord_chain
 
 
 def test_rou_met_packing_round_trips_and_leaves_channel_2_unused() -> None:

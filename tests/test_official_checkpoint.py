@@ -35,6 +35,7 @@ from chord_pipeline.models.lego_unet import LegoUNet2DConditionModel
 from chord_pipeline.models.loading_official import (
     assign_text_encoder,
     build_official_modules,
+    compute_prompt_embeddings,
     convert_weights,
     load_official_checkpoint,
 )
@@ -48,7 +49,6 @@ from chord_pipeline.models.official_checkpoint import (
     split_official_state_dict,
 )
 from chord_pipeline.pipelines.chord import ChordPipeline
-from chord_pipeline.pipelines.chord.pipeline_chord import compute_prompt_embeddings
 
 LAYOUT_FILE = "official_v1_layout.json"
 WEIGHTS_FILE = "official_tiny_weights.safetensors"

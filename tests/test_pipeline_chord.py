@@ -619,23 +619,31 @@ def test_set_padding_rejects_unknown_modes(tiny):
     assert tiny.config.padding == before
 
 
-def test_none_and_zero_processing_resolution_mean_native(tiny, small):
-    assert inspect.signature(ChordPipeline.__call__).parameters["processing_resolution"].default == 1024
+def test_none_is_the_config_default_and_zero_native(tiny, small):
+    """diffusers' (Marigold's) convention: `None` is the config's `default_processing_resolution`, 0 native."""
+    assert inspect.signature(ChordPipeline.__call__).parameters["processing_resolution"].default is None
+    assert tiny.config.default_processing_resolution == 1024
     native = tiny(small, processing_resolution=0, output_type="pt")
-    none = tiny(small, processing_resolution=None, output_type="pt")
     upscaled = tiny(small, processing_resolution=64, output_type="pt")  # run at 64x64, the maps scaled back
-    assert torch.equal(native.basecolor, none.basecolor)
+    tiny.register_to_config(default_processing_resolution=64)
+    try:
+        default = tiny(small, output_type="pt")
+    finally:
+        tiny.register_to_config(default_processing_resolution=1024)
+    assert torch.equal(default.basecolor, upscaled.basecolor)
     assert upscaled.basecolor.shape == native.basecolor.shape
     assert _max(upscaled.basecolor, native.basecolor) > 1e-3
+    with pytest.raises(ValueError, match="default_processing_resolution"):
+        ChordPipeline(**get_dummy_components(), default_processing_resolution=-1)
 
 
-def test_loaded_networks_are_channels_last_and_switchable(tmp_path):
+def test_every_pipeline_is_channels_last_and_switchable(tmp_path):
     def layouts(module):
         weights = [p for p in module.parameters() if p.dim() == 4 and p.shape[-2:] != (1, 1)]
         return {p.is_contiguous(memory_format=torch.channels_last) and not p.is_contiguous() for p in weights}
 
     built = ChordPipeline(**get_dummy_components())
-    assert layouts(built.unet) == {False}  # the constructor leaves the modules it is given as they are (training)
+    assert layouts(built.unet) == {True} and layouts(built.vae) == {True}  # the same pipeline however it is built
     built.save_pretrained(tmp_path / "pipe")
     pipe = ChordPipeline.from_pretrained(tmp_path / "pipe")
     assert layouts(pipe.unet) == {True} and layouts(pipe.vae) == {True}

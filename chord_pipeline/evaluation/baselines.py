@@ -20,6 +20,7 @@ from ..physics.height import height_to_normal
 from ..physics.lighting import chord_light
 from ..physics.render import Lights, render
 from ..pipelines.chord.estimation import (
+    DEFAULT_PROCESSING_RESOLUTION,
     ChordPipelineOutput,
     check_estimation_arguments,
     finalize_chain_output,
@@ -90,15 +91,15 @@ class PreviousClassicEstimator:
     def __call__(
         self,
         image: PipelineImageInput,
-        processing_resolution: int | None = 1024,
+        processing_resolution: int | None = None,
         light_direction: torch.Tensor | None = None,
         grid_search_view: str = "perspective",
         output_type: str = "np",
         return_dict: bool = True,
     ) -> ChordPipelineOutput | tuple:
-        """Estimates the material of each image (arguments as `ClassicChordEstimator.__call__`; `None` or 0 as the
-        processing resolution: the native size)."""
-        processing_resolution = processing_resolution or 0
+        """Estimates the material of each image (arguments as `ClassicChordEstimator.__call__`)."""
+        if processing_resolution is None:
+            processing_resolution = DEFAULT_PROCESSING_RESOLUTION
         images, light_direction = prepare_estimation_inputs(image, light_direction)  # [N,3,H,W], [N,3] or None
         check_estimation_arguments(images, processing_resolution, light_direction, output_type, grid_search_view)
         height, width = images.shape[-2:]

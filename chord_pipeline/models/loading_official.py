@@ -6,16 +6,26 @@ CLI's error handling imports it cheaply); this module builds the modules and fil
 
 from __future__ import annotations
 
+import json
 import os
 import time
 from collections.abc import Callable, Mapping
+from pathlib import Path
 
 import torch
 from accelerate import init_empty_weights
 from diffusers import AutoencoderKL
 from safetensors import safe_open
-from transformers import CLIPTextConfig, CLIPTextModel
+from transformers import CLIPTextConfig, CLIPTextModel, CLIPTokenizer
 
+from ..maps import SD2_PROMPT_TOKEN_IDS, TARGET_PROMPTS
+from .configs import (
+    PROMPT_LENGTH,
+    SD2_PAD_TOKEN_ID,
+    SD21_BASE_TEXT_ENCODER_CONFIG,
+    SD21_BASE_UNET_CONFIG,
+    SD21_BASE_VAE_CONFIG,
+)
 from .lego_unet import LegoUNet2DConditionModel
 from .official_checkpoint import check_keys, match_text_encoder_keys, rename_official_keys
 
@@ -27,9 +37,11 @@ except ImportError:  # transformers 4.x
 __all__ = [
     "assign_text_encoder",
     "build_official_modules",
+    "compute_prompt_embeddings",
     "convert_weights",
     "load_official_checkpoint",
     "map_official_tensors",
+    "read_base_config",
     "read_official_keys",
 ]
 
@@ -189,3 +201,41 @@ def load_official_checkpoint(
     vae.load_state_dict(weights.pop("vae"), strict=True, assign=True)
     clock.mark("assign")
     return unet.eval(), vae.eval()
+
+
+def read_base_config(base_config: str | os.PathLike | None) -> tuple[dict, dict, dict, Path | None]:
+    """UNet, VAE and text-encoder configs (and a tokenizer folder, if any) from a folder or the built-in SD 2.1."""
+    if base_config is None:
+        return dict(SD21_BASE_UNET_CONFIG), dict(SD21_BASE_VAE_CONFIG), dict(SD21_BASE_TEXT_ENCODER_CONFIG), None
+    folder = Path(base_config)
+    configs = []
+    for component, filename in (("unet", "config.json"), ("vae", "config.json"), ("text_encoder", "config.json")):
+        file = folder / component / filename
+        if not file.is_file():
+            raise ValueError(f"`base_config` must be a folder with {component}/{filename}; {str(file)!r} is missing.")
+        config = json.loads(file.read_text())
+        configs.append({k: v for k, v in config.items() if not k.startswith("_")})
+    tokenizer = folder / "tokenizer"
+    return configs[0], configs[1], configs[2], tokenizer if tokenizer.is_dir() else None
+
+
+def compute_prompt_embeddings(text_encoder, tokenizer_dir: str | os.PathLike | None = None) -> dict[str, torch.Tensor]:
+    """The per-target prompt embeddings stored in the UNet (reference section 1): the text encoder's last hidden state
+    (after its final layer norm, no attention mask) per target prompt, `[77, dim]` float32 each. Without a tokenizer
+    folder, the prompts' ids under SD 2's CLIP tokenizer are used."""
+    if tokenizer_dir is not None:
+        tokenizer = CLIPTokenizer.from_pretrained(str(tokenizer_dir))
+        ids = {
+            name: tokenizer(prompt, padding="max_length", max_length=PROMPT_LENGTH, truncation=True).input_ids
+            for name, prompt in TARGET_PROMPTS.items()
+        }
+    else:
+        ids = {
+            name: list(tokens) + [SD2_PAD_TOKEN_ID] * (PROMPT_LENGTH - len(tokens))
+            for name, tokens in SD2_PROMPT_TOKEN_IDS.items()
+        }
+    # One pass for the three prompts streams the weights once instead of three times (about 1.4 s instead of
+    # 1.7-2.2 s on this project's CPU); each row is computed as alone, up to float32 summation order (<= 5.4e-6).
+    with torch.no_grad():
+        hidden = text_encoder(torch.tensor(list(ids.values()), device=text_encoder.device)).last_hidden_state
+    return {name: state.float() for name, state in zip(ids, hidden, strict=True)}

@@ -27,7 +27,7 @@ from ..physics.grid_search import search_roughness_metalness
 from ..physics.irradiance import approximate_irradiance
 from ..physics.lighting import estimate_light_direction
 from ..physics.normals import renormalize_normal
-from ..pipelines.chord.pipeline_chord import decode_latent, encode_image, run_chord_chain, single_step_latent
+from ..pipelines.chord.chain import decode_latent, encode_image, run_chord_chain, single_step_latent
 
 __all__ = ["NOISE_INPUT", "DiffusionPretraining", "SingleStepChain", "chain_maps", "target_images"]
 

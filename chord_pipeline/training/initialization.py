@@ -117,7 +117,7 @@ def load_stable_diffusion_components(
     """
     from transformers import CLIPTextModel
 
-    from ..pipelines.chord.pipeline_chord import compute_prompt_embeddings
+    from ..models.loading_official import compute_prompt_embeddings
 
     source = str(pretrained_model_name_or_path)
     kwargs = {"revision": revision, "variant": variant}

@@ -127,13 +127,18 @@ class ChordPipelineOutput:
         return any(f.name == name for f in fields(self)) and getattr(self, str(name)) is not None
 
 
+# The processing resolution of a call that gives none: the resolution Chord v1 was trained at.
+DEFAULT_PROCESSING_RESOLUTION = 1024
+
+
 @runtime_checkable
 class MaterialEstimator(Protocol):
     """What every material estimator implements (`ChordPipeline`, `ClassicChordEstimator`): one call from texture
     images to a `ChordPipelineOutput`, so the CLI, the app and the generator take either. Every implementation
     accepts every argument below, by keyword, with these meanings (`tests/test_estimator_contract.py`):
 
-    - `processing_resolution`: the longer edge to work at (a multiple of `size_multiple`; `None` or 0: native).
+    - `processing_resolution`: the longer edge to work at (a multiple of `size_multiple`; `None`: the estimator's
+      default, `DEFAULT_PROCESSING_RESOLUTION` unless configured otherwise; 0: native).
       Tileable inputs are resampled periodically (never wrap-padded by a partial period), so the maps tile.
     - `light_direction`: `[3]` or `[B, 3]`, the light in the renderer's frame; estimated when `None`.
     - `grid_search_view`: the camera of a per-pixel roughness/metalness grid search (`GRID_SEARCH_VIEWS`; `None`:
@@ -158,7 +163,7 @@ class MaterialEstimator(Protocol):
     def __call__(
         self,
         image: PipelineImageInput,
-        processing_resolution: int | None = 1024,
+        processing_resolution: int | None = None,
         light_direction: torch.Tensor | None = None,
         grid_search_view: str | None = None,
         tiled: bool = False,

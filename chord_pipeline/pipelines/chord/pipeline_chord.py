@@ -5,32 +5,26 @@ import itertools
 import math
 import os
 from collections.abc import Callable
-from pathlib import Path
 
 import torch
 from diffusers import AutoencoderKL, DDIMScheduler, DiffusionPipeline
 from diffusers.utils import logging, replace_example_docstring
 
-from ...maps import CHAIN_STEPS, SD2_PROMPT_TOKEN_IDS, TARGET_PROMPTS, TARGETS, pack_rou_met
-from ...models.configs import (
-    CHORD_SCHEDULER_CONFIG,
-    PROMPT_LENGTH,
-    SD2_PAD_TOKEN_ID,
-    SD21_BASE_TEXT_ENCODER_CONFIG,
-    SD21_BASE_UNET_CONFIG,
-    SD21_BASE_VAE_CONFIG,
-)
+from ...maps import CHAIN_STEPS, TARGET_PROMPTS, TARGETS
+from ...models.configs import CHORD_SCHEDULER_CONFIG, PROMPT_LENGTH
 from ...models.lego_unet import LegoUNet2DConditionModel
 from ...models.official_checkpoint import resolve_checkpoint
 from ...models.seamless import padding_scope, set_conv_padding
 from ...models.upsampling import set_fast_upsampling
-from ...physics.grid_search import search_roughness_metalness
 from ...physics.irradiance import approximate_irradiance
 from ...physics.lighting import estimate_light_direction
 from ...physics.occlusion import DEFAULT_AMBIENT_OCCLUSION_STRENGTH
+from ...utils.validation import check_int, check_number
+from .chain import decode_latent, encode_image, run_chord_chain, single_step_latent
 
 # What both estimators share lives in `estimation` (no diffusers there, so the classic estimator starts fast).
 from .estimation import (
+    DEFAULT_PROCESSING_RESOLUTION,
     NON_PERIODIC_PADDING,
     PADDING_MODES,
     PADDING_PLAN,
@@ -44,6 +38,7 @@ from .estimation import (
     prepare_estimation_inputs,
 )
 from .image_processor import ChordImageProcessor, PipelineImageInput
+from .tiling import blend_window, tile_offsets
 
 logger = logging.get_logger(__name__)
 # The pipelines (by id) whose current call on this thread a callback interrupted (`ChordPipeline.interrupt`).
@@ -81,6 +76,8 @@ class ChordPipeline(DiffusionPipeline):
             tile), `"zeros"` (exactly the reference demo) or `"circular"` (exactly the reference ComfyUI node).
         grid_search_view (`str`, defaults to `"perspective"`): Camera of the roughness/metalness search; Chord v1 was
             trained with `"perspective"`. `"orthographic"` makes the search shift-invariant (a deviation).
+        default_processing_resolution (`int`, defaults to 1024): The processing resolution of a call that gives
+            none (Chord v1 was trained at 1024); 0: native.
     """
 
     model_cpu_offload_seq = "unet->vae"
@@ -92,15 +89,22 @@ class ChordPipeline(DiffusionPipeline):
         scheduler: DDIMScheduler,
         padding: str = "seamless",
         grid_search_view: str = "perspective",
+        default_processing_resolution: int = DEFAULT_PROCESSING_RESOLUTION,
     ):
         super().__init__()
+        check_int("default_processing_resolution", default_processing_resolution, 0)
         self.register_modules(unet=unet, vae=vae, scheduler=scheduler)
         self.register_to_config(
             padding=padding,
             grid_search_view=grid_search_view,
+            default_processing_resolution=default_processing_resolution,
         )
         self.image_processor = ChordImageProcessor()
         self.set_padding(padding)
+        # The fast paths, here so that a pipeline is the same however it is built (constructor, `from_pretrained`,
+        # `from_official_checkpoint`): both change float rounding only, and keep the modules trainable.
+        self.set_memory_format(torch.channels_last)
+        self.set_fast_upsampling(True)
 
     # ------------------------------------------------------------------------------------------------------------
     # Properties derived from the configs
@@ -117,12 +121,11 @@ class ChordPipeline(DiffusionPipeline):
     def set_memory_format(self, memory_format: torch.memory_format = torch.channels_last) -> None:
         """Lays out the UNet's and the VAE's convolution weights in `memory_format` (in place).
 
-        `torch.channels_last` (what `from_official_checkpoint` and `from_pretrained` give; the constructor leaves the
-        modules it is given as they are, e.g. while they train) is the layout oneDNN and cuDNN convolve fastest, and
+        `torch.channels_last` (what every pipeline starts with) is the layout oneDNN and cuDNN convolve fastest, and
         it carries through the chain: each convolution's output keeps its weight's layout, and the periodic padding
-        keeps its input's (`chord_pipeline.models.seamless.periodic_pad`). On this project's 2-core AVX-512 CPU it
-        makes the real-size VAE decode 1.7x and the UNet 2.2x faster in float32 (README, Performance); results
-        differ from `torch.contiguous_format` by float rounding only.
+        keeps its input's (`chord_pipeline.models.seamless.periodic_pad`); README, Performance, has the figures.
+        Results differ from `torch.contiguous_format` by float rounding only. The parameters stay the same objects
+        (an optimizer holding them is unaffected).
         """
         if memory_format not in (torch.channels_last, torch.contiguous_format):
             raise ValueError(
@@ -134,8 +137,8 @@ class ChordPipeline(DiffusionPipeline):
     def set_fast_upsampling(self, enabled: bool = True) -> None:
         """Computes the UNet's and the VAE decoder's upsamplers (nearest 2x, then a 3x3 convolution) in the sub-pixel
         form, four 2x2 convolutions at the input's resolution (`chord_pipeline.models.upsampling`): the same function
-        for 16/36 of the multiply-adds, float rounding aside. `from_official_checkpoint` and `from_pretrained` turn
-        it on (as they set the memory format); `enabled=False` restores the original computation."""
+        for 16/36 of the multiply-adds, float rounding aside, with gradients to the original 3x3 weights. Every
+        pipeline starts with it on; `enabled=False` restores the original computation."""
         for module in (self.unet, self.vae):
             set_fast_upsampling(module, enabled)
 
@@ -146,9 +149,8 @@ class ChordPipeline(DiffusionPipeline):
         Worth it for many calls at one size (a batch of textures on a GPU): each new image size, padding mode and
         each of the chain's three targets compiles once, and the first call pays for all of them. On this
         project's 2-core CPU the inductor compilation of even the tiny test model's three targets took about 7
-        minutes (under load), and the convolutions are oneDNN's either way, so on a CPU it is not expected to repay
-        its compile time for a few images (not measured at real size; README, Performance). Results differ from
-        eager by float rounding only.
+        minutes, and the convolutions are oneDNN's either way, so on a CPU it is not expected to repay its compile
+        time for a few images (README, Performance). Results differ from eager by float rounding only.
 
         Args:
             **compile_kwargs: Passed to `torch.compile` (`mode="max-autotune"`, `backend=...`, `dynamic=...`).
@@ -211,7 +213,8 @@ class ChordPipeline(DiffusionPipeline):
         image = image.to(device=self._execution_device, dtype=torch.float32)
 
         def after_step(target: str, chain: dict[str, torch.Tensor]) -> None:
-            _advance(progress)
+            if progress is not None:
+                progress.update()
             if on_step is not None:
                 on_step(target, chain)
 
@@ -253,17 +256,15 @@ class ChordPipeline(DiffusionPipeline):
                 f"`processing_resolution` must be a multiple of {self.size_multiple} (the networks' total stride), "
                 f"got {processing_resolution}."
             )
-        if not isinstance(batch_size, int) or batch_size < 1:
-            raise ValueError(f"`batch_size` must be a positive integer, got {batch_size!r}.")
-        if not isinstance(tile_overlap, (int, float)) or not 0.0 <= tile_overlap < 0.9:
-            raise ValueError(f"`tile_overlap` must be a fraction in [0, 0.9), got {tile_overlap!r}.")
+        check_int("batch_size", batch_size, 1, expected="a positive integer")
+        check_number("tile_overlap", tile_overlap, 0.0, 0.9, exclusive_maximum=True, expected="a fraction in [0, 0.9)")
 
     @torch.no_grad()
     @replace_example_docstring(EXAMPLE_DOC_STRING)
     def __call__(
         self,
         image: PipelineImageInput,
-        processing_resolution: int | None = 1024,
+        processing_resolution: int | None = None,
         light_direction: torch.Tensor | None = None,
         batch_size: int = 1,
         tiled: bool = False,
@@ -284,10 +285,10 @@ class ChordPipeline(DiffusionPipeline):
             image (`PIL.Image.Image`, `np.ndarray`, `torch.Tensor` or a list of them): Texture image(s), sRGB. Tensors
                 `[C,H,W]`/`[B,C,H,W]` in [0, 1]; arrays `[H,W,C]`/`[B,H,W,C]` (uint8, uint16 or float). Images of a
                 list must share one size.
-            processing_resolution (`int`, *optional*, defaults to 1024): Longer edge the chain runs at (a multiple of
-                the networks' stride); `None` or `0` means the native resolution (a tileable input resampled
-                periodically to the nearest multiples of the stride, others padded; both brought back). Outputs
-                always come back at the input's size.
+            processing_resolution (`int`, *optional*): Longer edge the chain runs at (a multiple of the networks'
+                stride); `None`: the config's `default_processing_resolution` (1024, the resolution Chord was trained
+                at); `0`: the native resolution (a tileable input resampled periodically to the nearest multiples of
+                the stride, others padded; both brought back). Outputs always come back at the input's size.
             light_direction (`torch.Tensor`, *optional*): `[3]` or `[B, 3]`, the light in the renderer's frame; by
                 default estimated per image from the approximate irradiance.
             batch_size (`int`, defaults to 1): Images per network pass.
@@ -326,7 +327,7 @@ class ChordPipeline(DiffusionPipeline):
         """
         # 0. Defaults from the config, and checks.
         if processing_resolution is None:
-            processing_resolution = 0
+            processing_resolution = self.config.default_processing_resolution
         if grid_search_view is None:
             grid_search_view = self.config.grid_search_view
         images, light = prepare_estimation_inputs(image, light_direction)  # [N,3,H,W], [N,3] or None
@@ -453,8 +454,8 @@ class ChordPipeline(DiffusionPipeline):
         work_size = self.image_processor.native_size(height, width, multiple)
         work = self.image_processor.resize(images, work_size, periodic)
         tile = processing_resolution
-        plans = [_tile_offsets(edge, min(tile, edge), tile_overlap, multiple, periodic) for edge in work_size]
-        window = _blend_window(min(tile, work_size[0]), min(tile, work_size[1]))  # [th,tw]
+        plans = [tile_offsets(edge, min(tile, edge), tile_overlap, multiple, periodic) for edge in work_size]
+        window = blend_window(min(tile, work_size[0]), min(tile, work_size[1]))  # [th,tw]
         sums = {name: torch.zeros(num_images, 3, *work_size) for name in TARGETS}
         weights = torch.zeros(1, 1, *work_size)
         with self.progress_bar(total=num_images * len(plans[0]) * len(plans[1]) * len(CHAIN_STEPS)) as progress:
@@ -484,15 +485,6 @@ class ChordPipeline(DiffusionPipeline):
 
     # ------------------------------------------------------------------------------------------------------------
     # Loading the published weights
-
-    @classmethod
-    def from_pretrained(cls, pretrained_model_name_or_path, **kwargs) -> "ChordPipeline":
-        """`DiffusionPipeline.from_pretrained`, with the networks laid out channels-last (`set_memory_format`) and
-        their upsamplers in the sub-pixel form (`set_fast_upsampling`)."""
-        pipe = super().from_pretrained(pretrained_model_name_or_path, **kwargs)
-        pipe.set_memory_format(torch.channels_last)
-        pipe.set_fast_upsampling(True)
-        return pipe
 
     @classmethod
     def from_official_checkpoint(
@@ -526,9 +518,13 @@ class ChordPipeline(DiffusionPipeline):
             kwargs: Passed to the pipeline's constructor (`grid_search_view`).
         """
         from ...models import prompt_cache
-        from ...models.loading_official import load_official_checkpoint  # transformers only when loading
+        from ...models.loading_official import (  # transformers only when loading
+            compute_prompt_embeddings,
+            load_official_checkpoint,
+            read_base_config,
+        )
 
-        unet_config, vae_config, text_config, tokenizer_dir = _read_base_config(base_config)
+        unet_config, vae_config, text_config, tokenizer_dir = read_base_config(base_config)
         path = resolve_checkpoint(checkpoint)
         key = prompt_cache.embeddings_key(path, tokenizer_dir, text_config)
 
@@ -544,13 +540,11 @@ class ChordPipeline(DiffusionPipeline):
             text_config,
             torch_dtype=torch_dtype or torch.float32,
             prompt_embeddings=embed,
-            memory_format=torch.channels_last,  # converted with the dtype: set_memory_format below copies nothing
+            memory_format=torch.channels_last,  # converted with the dtype: the constructor's layout copies nothing
             embeddings=prompt_cache.load_embeddings(key, tuple(TARGET_PROMPTS), PROMPT_LENGTH),
         )
         scheduler = DDIMScheduler.from_config(CHORD_SCHEDULER_CONFIG)
         pipe = cls(unet=unet, vae=vae, scheduler=scheduler, padding=padding, **kwargs)
-        pipe.set_memory_format(torch.channels_last)
-        pipe.set_fast_upsampling(True)
         logger.info(f"Loaded the Chord checkpoint {path}")
         return pipe
 
@@ -559,172 +553,3 @@ def _check_padding(padding: object) -> str:
     if padding not in PADDING_MODES:
         raise ValueError(f"`padding` must be one of {PADDING_MODES}, got {padding!r}.")
     return padding
-
-
-def encode_image(vae: AutoencoderKL, image: torch.Tensor) -> torch.Tensor:
-    """`[B, 1 or 3, H, W]` in [0, 1] (on the VAE's device) -> scaled latent `[B, 4, H/f, W/f]`: the posterior mean,
-    no sampling (reference section 2). A 1-channel image is repeated to 3 channels first."""
-    if image.shape[1] == 1:
-        image = image.expand(-1, 3, -1, -1)
-    image = (image * 2.0 - 1.0).to(dtype=vae.dtype)
-    return vae.encode(image).latent_dist.mean * vae.config.scaling_factor
-
-
-def decode_latent(vae: AutoencoderKL, latent: torch.Tensor) -> torch.Tensor:
-    """Scaled latent -> image `[B, 3, H, W]` float32 in [0, 1] (reference section 2)."""
-    image = vae.decode(latent.to(vae.dtype) / vae.config.scaling_factor).sample
-    return (image.float() / 2.0 + 0.5).clamp(0.0, 1.0)
-
-
-def single_step_latent(
-    unet: LegoUNet2DConditionModel, scheduler: DDIMScheduler, target: str, conditions: dict[str, torch.Tensor]
-) -> torch.Tensor:
-    """The clean latent of one single-step prediction at t = T (reference section 3, steps 1-5), float32 `[B,4,h,w]`.
-
-    DDIM's clean-sample estimate for v-prediction applied to an all-zero sample at t = T:
-    `z0 = sqrt(a_T) * 0 - sqrt(1 - a_T) * v`, and `a_T = 0` with a zero-terminal-SNR schedule, so `z0 = -v`.
-    """
-    timestep = scheduler.config.num_train_timesteps - 1
-    conditions = {kind: latent.to(unet.dtype) for kind, latent in conditions.items()}
-    velocity = unet(target, conditions, timestep).sample  # [B,4,h,w]
-    alpha_bar = scheduler.alphas_cumprod[timestep].to(velocity.device, torch.float32)
-    return -torch.sqrt(1.0 - alpha_bar) * velocity.float()
-
-
-def run_chord_chain(
-    image: torch.Tensor,
-    encode: Callable[[torch.Tensor], torch.Tensor],
-    predict: Callable[[str, dict[str, torch.Tensor]], torch.Tensor],
-    light_direction: torch.Tensor | None = None,
-    grid_search_view: str = "perspective",
-    on_step: Callable[[str, dict[str, torch.Tensor]], None] | None = None,
-) -> dict[str, torch.Tensor]:
-    """The chain of rendering decomposition (paper section 4.2.2, reference section 3), one function for inference
-    and training: each step's decoded prediction feeds the next.
-
-    The steps and their inputs are `chord_pipeline.maps.CHAIN_STEPS`: each step predicts its target from the latents
-    of the input kinds it declares. An intermediate input (`approxIrr`, `approxRM`) is computed from the predictions
-    so far when a step first needs it (`chain_input`), and every input image is encoded once.
-
-    Args:
-        image: `[B, 3, H, W]` float32 in [0, 1], on the networks' device.
-        encode: Image `[B, C, H, W]` -> latent (`encode_image`); the image's latent is computed once and reused.
-        predict: `(target, {input kind: latent})` -> decoded prediction `[B, 3, H, W]` in [0, 1].
-        light_direction: `[B, 3]` light for the grid search; estimated from the approximate irradiance if None.
-        grid_search_view: Camera of the roughness/metalness search.
-        on_step: Called after each of the three predictions with its target and the chain so far (the decoded
-            maps and intermediates by name), which it may update (progress bars, `callback_on_step_end`).
-
-    Returns:
-        The raw decoded maps and intermediates: `basecolor`, `approxIrr`, `light_direction`, `normal` (before
-        renormalisation), `approxRM`, `rou_met`.
-    """
-    chain: dict[str, torch.Tensor] = {"render": image}
-    latents = {"render": encode(image)}  # [B,4,h,w], reused by every step
-    for target, kinds in CHAIN_STEPS:
-        for kind in kinds:
-            if kind not in latents:
-                chain.update(chain_input(kind, chain, light_direction, grid_search_view))
-                latents[kind] = encode(chain[kind])  # [B,4,h,w]
-        chain[target] = predict(target, {kind: latents[kind] for kind in kinds})  # [B,3,H,W]
-        if on_step is not None:
-            on_step(target, chain)
-    del chain["render"]
-    return chain
-
-
-def chain_input(
-    kind: str, chain: dict[str, torch.Tensor], light_direction: torch.Tensor | None, grid_search_view: str
-) -> dict[str, torch.Tensor]:
-    """The image of an intermediate input kind, from the texture (`chain["render"]`) and the chain's predictions so
-    far; returns it under `kind`, with the light direction alongside `approxIrr`.
-
-    - `approxIrr` (after the basecolor): the approximate irradiance (paper eq. 3), and the light estimated from it
-      (reference section 5) unless `light_direction` is given.
-    - `approxRM` (after the normal): the roughness/metalness grid search under that light (paper eqs. 4-6), packed
-      like the `rou_met` target.
-    """
-    image = chain["render"]
-    if kind == "approxIrr":
-        irradiance = approximate_irradiance(image, chain["basecolor"])  # [B,3,H,W]
-        if light_direction is None:
-            # The light search and the grid search are arg-maxima: no gradient flows through them (in training).
-            light_direction = estimate_light_direction(irradiance.detach())  # [B,3]
-        light_direction = light_direction.to(device=image.device, dtype=torch.float32)
-        return {"approxIrr": irradiance, "light_direction": light_direction}
-    if kind == "approxRM":
-        basecolor, normal = chain["basecolor"].detach(), chain["normal"].detach()
-        rm = search_roughness_metalness(
-            image, basecolor, normal, chain["light_direction"], view=grid_search_view
-        )  # [B,2,H,W]
-        return {"approxRM": pack_rou_met(rm[:, 0:1], rm[:, 1:2])}  # [B,3,H,W]
-    raise ValueError(f"`kind` must be an intermediate input of the chain ('approxIrr' or 'approxRM'), got {kind!r}.")
-
-
-def _advance(progress) -> None:
-    if progress is not None:
-        progress.update()
-
-
-def _tile_offsets(size: int, tile: int, overlap: float, multiple: int, periodic: bool) -> list[int]:
-    """Tile starts along one axis: evenly spread, overlapping by about `overlap`, on multiples of `multiple`."""
-    if tile >= size:
-        return [0]
-    step = max(multiple, int(tile * (1.0 - overlap)) // multiple * multiple)
-    if periodic:
-        count = math.ceil(size / step)
-        return sorted({(round(index * size / count) // multiple * multiple) % size for index in range(count)})
-    count = math.ceil((size - tile) / step) + 1
-    return sorted({round(index * (size - tile) / (count - 1)) // multiple * multiple for index in range(count)})
-
-
-def _blend_window(height: int, width: int) -> torch.Tensor:
-    """Smooth separable weights that fall towards a tile's edges (never to zero, so every pixel is covered)."""
-
-    def ramp(size: int) -> torch.Tensor:
-        position = (torch.arange(size, dtype=torch.float32) + 0.5) / size
-        return 0.02 + torch.sin(math.pi * position) ** 2
-
-    return ramp(height)[:, None] * ramp(width)[None, :]
-
-
-def _read_base_config(base_config: str | os.PathLike | None) -> tuple[dict, dict, dict, Path | None]:
-    """UNet, VAE and text-encoder configs (and a tokenizer folder, if any) from a folder or the built-in SD 2.1."""
-    if base_config is None:
-        return dict(SD21_BASE_UNET_CONFIG), dict(SD21_BASE_VAE_CONFIG), dict(SD21_BASE_TEXT_ENCODER_CONFIG), None
-    import json
-
-    folder = Path(base_config)
-    configs = []
-    for component, filename in (("unet", "config.json"), ("vae", "config.json"), ("text_encoder", "config.json")):
-        file = folder / component / filename
-        if not file.is_file():
-            raise ValueError(f"`base_config` must be a folder with {component}/{filename}; {str(file)!r} is missing.")
-        config = json.loads(file.read_text())
-        configs.append({k: v for k, v in config.items() if not k.startswith("_")})
-    tokenizer = folder / "tokenizer"
-    return configs[0], configs[1], configs[2], tokenizer if tokenizer.is_dir() else None
-
-
-def compute_prompt_embeddings(text_encoder, tokenizer_dir: str | os.PathLike | None = None) -> dict[str, torch.Tensor]:
-    """The per-target prompt embeddings stored in the UNet (reference section 1): the text encoder's last hidden state
-    (after its final layer norm, no attention mask) per target prompt, `[77, dim]` float32 each. Without a tokenizer
-    folder, the prompts' ids under SD 2's CLIP tokenizer are used."""
-    if tokenizer_dir is not None:
-        from transformers import CLIPTokenizer
-
-        tokenizer = CLIPTokenizer.from_pretrained(str(tokenizer_dir))
-        ids = {
-            name: tokenizer(prompt, padding="max_length", max_length=PROMPT_LENGTH, truncation=True).input_ids
-            for name, prompt in TARGET_PROMPTS.items()
-        }
-    else:
-        ids = {
-            name: list(tokens) + [SD2_PAD_TOKEN_ID] * (PROMPT_LENGTH - len(tokens))
-            for name, tokens in SD2_PROMPT_TOKEN_IDS.items()
-        }
-    # One pass for the three prompts streams the weights once instead of three times (about 1.4 s instead of
-    # 1.7-2.2 s on this project's CPU); each row is computed as alone, up to float32 summation order (<= 5.4e-6).
-    with torch.no_grad():
-        hidden = text_encoder(torch.tensor(list(ids.values()), device=text_encoder.device)).last_hidden_state
-    return {name: state.float() for name, state in zip(ids, hidden, strict=True)}

@@ -50,6 +50,7 @@ from ...physics.render import REFERENCE_AMBIENT
 from ...utils import image_ops
 from ...utils.image_ops import gaussian_blur
 from ..chord.estimation import (
+    DEFAULT_PROCESSING_RESOLUTION,
     GRID_SEARCH_VIEWS,
     ChordPipelineOutput,
     check_estimation_arguments,
@@ -157,7 +158,7 @@ class ClassicChordEstimator:
     def __call__(
         self,
         image: PipelineImageInput,
-        processing_resolution: int | None = 1024,
+        processing_resolution: int | None = None,
         light_direction: torch.Tensor | None = None,
         grid_search_view: str | None = None,
         tiled: bool = False,
@@ -180,7 +181,7 @@ class ClassicChordEstimator:
         if not isinstance(tiled, bool):
             raise ValueError(f"`tiled` must be a bool, got {tiled!r}.")
         if processing_resolution is None:
-            processing_resolution = 0
+            processing_resolution = DEFAULT_PROCESSING_RESOLUTION
         images, light_direction = prepare_estimation_inputs(image, light_direction)  # [N,3,H,W], [N,3] or None
         view = grid_search_view or GRID_SEARCH_VIEWS[0]
         check_estimation_arguments(images, processing_resolution, light_direction, output_type, view)
