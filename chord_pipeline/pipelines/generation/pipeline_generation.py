@@ -39,6 +39,7 @@ from ...materials import Material
 from ...models.seamless import seamless_scope
 from ...utils.hub import DEFAULT_IP_ADAPTER
 from ...utils.image_ops import resize_periodic, to_image_tensor, to_mask_tensor, to_pil
+from ...utils.validation import check_bool, check_int, check_number
 from .editing import edit_material
 from .loaders import load_controlnet, load_ip_adapter
 from .outputs import GeneratedTexture, GenerationOutput
@@ -57,9 +58,76 @@ _MAX_SEED = 2**32 - 1
 
 
 def _check_size(name: str, value: object) -> int:
-    if isinstance(value, bool) or not isinstance(value, int) or value <= 0 or value % SIZE_MULTIPLE:
-        raise ValueError(f"`{name}` must be a positive multiple of {SIZE_MULTIPLE}, got {value!r}.")
+    expected = f"a positive multiple of {SIZE_MULTIPLE}"
+    value = check_int(name, value, 1, expected=expected)
+    if value % SIZE_MULTIPLE:
+        raise ValueError(f"`{name}` must be {expected}, got {value!r}.")
     return value
+
+
+def _check_prompts(prompt: object, negative_prompt: object, template: str | None) -> tuple[str, str | None]:
+    """The full prompt (`prompt` put into `template`, or `prompt` itself without one) and the negative prompt
+    (`None` for none) of a call."""
+    if template is None:
+        if not isinstance(prompt, str) or not prompt.strip():
+            raise ValueError(f"`prompt` must be a non-empty string, got {prompt!r}.")
+        full_prompt = prompt.strip()
+    else:
+        full_prompt = build_prompt(prompt, template)
+    if negative_prompt is None:
+        negative_prompt = DEFAULT_NEGATIVE_PROMPT
+    elif not isinstance(negative_prompt, str):
+        raise ValueError(f"`negative_prompt` must be a string or None, got {type(negative_prompt).__name__}.")
+    return full_prompt, negative_prompt or None
+
+
+def _mode_inputs(
+    mode: str,
+    size: tuple[int, int],
+    strength: float | None,
+    *,
+    reference_image: Any,
+    init_image: Any,
+    mask: Any,
+    control_image: Any,
+    controlnet_conditioning_scale: float,
+) -> dict[str, Any]:
+    """The stock pipeline's arguments for a mode's inputs (checked), at output `size` `(height, width)`."""
+    if strength is not None:
+        if mode not in ("img2img", "inpaint"):
+            raise ValueError("`strength` only applies with `reference_image` (img2img) or `init_image` (inpaint).")
+        strength = check_number("strength", strength, 0.0, 1.0, exclusive_minimum=True, expected="in (0, 1]")
+    height, width = size
+    if mode == "img2img":
+        reference = to_image_tensor(reference_image, "reference_image", single=True)
+        # Periodic resampling keeps a tileable reference tileable. The stock img2img pipeline takes its size (and
+        # the original / target size conditioning) from the image.
+        image = resize_periodic(reference, size, "bicubic").clamp(0, 1)
+        return {"image": image, "strength": DEFAULT_IMG2IMG_STRENGTH if strength is None else strength}
+    if mode == "inpaint":
+        image = to_image_tensor(init_image, "init_image", single=True)
+        mask_tensor = to_mask_tensor(mask)
+        if tuple(mask_tensor.shape[-2:]) != tuple(image.shape[-2:]):
+            raise ValueError(
+                f"`mask` must have the size of `init_image` {tuple(image.shape[-2:])}, got "
+                f"{tuple(mask_tensor.shape[-2:])} (as (height, width))."
+            )
+        return {
+            "image": image,
+            "mask_image": mask_tensor,
+            "strength": DEFAULT_INPAINT_STRENGTH if strength is None else strength,
+            "height": height,
+            "width": width,
+        }
+    if mode == "controlnet":
+        control = to_image_tensor(control_image, "control_image", single=True)
+        if tuple(control.shape[-2:]) != size:
+            raise ValueError(
+                f"`control_image` must be of size (height, width) = {size}, got {tuple(control.shape[-2:])}."
+            )
+        scale = check_number("controlnet_conditioning_scale", controlnet_conditioning_scale, expected="a number")
+        return {"image": control, "controlnet_conditioning_scale": scale, "height": height, "width": width}
+    return {"height": height, "width": width}
 
 
 def _describe(estimator: object) -> str:
@@ -283,96 +351,35 @@ class ChordMaterialGenerator:
             return_dict (`bool`, defaults to `False`): Return a `GeneratedTexture` (the images with their seed,
                 prompt, mode and settings) instead of the texture alone.
         """
-        # Prompts.
-        if template is None:
-            if not isinstance(prompt, str) or not prompt.strip():
-                raise ValueError(f"`prompt` must be a non-empty string, got {prompt!r}.")
-            full_prompt = prompt.strip()
-        else:
-            full_prompt = build_prompt(prompt, template)
-        if negative_prompt is None:
-            negative_prompt = DEFAULT_NEGATIVE_PROMPT
-        elif not isinstance(negative_prompt, str):
-            raise ValueError(f"`negative_prompt` must be a string or None, got {type(negative_prompt).__name__}.")
-        negative = negative_prompt or None
-
-        # Scalars.
+        full_prompt, negative = _check_prompts(prompt, negative_prompt, template)
         height, width = _check_size("height", height), _check_size("width", width)
-        steps = num_inference_steps
-        if isinstance(steps, bool) or not isinstance(steps, int) or steps < 1:
-            raise ValueError(f"`num_inference_steps` must be a positive integer, got {num_inference_steps!r}.")
-        if isinstance(guidance_scale, bool) or not isinstance(guidance_scale, (int, float)) or guidance_scale < 0:
-            raise ValueError(f"`guidance_scale` must be a non-negative number, got {guidance_scale!r}.")
-        if not isinstance(seamless, bool):
-            raise ValueError(f"`seamless` must be a bool, got {seamless!r}.")
+        check_int("num_inference_steps", num_inference_steps, 1, expected="a positive integer")
+        check_number("guidance_scale", guidance_scale, 0.0, expected="a non-negative number")
+        check_bool("seamless", seamless)
         if output_type not in OUTPUT_TYPES:
             raise ValueError(f"`output_type` must be one of {OUTPUT_TYPES}, got {output_type!r}.")
         if seed is None:
             seed = random.SystemRandom().randint(0, _MAX_SEED)
-        elif isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed <= _MAX_SEED:
-            raise ValueError(f"`seed` must be an integer in [0, {_MAX_SEED}] or None, got {seed!r}.")
-
-        # Mode.
+        check_int("seed", seed, 0, _MAX_SEED, expected=f"an integer in [0, {_MAX_SEED}] or None")
         mode = self._mode(reference_image, control_image, mask, init_image, controlnet)
-        if strength is not None:
-            if mode not in ("img2img", "inpaint"):
-                raise ValueError("`strength` only applies with `reference_image` (img2img) or `init_image` (inpaint).")
-            if isinstance(strength, bool) or not isinstance(strength, (int, float)) or not 0 < strength <= 1:
-                raise ValueError(f"`strength` must lie in (0, 1], got {strength!r}.")
         pipeline = self.pipeline_for(mode, controlnet)
 
-        kwargs: dict[str, Any] = {}
-        if mode == "img2img":
-            reference = to_image_tensor(reference_image, "reference_image", single=True)
-            # Periodic resampling keeps a tileable reference tileable.
-            kwargs["image"] = resize_periodic(reference, (height, width), "bicubic").clamp(0, 1)
-            kwargs["strength"] = float(DEFAULT_IMG2IMG_STRENGTH if strength is None else strength)
-            # The stock img2img pipeline takes its size from the image; the original / target size conditioning
-            # defaults to it too.
-        elif mode == "inpaint":
-            image = to_image_tensor(init_image, "init_image", single=True)
-            mask_tensor = to_mask_tensor(mask)
-            if tuple(mask_tensor.shape[-2:]) != tuple(image.shape[-2:]):
-                raise ValueError(
-                    f"`mask` must have the size of `init_image` {tuple(image.shape[-2:])}, got "
-                    f"{tuple(mask_tensor.shape[-2:])} (as (height, width))."
-                )
-            kwargs.update(
-                image=image,
-                mask_image=mask_tensor,
-                strength=float(DEFAULT_INPAINT_STRENGTH if strength is None else strength),
-                height=height,
-                width=width,
-            )
-        elif mode == "controlnet":
-            control = to_image_tensor(control_image, "control_image", single=True)
-            if tuple(control.shape[-2:]) != (height, width):
-                raise ValueError(
-                    f"`control_image` must be of size (height, width) = {(height, width)}, got "
-                    f"{tuple(control.shape[-2:])}."
-                )
-            if not isinstance(controlnet_conditioning_scale, (int, float)) or isinstance(
-                controlnet_conditioning_scale, bool
-            ):
-                raise ValueError(
-                    f"`controlnet_conditioning_scale` must be a number, got {controlnet_conditioning_scale!r}."
-                )
-            kwargs.update(
-                image=control,
-                controlnet_conditioning_scale=float(controlnet_conditioning_scale),
-                height=height,
-                width=width,
-            )
-        else:
-            kwargs.update(height=height, width=width)
-
+        kwargs = _mode_inputs(
+            mode,
+            (height, width),
+            strength,
+            reference_image=reference_image,
+            init_image=init_image,
+            mask=mask,
+            control_image=control_image,
+            controlnet_conditioning_scale=controlnet_conditioning_scale,
+        )
         if "strength" in kwargs and int(num_inference_steps * kwargs["strength"]) < 1:
             # The stock pipelines denoise int(steps * strength) steps; zero steps fails deep in the VAE decode.
             raise ValueError(
                 f"`num_inference_steps` x `strength` must be at least 1 step, got {num_inference_steps} x "
                 f"{kwargs['strength']}: raise `num_inference_steps` or `strength`."
             )
-
         if latents is not None:
             expected = (1, pipeline.unet.config.in_channels, height // pipeline.vae_scale_factor)
             expected += (width // pipeline.vae_scale_factor,)
@@ -380,10 +387,8 @@ class ChordMaterialGenerator:
                 shape = tuple(latents.shape) if isinstance(latents, torch.Tensor) else type(latents).__name__
                 raise ValueError(f"`latents` must be a tensor of shape {expected}, got {shape}.")
             kwargs["latents"] = latents
-
         if ip_adapter_scale is not None or ip_adapter_image is not None:
             ip_adapter_scale = self._check_ip_adapter(ip_adapter_image, ip_adapter_scale)
-
         if callback_on_step_end is not None:
             kwargs["callback_on_step_end"] = callback_on_step_end
             if callback_on_step_end_tensor_inputs is not None:
@@ -494,9 +499,7 @@ class ChordMaterialGenerator:
             raise ValueError("`ip_adapter_image` is required with an IP-Adapter (the image to condition on).")
         if scale is None:
             return 1.0
-        if isinstance(scale, bool) or not isinstance(scale, (int, float)) or scale < 0:
-            raise ValueError(f"`ip_adapter_scale` must be a non-negative number, got {scale!r}.")
-        return float(scale)
+        return check_number("ip_adapter_scale", scale, 0.0, expected="a non-negative number")
 
     def _ip_adapter_kwargs(
         self, pipeline: DiffusionPipeline, image: Any, scale: float | None, guidance_scale: float
