@@ -27,7 +27,7 @@ from __future__ import annotations
 import argparse
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -218,42 +218,75 @@ def estimate_share(args: argparse.Namespace, processes: Processes, started: floa
     summary of all of them. Returns the exit code of the whole batch, the same on every process."""
     from tqdm import tqdm
 
-    from ..io.images import load_image
-    from ..utils.version import __version__
-    from .writing import destination_problem, failure_reason, write_material
-
     console = Console("chord estimate", args.quiet)
-    note = console.note
     several = processes.count > 1
 
     def share_note(message: str) -> None:
-        note(f"{processes.label}: {message}" if several else message)
+        console.note(f"{processes.label}: {message}" if several else message)
 
-    out: Path = args.out
     args.device = processes.device_for(args.device)
-    problem, inputs = None, None
-    try:
-        _validate(args)
-    except UsageError as err:
-        problem = (ExitCode.USAGE, str(err))
-    if problem is None and processes.is_main:  # the main process lists the inputs, for all of them
-        inputs = collect_images(args.images, recursive=args.recursive, exclude=out)
-        for message in inputs.notes:
-            note(f"note: {message}")
-        if not inputs.images:
-            details = [f"no such file or folder: {missing!r}" for missing in inputs.missing] + inputs.notes
-            problem = (ExitCode.USAGE, "no input images to process" + "".join(f"\n  {line}" for line in details))
-    problem = processes.first_problem(problem)
-    if problem is not None:
-        if processes.is_main:
-            console.error(problem[1])
-        return problem[0]
+    problem, inputs = _list_inputs(args, processes, console)
+    if (code := _first_problem(processes, console, problem)) is not None:
+        return code
     inputs = processes.broadcast(inputs)
     names = output_names(inputs.images)  # from the whole list, so a launch names the outputs as one process does
     if processes.is_main:
         for message in name_clashes(inputs.images, names):
-            note(f"note: {message}")
+            console.note(f"note: {message}")
+    estimator, problem = _estimator(args, processes)
+    if (code := _first_problem(processes, console, problem)) is not None:
+        return code
 
+    report = ShareReport(processes.index)
+    share = process_share(range(len(inputs.images)), processes.index, processes.count)
+    progress = tqdm(share, desc="estimate", unit="image", disable=args.quiet or several, file=sys.stderr, leave=False)
+    try:
+        for index in progress:
+            image_path = inputs.images[index]
+            progress.set_postfix_str(names[image_path], refresh=False)
+            _estimate_input(args, estimator, image_path, names[image_path], index, report, share_note, several)
+    except KeyboardInterrupt:
+        report.interrupted = True
+    finally:
+        progress.close()
+
+    reports = processes.gather(report)
+    if processes.is_main:
+        print(batch_summary(inputs, reports, args.out, time.perf_counter() - started))
+    return batch_exit_code(inputs, reports)
+
+
+def _first_problem(processes: Processes, console: Console, problem: tuple[ExitCode, str] | None) -> int | None:
+    """The exit code of the first process's problem (every process calls this; the main one prints it), or None."""
+    problem = processes.first_problem(problem)
+    if problem is None:
+        return None
+    if processes.is_main:
+        console.error(problem[1])
+    return problem[0]
+
+
+def _list_inputs(
+    args: argparse.Namespace, processes: Processes, console: Console
+) -> tuple[tuple[ExitCode, str] | None, Inputs | None]:
+    """The checked arguments and (main process) the inputs, or the problem that stops the command."""
+    try:
+        _validate(args)
+    except UsageError as err:
+        return (ExitCode.USAGE, str(err)), None
+    if not processes.is_main:  # the main process lists the inputs, for all of them
+        return None, None
+    inputs = collect_images(args.images, recursive=args.recursive, exclude=args.out)
+    for message in inputs.notes:
+        console.note(f"note: {message}")
+    if not inputs.images:
+        details = [f"no such file or folder: {missing!r}" for missing in inputs.missing] + inputs.notes
+        return (ExitCode.USAGE, "no input images to process" + "".join(f"\n  {line}" for line in details)), inputs
+    return None, inputs
+
+
+def _estimator(args: argparse.Namespace, processes: Processes):
+    """The estimator the arguments ask for, or the problem that stops the command."""
     try:
         estimator = estimator_from_args(
             args,
@@ -267,67 +300,63 @@ def estimate_share(args: argparse.Namespace, processes: Processes, started: floa
             make_tileable=args.make_tileable,
         )
     except CommandError as err:
-        problem = (err.code, str(err))
-    problem = processes.first_problem(problem)
-    if problem is not None:
-        if processes.is_main:
-            console.error(problem[1])
-        return problem[0]
+        return None, (err.code, str(err))
+    return estimator, None
 
-    report = ShareReport(processes.index)
-    share = process_share(range(len(inputs.images)), processes.index, processes.count)
-    progress = tqdm(share, desc="estimate", unit="image", disable=args.quiet or several, file=sys.stderr, leave=False)
-    try:
-        for index in progress:
-            image_path = inputs.images[index]
-            name = names[image_path]
-            destination = out / name
-            progress.set_postfix_str(name, refresh=False)
-            blocked = destination_problem(destination, args.overwrite)
-            if blocked is not None:
-                kind, message = blocked
-                if kind == "skip":
-                    share_note(f"skipped {str(image_path)!r}: {message}")
-                    report.skipped.append(index)
-                else:
-                    report.failed.append((index, message))
-                    if several:
-                        share_note(f"failed {str(image_path)!r}: {message}")
-                continue
-            try:
-                image = load_image(image_path)
-                metadata = {
-                    "name": name,
-                    "source": str(image_path.resolve()),
-                    "estimator": "chord estimate",
-                    "model": estimator.model,
-                    "settings": estimator.settings,
-                    "library_version": __version__,
-                }
-                material = estimator.estimate(image, metadata)
-                out.mkdir(parents=True, exist_ok=True)
-                write_material(material, destination, name, args.formats, args.export)
-            except Exception as err:  # one bad image is reported; the others are still written
-                reason = failure_reason(err)
-                report.failed.append((index, reason))
-                if several:
-                    share_note(f"failed {str(image_path)!r}: {reason}")
-                continue
-            report.written.append(index)
+
+def _estimate_input(
+    args: argparse.Namespace,
+    estimator,
+    image_path: Path,
+    name: str,
+    index: int,
+    report: ShareReport,
+    share_note: Callable[[str], None],
+    several: bool,
+) -> None:
+    """Estimates and writes one input into `args.out / name`, recording the outcome in `report`: a failure is
+    reported (with its reason) and never stops the batch."""
+    from ..io.images import load_image
+    from ..utils.version import __version__
+    from .writing import destination_problem, failure_reason, write_material
+
+    destination = args.out / name
+    blocked = destination_problem(destination, args.overwrite)
+    if blocked is not None:
+        kind, message = blocked
+        if kind == "skip":
+            share_note(f"skipped {str(image_path)!r}: {message}")
+            report.skipped.append(index)
+        else:
+            report.failed.append((index, message))
             if several:
-                share_note(f"wrote {str(destination)!r} from {str(image_path)!r}")
-            tiling = material.metadata["tiling"]
-            report.not_tiling += not tiling["input_tileable"]
-            report.made_tileable += tiling["made_tileable"]
-            message = tiling_note(name, tiling)
-            if message is not None:
-                share_note(f"note: {message}")
-    except KeyboardInterrupt:
-        report.interrupted = True
-    finally:
-        progress.close()
-
-    reports = processes.gather(report)
-    if processes.is_main:
-        print(batch_summary(inputs, reports, out, time.perf_counter() - started))
-    return batch_exit_code(inputs, reports)
+                share_note(f"failed {str(image_path)!r}: {message}")
+        return
+    try:
+        image = load_image(image_path)
+        metadata = {
+            "name": name,
+            "source": str(image_path.resolve()),
+            "estimator": "chord estimate",
+            "model": estimator.model,
+            "settings": estimator.settings,
+            "library_version": __version__,
+        }
+        material = estimator.estimate(image, metadata)
+        args.out.mkdir(parents=True, exist_ok=True)
+        write_material(material, destination, name, args.formats, args.export)
+    except Exception as err:  # one bad image is reported; the others are still written
+        reason = failure_reason(err)
+        report.failed.append((index, reason))
+        if several:
+            share_note(f"failed {str(image_path)!r}: {reason}")
+        return
+    report.written.append(index)
+    if several:
+        share_note(f"wrote {str(destination)!r} from {str(image_path)!r}")
+    tiling = material.metadata["tiling"]
+    report.not_tiling += not tiling["input_tileable"]
+    report.made_tileable += tiling["made_tileable"]
+    message = tiling_note(name, tiling)
+    if message is not None:
+        share_note(f"note: {message}")
