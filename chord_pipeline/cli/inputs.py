@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import TypeVar
 
 from ..io.images import IMAGE_EXTENSIONS
+from ..utils.validation import check_int
 
 __all__ = ["INPUT_EXTENSIONS", "Inputs", "collect_images", "name_clashes", "output_names", "process_share"]
 
@@ -136,8 +137,6 @@ def process_share(items: Sequence[Item], process_index: int, num_processes: int)
     Raises:
         ValueError: `num_processes` is not a positive integer, or `process_index` is not in `[0, num_processes)`.
     """
-    if isinstance(num_processes, bool) or not isinstance(num_processes, int) or num_processes < 1:
-        raise ValueError(f"`num_processes` must be a positive integer, got {num_processes!r}.")
-    if isinstance(process_index, bool) or not isinstance(process_index, int) or not 0 <= process_index < num_processes:
-        raise ValueError(f"`process_index` must be an integer in [0, {num_processes}), got {process_index!r}.")
+    check_int("num_processes", num_processes, 1, expected="a positive integer")
+    check_int("process_index", process_index, 0, num_processes - 1, expected=f"an integer in [0, {num_processes})")
     return list(items[process_index::num_processes])

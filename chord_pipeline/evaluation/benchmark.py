@@ -33,6 +33,7 @@ from ..materials import Material
 from ..physics.color import linear_to_srgb
 from ..physics.lighting import chord_light, corner_lights
 from ..physics.render import Lights, render
+from ..utils.validation import check_int
 from .metrics import EVALUATED_MAPS, LPIPS, aggregate, evaluate, format_quality_table, format_table, relight_srgb
 
 TEST_SEEDS: tuple[int, ...] = (1000, 1001)
@@ -49,8 +50,7 @@ def check_seeds(seeds: Sequence[int]) -> None:
     if isinstance(seeds, (int, str)) or not isinstance(seeds, Sequence) or not seeds:
         raise ValueError(f"`seeds` must be a non-empty sequence of integers, got {seeds!r}.")
     for seed in seeds:
-        if not isinstance(seed, int) or isinstance(seed, bool) or seed < 0:
-            raise ValueError(f"`seeds` must hold non-negative integers, got {seed!r}.")
+        check_int("seeds", seed, 0, expected="non-negative integers (each)")
     if len(set(seeds)) != len(seeds):
         raise ValueError(f"`seeds` must be distinct, got {list(seeds)}.")
 

@@ -17,7 +17,7 @@ import torch
 from ..maps import MAP_CHANNELS, MAP_NAMES, REQUIRED_MAPS
 from ..materials.preview import seam_score, tile_preview
 from ..physics.normals import NORMAL_CONVENTIONS, convert_normal_convention
-from ..utils.validation import check_image_tensor, check_same_size
+from ..utils.validation import check_image_tensor, check_int, check_same_size
 from .folder import read_material_folder, write_material_folder
 
 __all__ = ["Material"]
@@ -161,8 +161,7 @@ class Material:
                 continue
             check_image_tensor(name, tensor, channels=MAP_CHANNELS[name])
             batch = tensor.shape[0]
-            if not isinstance(index, int) or isinstance(index, bool) or not -batch <= index < batch:
-                raise ValueError(f"`index` must be an integer in [-{batch}, {batch}) for `{name}`, got {index!r}.")
+            check_int("index", index, -batch, batch - 1, expected=f"an integer in [-{batch}, {batch}) for `{name}`")
             selected[name] = tensor[index]
         return cls(
             **selected,

@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import base64
 import json
-import math
 import os
 import struct
 from pathlib import Path
@@ -32,6 +31,7 @@ from ..physics.color import linear_to_srgb, srgb_to_linear
 from ..physics.normals import convert_normal_convention
 from ..utils.files import atomic_write_bytes
 from ..utils.image_ops import resize
+from ..utils.validation import check_number
 from ..utils.version import __version__
 from .container import Material
 
@@ -136,10 +136,7 @@ def export_glb(material: Material, path: str | os.PathLike, plane_size: float = 
         raise ValueError(f"`material` must be a chord_pipeline Material, got {type(material).__name__}.")
     if not isinstance(path, (str, os.PathLike)) or Path(path).suffix.lower() != ".glb":
         raise ValueError(f"`path` must be a str or os.PathLike ending in .glb, got {path!r}.")
-    if isinstance(plane_size, bool) or not isinstance(plane_size, (int, float)) or not math.isfinite(plane_size):
-        raise ValueError(f"`plane_size` must be a positive finite number, got {plane_size!r}.")
-    if plane_size <= 0:
-        raise ValueError(f"`plane_size` must be a positive finite number, got {plane_size!r}.")
+    check_number("plane_size", plane_size, 0.0, exclusive_minimum=True, expected="a positive finite number")
     if mesh not in MESHES:
         raise ValueError(f"`mesh` must be one of {MESHES}, got {mesh!r}.")
     extras_metadata = {

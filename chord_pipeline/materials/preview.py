@@ -12,15 +12,13 @@ from ..physics.color import linear_to_srgb, srgb_to_linear
 from ..physics.lighting import Lights
 from ..physics.normals import convert_normal_convention, encode_normal
 from ..physics.render import RenderMode, render
-from ..utils.validation import check_image_tensor
+from ..utils.validation import check_image_tensor, check_int
 
 __all__ = ["inner_seam_score", "relit_tiling", "seam_score", "tile_preview"]
 
 
 def _check_repeats(repeats: object) -> int:
-    if not isinstance(repeats, int) or isinstance(repeats, bool) or repeats < 1:
-        raise ValueError(f"`repeats` must be a positive integer, got {repeats!r}.")
-    return repeats
+    return check_int("repeats", repeats, 1, expected="a positive integer")
 
 
 def tile_preview(image: torch.Tensor, repeats: int = 3) -> torch.Tensor:
@@ -115,8 +113,7 @@ def relit_tiling(
     if not all(hasattr(material, name) for name in ("basecolor", "normal", "roughness", "metalness")):
         raise ValueError(f"`material` must be a chord_pipeline Material, got {type(material).__name__}.")
     repeats = _check_repeats(repeats)
-    if not isinstance(max_side, int) or isinstance(max_side, bool) or max_side < repeats:
-        raise ValueError(f"`max_side` must be an integer of at least `repeats` ({repeats}), got {max_side!r}.")
+    check_int("max_side", max_side, repeats, expected=f"an integer of at least `repeats` ({repeats})")
     lights = Lights.directional() if lights is None else lights
     height, width = material.basecolor.shape[-2:]
     scale = min(1.0, (max_side // repeats) / max(height, width))

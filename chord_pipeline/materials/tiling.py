@@ -27,7 +27,7 @@ import PIL.Image
 import torch
 
 from ..utils.image_ops import gaussian_blur, resize, to_image_tensor, to_pil_images
-from ..utils.validation import check_image_tensor
+from ..utils.validation import check_image_tensor, check_number
 from .preview import seam_score
 
 __all__ = [
@@ -92,9 +92,7 @@ def tileability(image: PIL.Image.Image | torch.Tensor) -> float:
 
 
 def _check_threshold(threshold: object) -> float:
-    if isinstance(threshold, bool) or not isinstance(threshold, (int, float)) or not 0 < threshold < math.inf:
-        raise ValueError(f"`threshold` must be a positive number, got {threshold!r}.")
-    return float(threshold)
+    return check_number("threshold", threshold, 0.0, exclusive_minimum=True, expected="a positive number")
 
 
 def is_tileable(image: PIL.Image.Image | torch.Tensor, threshold: float = TILEABLE_THRESHOLD) -> bool:
@@ -300,12 +298,9 @@ def make_tileable(
         P. J. Burt and E. H. Adelson, "A multiresolution spline with application to image mosaics", ACM
         Transactions on Graphics 2(4), 1983.
     """
-    if isinstance(band, bool) or not isinstance(band, (int, float)) or not 0 < band <= 0.25:
-        raise ValueError(f"`band` must be a fraction in (0, 0.25], got {band!r}.")
-    if isinstance(detail_scale, bool) or not isinstance(detail_scale, (int, float)) or not 0 < detail_scale <= 1:
-        raise ValueError(f"`detail_scale` must be a fraction in (0, 1], got {detail_scale!r}.")
-    if isinstance(feather, bool) or not isinstance(feather, (int, float)) or not 0 <= feather <= 8:
-        raise ValueError(f"`feather` must be a number of pixels in [0, 8], got {feather!r}.")
+    check_number("band", band, 0.0, 0.25, exclusive_minimum=True, expected="a fraction in (0, 0.25]")
+    check_number("detail_scale", detail_scale, 0.0, 1.0, exclusive_minimum=True, expected="a fraction in (0, 1]")
+    check_number("feather", feather, 0.0, 8.0, expected="a number of pixels in [0, 8]")
     if isinstance(image, PIL.Image.Image):
         batch = to_image_tensor(image, "image")
     elif isinstance(image, torch.Tensor) and image.ndim in (3, 4):

@@ -31,7 +31,7 @@ from typing import Literal
 
 import torch
 
-from ..utils.validation import check_bool, check_image_tensor
+from ..utils.validation import check_bool, check_image_tensor, check_number
 from .normals import NORMAL_CONVENTIONS, NormalConvention, decode_normal, encode_normal
 
 IntegrationMode = Literal["periodic", "mirror"]
@@ -51,15 +51,11 @@ def _check_choice(name: str, value: object, choices: tuple[str, ...]) -> None:
 
 
 def _check_positive_finite(name: str, value: object) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
-        raise ValueError(f"`{name}` must be a finite number > 0, got {value!r}.")
-    return float(value)
+    return check_number(name, value, 0.0, exclusive_minimum=True)
 
 
 def _check_min_normal_z(value: object) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0.0 < value <= 1.0:
-        raise ValueError(f"`min_normal_z` must be a number in (0, 1], got {value!r}.")
-    return float(value)
+    return check_number("min_normal_z", value, 0.0, 1.0, exclusive_minimum=True, expected="a number in (0, 1]")
 
 
 def normal_to_gradients(

@@ -28,6 +28,7 @@ from ..data.datasets import item_generator
 from ..data.rendering import render_training_image
 from ..physics.lighting import CHORD_LIGHT_AZIMUTH, chord_light
 from ..utils.image_ops import resize_periodic, to_pil
+from ..utils.validation import check_int
 
 __all__ = ["CHORD_LIGHT_AZIMUTH", "LIBRARY_METADATA", "TextureCaptionDataset", "render_texture_library"]
 
@@ -35,9 +36,7 @@ LIBRARY_METADATA = "metadata.jsonl"
 
 
 def _check_positive(name: str, value: object) -> int:
-    if not isinstance(value, int) or isinstance(value, bool) or value < 1:
-        raise ValueError(f"`{name}` must be a positive integer, got {value!r}.")
-    return value
+    return check_int(name, value, 1, expected="a positive integer")
 
 
 def render_texture_library(

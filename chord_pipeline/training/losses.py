@@ -17,7 +17,6 @@ renderer with its ambient term, clipped and encoded like the training inputs), w
 
 from __future__ import annotations
 
-import math
 from dataclasses import asdict, dataclass
 
 import torch
@@ -26,6 +25,7 @@ from ..physics.color import linear_to_srgb
 from ..physics.lighting import random_training_light
 from ..physics.normals import decode_normal
 from ..physics.render import Lights, render
+from ..utils.validation import check_int, check_number
 from .perceptual import PerceptualLoss
 
 __all__ = [
@@ -68,12 +68,12 @@ class LossWeights:
     def __post_init__(self) -> None:
         for name, value in asdict(self).items():
             if name == "num_render_lights":
-                if not isinstance(value, int) or isinstance(value, bool) or value < 1:
-                    raise ValueError(f"`num_render_lights` must be a positive integer, got {value!r}.")
-            elif (
-                not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value) or value < 0
-            ):
-                raise ValueError(f"`{name}` loss weight must be a finite number >= 0, got {value!r}.")
+                check_int("num_render_lights", value, 1, expected="a positive integer")
+            else:
+                try:
+                    check_number(name, value, 0.0)
+                except ValueError:
+                    raise ValueError(f"`{name}` loss weight must be a finite number >= 0, got {value!r}.") from None
         if not any(value > 0 for name, value in asdict(self).items() if name != "num_render_lights"):
             raise ValueError("At least one loss weight must be positive.")
 

@@ -70,11 +70,11 @@ def _describe(
 ) -> str:
     if minimum is not None and maximum is not None:
         left, right = "(" if exclusive_minimum else "[", ")" if exclusive_maximum else "]"
-        return f"{kind} in {left}{minimum}, {maximum}{right}"
+        return f"{kind} in {left}{minimum:g}, {maximum:g}{right}"
     if minimum is not None:
-        return f"{kind} {'>' if exclusive_minimum else '>='} {minimum}"
+        return f"{kind} {'>' if exclusive_minimum else '>='} {minimum:g}"
     if maximum is not None:
-        return f"{kind} {'<' if exclusive_maximum else '<='} {maximum}"
+        return f"{kind} {'<' if exclusive_maximum else '<='} {maximum:g}"
     return kind
 
 

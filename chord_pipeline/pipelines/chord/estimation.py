@@ -9,7 +9,6 @@ rather than diffusers' `BaseOutput` (its `to_tuple()` kept). `pipeline_chord` re
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, fields
 from typing import TYPE_CHECKING, Any, Literal, Protocol, runtime_checkable
 
@@ -22,7 +21,7 @@ from ...materials import Material
 from ...physics.height import normal_to_height, normalize_height
 from ...physics.normals import renormalize_normal
 from ...physics.occlusion import DEFAULT_AMBIENT_OCCLUSION_STRENGTH, ambient_occlusion
-from ...utils.validation import check_light_direction
+from ...utils.validation import check_light_direction, check_number
 from .image_processor import ChordImageProcessor, PipelineImageInput
 
 if TYPE_CHECKING:
@@ -216,9 +215,7 @@ def prepare_estimation_inputs(
 def check_ambient_occlusion_strength(ambient_occlusion_strength: object) -> float:
     """Checks the estimators' `ambient_occlusion_strength` (a finite number >= 0) and returns it as a float."""
     value = ambient_occlusion_strength
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
-        raise ValueError(f"`ambient_occlusion_strength` must be a finite number >= 0, got {value!r}.")
-    return float(value)
+    return check_number("ambient_occlusion_strength", value, 0.0)
 
 
 def finalize_chain_output(

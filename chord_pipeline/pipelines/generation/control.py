@@ -19,6 +19,7 @@ import torch.nn.functional as F
 
 from ...materials import Material
 from ...utils.image_ops import gaussian_blur, luminance, resize, to_image_tensor
+from ...utils.validation import check_int, check_number
 
 __all__ = [
     "CONTROL_KINDS",
@@ -46,15 +47,11 @@ def _pad(image: torch.Tensor, amount: int, periodic: bool) -> torch.Tensor:
 
 
 def _check_threshold(name: str, value: object) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0 <= value <= 1:
-        raise ValueError(f"`{name}` must be a number in [0, 1], got {value!r}.")
-    return float(value)
+    return check_number(name, value, 0.0, 1.0, expected="a number in [0, 1]")
 
 
 def _check_non_negative(name: str, value: object) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0 <= value < float("inf"):
-        raise ValueError(f"`{name}` must be a non-negative finite number, got {value!r}.")
-    return float(value)
+    return check_number(name, value, 0.0, expected="a non-negative finite number")
 
 
 def _to_rgb(single: torch.Tensor) -> torch.Tensor:
@@ -137,8 +134,7 @@ def lineart(
     sigma = _check_non_negative("sigma", sigma)
     if sigma == 0:
         raise ValueError("`sigma` must be positive for line art.")
-    if isinstance(k, bool) or not isinstance(k, (int, float)) or not 1 < k < float("inf"):
-        raise ValueError(f"`k` must be a finite number above 1, got {k!r}.")
+    k = check_number("k", k, 1.0, exclusive_minimum=True, expected="a finite number above 1")
     sharpness = _check_non_negative("sharpness", sharpness)
     threshold = _check_non_negative("threshold", threshold)
     if not isinstance(white_lines, bool):
@@ -190,13 +186,10 @@ def _check_size(size: Any) -> tuple[int, int] | None:
         return None
     if isinstance(size, int) and not isinstance(size, bool):
         size = (size, size)
-    if (
-        not isinstance(size, (tuple, list))
-        or len(size) != 2
-        or any(isinstance(s, bool) or not isinstance(s, int) or s <= 0 for s in size)
-    ):
-        raise ValueError(f"`size` must be a positive int or (height, width), got {size!r}.")
-    return int(size[0]), int(size[1])
+    expected = "a positive int or (height, width)"
+    if not isinstance(size, (tuple, list)) or len(size) != 2:
+        raise ValueError(f"`size` must be {expected}, got {size!r}.")
+    return check_int("size", size[0], 1, expected=expected), check_int("size", size[1], 1, expected=expected)
 
 
 def control_image(kind: str, image_or_height: Any, size: Any = None, periodic: bool = True, **kwargs: Any):

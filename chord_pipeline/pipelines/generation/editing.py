@@ -24,6 +24,7 @@ import torch.nn.functional as F
 from ...materials import Material
 from ...physics.height import normal_to_height
 from ...utils.image_ops import gaussian_blur, to_image_tensor, to_mask_tensor, to_pil
+from ...utils.validation import check_number
 from .outputs import GenerationOutput
 
 if TYPE_CHECKING:
@@ -38,9 +39,7 @@ _MIN_NORMAL_LENGTH = 1e-6
 
 
 def _check_feather(feather: object) -> float:
-    if isinstance(feather, bool) or not isinstance(feather, (int, float)) or not 0 <= feather < float("inf"):
-        raise ValueError(f"`feather` must be a non-negative finite number of pixels, got {feather!r}.")
-    return float(feather)
+    return check_number("feather", feather, 0.0, expected="a non-negative finite number of pixels")
 
 
 def _binary_mask(mask: object, size: tuple[int, int]) -> torch.Tensor:
