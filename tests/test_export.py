@@ -19,10 +19,10 @@ from chord_pipeline.materials.export import (
     EXPORT_PROFILES,
     export_manifest,
     export_material,
-    export_readme,
     zip_material,
 )
 from chord_pipeline.materials.gltf import load_glb
+from chord_pipeline.materials.manifest import export_readme
 
 H, W = 16, 20
 TOLERANCE_8BIT = 0.5 / 255 + 1e-6

@@ -30,7 +30,6 @@ be loaded (--estimators chord).
 from __future__ import annotations
 
 import argparse
-import json
 import time
 from pathlib import Path
 from typing import Any
@@ -42,17 +41,6 @@ ESTIMATOR_CHOICES: tuple[str, ...] = ("classic", "classic-previous", "trivial", 
 DEFAULT_ESTIMATORS: tuple[str, ...] = ("classic", "classic-previous", "trivial")
 DEFAULT_SIZE = 256
 DEFAULT_PROCEDURAL_OUT = Path("outputs/benchmark")
-RESULTS_MD, RESULTS_JSON = "results.md", "results.json"
-LIGHTING_PHRASES = {
-    "corners": "the paper's four corner directional lights (one input image per light)",
-    "chord": "Chord's directional light from the top-left (one input image)",
-}
-TEST_SET_TITLES = {
-    "procedural": "procedural test set",
-    "unseen": "materials of unseen kinds",
-    "all": "procedural test set and materials of unseen kinds",
-}
-RESULTS_FORMAT, RESULTS_VERSION = "chord_pipeline.eval_results", 1
 # Options of the benchmark only; None marks "not given", so folder mode can reject them.
 _PROCEDURAL_OPTIONS = ("test_set", "estimators", "size", "seeds", "families", "lighting", "checkpoint", "pretrained")
 
@@ -228,133 +216,29 @@ def load_estimators(args: argparse.Namespace) -> dict[str, Any]:
     return estimators
 
 
-# ------------------------------------------------------------------------------------------------- writing
-
-
-def _count(number: int, noun: str) -> str:
-    plural = noun[:-1] + "ies" if noun.endswith("y") else noun + "s"
-    return f"{number} {noun if number == 1 else plural}"
-
-
-def _groups_phrase(groups: list[str]) -> str:
-    """`"11 families and 8 unseen kinds"`: what a benchmark's materials are made of."""
-    from ..evaluation.unseen import UNSEEN_KINDS
-
-    kinds = sum(group in UNSEEN_KINDS for group in groups)
-    parts = [_count(len(groups) - kinds, "family")] if len(groups) > kinds else []
-    return " and ".join(parts + ([_count(kinds, "unseen kind")] if kinds else []))
-
-
-def _bullets(items: dict[str, str]) -> list[str]:
-    return [f"- `{name}`: {reason}" for name, reason in items.items()]
-
-
-def write_results(out: Path, markdown: str, report: dict[str, Any]) -> tuple[Path, Path]:
-    """Writes results.md and results.json into `out`, each atomically (a complete file or the old one)."""
-    from ..evaluation.benchmark import finite_or_none
-    from ..io.images import atomic_write_bytes
-
-    data = json.dumps(finite_or_none(report), indent=2, ensure_ascii=False, allow_nan=False).encode("utf-8")
-    out.mkdir(parents=True, exist_ok=True)
-    json_path = atomic_write_bytes(out / RESULTS_JSON, data + b"\n")
-    md_path = atomic_write_bytes(out / RESULTS_MD, (markdown.rstrip() + "\n").encode("utf-8"))
-    return md_path, json_path
-
-
-def _header(mode: str, settings: dict[str, Any]) -> dict[str, Any]:
-    from ..utils.version import __version__
-
-    return {
-        "format": RESULTS_FORMAT,
-        "format_version": RESULTS_VERSION,
-        "library_version": __version__,
-        "mode": mode,
-        "settings": settings,
-    }
-
-
 # ---------------------------------------------------------------------------------------------- folder mode
 
 
-def _material_folders(folder: Path) -> dict[str, Path]:
-    return {path.name: path for path in sorted(folder.iterdir()) if path.is_dir() and not path.name.startswith(".")}
-
-
-def _match(args: argparse.Namespace) -> tuple[dict[str, tuple[Path, Path]], list[str], list[str]]:
-    """`{name: (pred, gt)}`, names only in PRED_DIR, names only in GT_DIR."""
-    from ..materials import SIDECAR_NAME
-
-    pred_dir, gt_dir = args.pred_dir, args.gt_dir
-    if (pred_dir / SIDECAR_NAME).is_file() and (gt_dir / SIDECAR_NAME).is_file():
-        return {pred_dir.resolve().name: (pred_dir, gt_dir)}, [], []
-    predicted, truth = _material_folders(pred_dir), _material_folders(gt_dir)
-    pairs = {name: (predicted[name], truth[name]) for name in predicted if name in truth}
-    return pairs, [n for n in predicted if n not in truth], [n for n in truth if n not in predicted]
-
-
 def _run_folders(args: argparse.Namespace, console: Console, lpips) -> tuple[int, str, dict[str, Any]] | int:
-    from ..evaluation.metrics import aggregate, evaluate, format_quality_table, format_table
-    from ..materials import Material
+    from ..evaluation.pairing import evaluate_pairs, pair_material_folders
+    from ..evaluation.report import folder_report
 
     note = console.note
-    pairs, predicted_only, truth_only = _match(args)
-    for name in predicted_only:
+    pairing = pair_material_folders(args.pred_dir, args.gt_dir)
+    for name in pairing.predicted_only:
         note(f"unmatched: {name!r} is in PRED_DIR only")
-    for name in truth_only:
+    for name in pairing.truth_only:
         note(f"unmatched: {name!r} is in GT_DIR only")
-    if not pairs:
+    if not pairing.pairs:
         console.error(
-            f"no material folder of {str(args.pred_dir)!r} has a namesake in "
-            f"{str(args.gt_dir)!r} (PRED_DIR: {predicted_only or 'none'}; GT_DIR: {truth_only or 'none'})"
+            f"no material folder of {str(args.pred_dir)!r} has a namesake in {str(args.gt_dir)!r} "
+            f"(PRED_DIR: {pairing.predicted_only or 'none'}; GT_DIR: {pairing.truth_only or 'none'})"
         )
         return ExitCode.USAGE
-    method = args.pred_dir.resolve().name or str(args.pred_dir)
-    per_material: dict[str, dict[str, float | str]] = {}
-    failed: dict[str, str] = {}
-    for name, (pred_path, gt_path) in pairs.items():
-        note(f"evaluating {name}")
-        try:
-            predicted = _load(Material, pred_path, "PRED_DIR")
-            truth = _load(Material, gt_path, "GT_DIR")
-            per_material[name] = evaluate(predicted, truth, lpips=lpips)
-        except Exception as error:  # one bad pair is reported; the others are still scored
-            failed[name] = (
-                str(error) if isinstance(error, (ValueError, OSError)) else f"{type(error).__name__}: {error}"
-            )
-    methods = {method: aggregate(list(per_material.values()))} if per_material else {}
+    scores, failed = evaluate_pairs(pairing.pairs, lpips=lpips, progress=note)
     skipped = _lpips_skipped(lpips)
-    lines = [f"# Evaluation: `{args.pred_dir}` against `{args.gt_dir}`", ""]
-    lines += [f"{len(per_material)} of {len(pairs)} matched materials evaluated.", ""]
-    if methods:
-        lines += [format_table(methods), "", format_quality_table(methods), "", "## Per material", ""]
-        lines += [
-            format_table(per_material, label="material"),
-            "",
-            format_quality_table(per_material, "material", False),
-        ]
-    if failed:
-        lines += ["", "## Failed (left out of the means)", "", *_bullets(failed)]
-    if predicted_only or truth_only:
-        unmatched = {name: "in PRED_DIR only" for name in predicted_only}
-        unmatched.update({name: "in GT_DIR only" for name in truth_only})
-        lines += ["", "## Unmatched (not evaluated)", "", *_bullets(unmatched)]
-    settings = {"pred_dir": str(args.pred_dir.resolve()), "gt_dir": str(args.gt_dir.resolve()), "method": method}
-    report = {
-        **_header("folders", settings),
-        "methods": methods,
-        "materials": {method: per_material},
-        "failed": {method: failed} if failed else {},
-        "unmatched": {"predicted_only": predicted_only, "ground_truth_only": truth_only},
-        "skipped": skipped,
-    }
-    return (ExitCode.FAILED if failed else ExitCode.OK), "\n".join(lines), report
-
-
-def _load(material_class, path: Path, label: str):
-    try:
-        return material_class.load(path)
-    except Exception as error:
-        raise ValueError(f"{label} material {str(path)!r} could not be loaded: {error}") from error
+    markdown, report = folder_report(args.pred_dir, args.gt_dir, pairing, scores, failed, skipped)
+    return (ExitCode.FAILED if failed else ExitCode.OK), markdown, report
 
 
 def _lpips_skipped(lpips) -> dict[str, str]:
@@ -367,8 +251,8 @@ def _lpips_skipped(lpips) -> dict[str, str]:
 
 
 def _run_procedural(args: argparse.Namespace, console: Console, lpips) -> tuple[int, str, dict[str, Any]] | int:
-    from ..evaluation.benchmark import TEST_SEEDS, method_label, run_benchmark
-    from ..evaluation.metrics import format_quality_table, format_table
+    from ..evaluation.benchmark import TEST_SEEDS, run_benchmark
+    from ..evaluation.report import benchmark_report, count_phrase, groups_phrase
     from ..evaluation.sets import benchmark_materials
     from ..loading import EstimatorLoadError
     from ..models.official_checkpoint import ChordCheckpointError, ChordWeightsNotFoundError
@@ -385,7 +269,7 @@ def _run_procedural(args: argparse.Namespace, console: Console, lpips) -> tuple[
         console.error(str(error))
         return ExitCode.USAGE
     groups = args.families or list(_group_names(args.test_set))
-    note(f"making the test set: {_groups_phrase(groups)} x {_count(len(args.seeds), 'seed')}")
+    note(f"making the test set: {groups_phrase(groups)} x {count_phrase(len(args.seeds), 'seed')}")
     materials = benchmark_materials(args.test_set, args.size, args.seeds, groups)
     results = run_benchmark(
         estimators,
@@ -395,35 +279,10 @@ def _run_procedural(args: argparse.Namespace, console: Console, lpips) -> tuple[
         lpips=lpips,
         progress=note,
     )
-    results.settings.update(
-        {"test_set": args.test_set, "estimators": args.estimators, "seeds": args.seeds, "families": groups}
-    )
     if lpips is False:
         results.skipped["lpips"] = "left out (--no-lpips)"
-    oracle = " **Oracle setting: the estimators were given the true light direction.**" if args.oracle_light else ""
-    lines = [
-        f"# Benchmark: {TEST_SET_TITLES[args.test_set]}",
-        "",
-        f"{_count(len(materials), 'material')} ({_groups_phrase(groups)} x seeds "
-        f"{', '.join(map(str, args.seeds))}), {args.size}x{args.size} px, rendered by the reference renderer "
-        f"under {LIGHTING_PHRASES[args.lighting]} as the estimators' input.{oracle}",
-        "",
-    ]
-    lines += [results.table(), "", results.quality_table()] if results.methods else ["No method produced any result."]
-    for method in results.methods:
-        families = results.families[method]
-        lines += ["", f"## Per family or kind: {method}", "", format_table(families, label="family or kind")]
-        lines += ["", format_quality_table(families, label="family or kind", note=False)]
-    for method in results.methods:
-        per_material = results.materials[method]
-        lines += ["", f"## Per material: {method}", "", format_table(per_material, label="material")]
-        lines += ["", format_quality_table(per_material, label="material", note=False)]
-    for method, failed in results.failed.items():
-        lines += ["", f"## Failed: {method} (left out of the means)", "", *_bullets(failed)]
-    results.settings["label"] = method_label(results.settings)
-    report = {**_header("procedural", results.settings), **results.to_dict()}
-    report["settings"] = results.settings
-    return (ExitCode.FAILED if results.failed else ExitCode.OK), "\n".join(lines), report
+    markdown, report = benchmark_report(results, args.test_set, args.estimators, args.seeds, groups, args.size)
+    return (ExitCode.FAILED if results.failed else ExitCode.OK), markdown, report
 
 
 # ------------------------------------------------------------------------------------------------------ run
@@ -431,6 +290,7 @@ def _run_procedural(args: argparse.Namespace, console: Console, lpips) -> tuple[
 
 def run(args: argparse.Namespace) -> int:
     from ..evaluation.metrics import LPIPS
+    from ..evaluation.report import write_results
 
     started = time.perf_counter()
 

@@ -3,7 +3,8 @@
 - `schema`: the maps a material holds (names, channels, colour spaces).
 - `container`: the `Material` dataclass and its tensor conversions.
 - `folder`: the material folder (`material.json` sidecar, atomic save, load, the file-name importer).
-- `export`: engine profiles (`EXPORT_PROFILES`), `export_material` and `zip_material`.
+- `export`: engine profiles (`ExportProfile`s in `EXPORT_PROFILES`), `export_material` and `zip_material`.
+- `manifest`: the `material.json` and `README.txt` of a zipped export (`export_readme`).
 - `gltf`: `export_glb` and `load_glb`.
 
 This layer sits above the file codecs of `chord_pipeline.io` and below the pipelines.

@@ -27,6 +27,7 @@ from ..maps import MAP_CHANNELS, MAP_COLOR_SPACES, MAP_NAMES, MAP_PROPERTIES, RE
 from ..physics.color import linear_to_srgb, srgb_to_linear
 from ..physics.normals import NORMAL_CONVENTIONS
 from ..utils.files import atomic_write_bytes, staged_folder
+from ..utils.validation import check_bool
 from ..utils.version import __version__
 
 __all__ = [
@@ -36,6 +37,7 @@ __all__ = [
     "SIDECAR_NAME",
     "SIDECAR_VERSION",
     "MaterialFolderContent",
+    "check_bit_depth",
     "find_map_files",
     "read_material_folder",
     "write_material_folder",
@@ -141,7 +143,9 @@ def _match_map_files(directory: Path, names: Sequence[str]) -> dict[str, _MapMat
 # ------------------------------------------------------------------------------------------------- writing
 
 
-def _check_bit_depth(name: str, value: object) -> int:
+def check_bit_depth(name: str, value: object) -> int:
+    """`value` if it is a PNG bit depth a material file takes (8 or 16; a bool is not); else a `ValueError` naming
+    `name`. Shared by `write_material_folder` and the engine exports."""
     if value not in (8, 16) or isinstance(value, bool):
         raise ValueError(f"`{name}` must be 8 or 16, got {value!r}.")
     return value  # type: ignore[return-value]
@@ -229,10 +233,9 @@ def write_material_folder(
         raise ValueError(f"`formats` must be a non-empty sequence from {MATERIAL_FILE_FORMATS}, got {formats!r}.")
     if any(fmt not in MATERIAL_FILE_FORMATS for fmt in formats) or len(set(formats)) != len(formats):
         raise ValueError(f"`formats` must hold distinct values from {MATERIAL_FILE_FORMATS}, got {formats!r}.")
-    _check_bit_depth("height_bit_depth", height_bit_depth)
-    _check_bit_depth("normal_bit_depth", normal_bit_depth)
-    if not isinstance(overwrite, bool):
-        raise ValueError(f"`overwrite` must be a bool, got {overwrite!r}.")
+    check_bit_depth("height_bit_depth", height_bit_depth)
+    check_bit_depth("normal_bit_depth", normal_bit_depth)
+    check_bool("overwrite", overwrite)
 
     directory = Path(directory)
     if directory.name in ("", ".", ".."):
