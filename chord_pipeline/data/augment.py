@@ -30,6 +30,7 @@ import torch
 from ..materials import Material
 from ..physics.render import Lights
 from ..utils import image_ops
+from ..utils.validation import check_int, check_int_pair
 
 __all__ = [
     "flip",
@@ -122,9 +123,7 @@ def _transform_vectors(vectors: torch.Tensor, vector_map: _VectorMap) -> torch.T
 
 
 def _check_k(k: object) -> int:
-    if not isinstance(k, int) or isinstance(k, bool):
-        raise ValueError(f"`k` must be an integer number of quarter turns, got {k!r}.")
-    return k % 4
+    return check_int("k", k, expected="an integer number of quarter turns") % 4
 
 
 def _check_direction(direction: object) -> str:
@@ -140,15 +139,7 @@ def _check_generator(generator: object) -> torch.Generator | None:
 
 
 def _check_size(size: object, name: str = "size") -> tuple[int, int]:
-    if isinstance(size, int) and not isinstance(size, bool):
-        size = (size, size)
-    if (
-        not isinstance(size, (tuple, list))
-        or len(size) != 2
-        or not all(isinstance(s, int) and not isinstance(s, bool) and s > 0 for s in size)
-    ):
-        raise ValueError(f"`{name}` must be a positive integer or a (height, width) pair of them, got {size!r}.")
-    return int(size[0]), int(size[1])
+    return check_int_pair(name, size, 1, "a positive integer or a (height, width) pair of them")
 
 
 def _check_lights(lights: object) -> Lights:

@@ -37,7 +37,7 @@ from ..io.images import probe_image
 from ..materials import MAP_NAMES, REQUIRED_MAPS, SIDECAR_NAME, Material, find_map_files
 from ..physics.normals import NORMAL_CONVENTIONS
 from ..procedural import FAMILIES, generate_material, sample_params
-from ..utils.validation import check_bool
+from ..utils.validation import check_bool, check_int, check_int_pair
 from .augment import random_crop, random_dihedral, resize
 from .rendering import render_training_image
 
@@ -70,22 +70,8 @@ def item_generator(seed: int, index: int) -> torch.Generator:
     return torch.Generator().manual_seed(int(state) & _MAX_SEED)
 
 
-def _check_int(name: str, value: object, minimum: int) -> int:
-    if not isinstance(value, int) or isinstance(value, bool) or value < minimum:
-        raise ValueError(f"`{name}` must be an integer >= {minimum}, got {value!r}.")
-    return value
-
-
 def _check_crop_size(name: str, value: object, minimum: int = 1) -> tuple[int, int]:
-    if isinstance(value, int) and not isinstance(value, bool):
-        value = (value, value)
-    if (
-        not isinstance(value, (tuple, list))
-        or len(value) != 2
-        or not all(isinstance(v, int) and not isinstance(v, bool) and v >= minimum for v in value)
-    ):
-        raise ValueError(f"`{name}` must be an integer >= {minimum} or a (height, width) pair of them, got {value!r}.")
-    return int(value[0]), int(value[1])
+    return check_int_pair(name, value, minimum, f"an integer >= {minimum} or a (height, width) pair of them")
 
 
 def _normalize_index(index: object, length: int) -> int:
@@ -145,7 +131,7 @@ class ProceduralMaterialDataset(torch.utils.data.Dataset):
         augment: bool = True,
         render_size: int | tuple[int, int] | None = None,
     ) -> None:
-        self.length = _check_int("length", length, 1)
+        self.length = check_int("length", length, 1)
         self.size = _check_crop_size("size", size, minimum=16)
         if not isinstance(seed, int) or isinstance(seed, bool) or not 0 <= seed <= _MAX_SEED:
             raise ValueError(f"`seed` must be an integer in [0, 2**63 - 1], got {seed!r}.")
@@ -287,7 +273,7 @@ class MaterialFolderDataset(torch.utils.data.Dataset):
         if not self.root.is_dir():
             raise ValueError(f"`root` {str(self.root)!r} is not an existing folder.")
         self.size = _check_crop_size("size", size)
-        self.seed = _check_int("seed", seed, 0)
+        self.seed = check_int("seed", seed, 0)
         self.augment = check_bool("augment", augment)
         if scale is not None and (
             not isinstance(scale, (int, float)) or isinstance(scale, bool) or not math.isfinite(scale) or scale <= 0

@@ -34,8 +34,7 @@ __all__ = ["IMAGE_EXTENSIONS", "ImageHeader", "encode_image", "load_image", "pro
 # Extensions `save_image` can write (and `load_image` can read; it reads anything Pillow can identify, too).
 IMAGE_EXTENSIONS: tuple[str, ...] = (".png", ".exr", ".tif", ".tiff", ".jpg", ".jpeg")
 # zlib level of every PNG written, 8-bit (Pillow) and 16-bit (OpenCV); 1 is OpenCV's default. Against Pillow's
-# default 6 it encodes an 8-bit 512 px map 3-4x faster for 7-17% more bytes (Pillow's 6 was 60% of an app request's
-# time); 16-bit maps come out within 1% of level 6 at any level.
+# default 6 it trades a few percent more bytes for a much faster encode (README, Performance).
 PNG_COMPRESSION_LEVEL = 1
 
 _EXR_MAGIC = b"\x76\x2f\x31\x01"

@@ -234,8 +234,8 @@ def compute_prompt_embeddings(text_encoder, tokenizer_dir: str | os.PathLike | N
             name: list(tokens) + [SD2_PAD_TOKEN_ID] * (PROMPT_LENGTH - len(tokens))
             for name, tokens in SD2_PROMPT_TOKEN_IDS.items()
         }
-    # One pass for the three prompts streams the weights once instead of three times (about 1.4 s instead of
-    # 1.7-2.2 s on this project's CPU); each row is computed as alone, up to float32 summation order (<= 5.4e-6).
+    # One pass for the three prompts streams the weights once instead of three times; each row is computed as
+    # alone, up to float32 summation order (<= 5.4e-6).
     with torch.no_grad():
         hidden = text_encoder(torch.tensor(list(ids.values()), device=text_encoder.device)).last_hidden_state
     return {name: state.float() for name, state in zip(ids, hidden, strict=True)}

@@ -12,8 +12,7 @@ input pixels, with the kernel's taps that land on the same input pixel summed:
 That is the same function (float rounding aside) for 16 instead of 36 multiply-adds per output pixel and channel
 pair, and the 4x larger repeated image is never built. The padding carries over exactly: padding the repeated image
 by one pixel (zeros or wrap-around) is padding the input by one pixel the same way. In the SD 2.1 VAE decoder the
-upsamplers are about 28% of the work; on this project's 2-core CPU the sub-pixel form makes those layers 1.7-1.9x
-faster (README, Performance).
+upsamplers are about 28% of the multiply-adds (README, Performance, has the measured speed-up).
 
 `set_fast_upsampling(module)` swaps the `forward` of every eligible `Upsample2D` in `module` for the sub-pixel form
 (an attribute of the instance, reversible with `enabled=False`; diffusers itself is not changed). The swapped forward

@@ -14,8 +14,7 @@ normalised height, whose scale is arbitrary.
 
 Cost. Samples sit at integer pixel offsets at distances 1, 2, 4, ... below `radius` (fine detail and wide cavities
 at a logarithmic cost), read from one padded copy of the height, a strip of rows at a time so that the working
-buffers stay in cache: the default 8 directions x 6 distances at 1024 x 1024 measured 0.34 s on one CPU thread (of
-a shared, overloaded two-core machine).
+buffers stay in cache (README, Performance, has the cost of the default 8 directions x 6 distances at 1024 x 1024).
 
 Borders. `periodic=True` wraps around (the occlusion of a tileable height tiles exactly); `periodic=False` mirrors
 the height about its borders (the even extension that `normal_to_height(mode="mirror")` assumes), so the border is
@@ -28,7 +27,7 @@ import math
 
 import torch
 
-from ..utils.validation import check_bool, check_image_tensor
+from ..utils.validation import check_bool, check_image_tensor, check_int, check_number
 
 __all__ = [
     "DEFAULT_AMBIENT_OCCLUSION_STRENGTH",
@@ -52,16 +51,9 @@ DEFAULT_OCCLUSION_RADIUS_FRACTION = 1.0 / 16.0
 STRIP_PIXELS = 64 * 1024
 
 
-def _check_number(name: str, value: object, minimum: float, inclusive: bool) -> float:
-    is_number = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
-    if not is_number or (value < minimum if inclusive else value <= minimum):
-        bound = ">=" if inclusive else ">"
-        raise ValueError(f"`{name}` must be a finite number {bound} {minimum:g}, got {value!r}.")
-    return float(value)
-
-
 def _check_directions(directions: object) -> int:
-    if not isinstance(directions, int) or isinstance(directions, bool) or directions < 2 or directions % 2:
+    directions = check_int("directions", directions, 2, expected="an even integer >= 2")
+    if directions % 2:
         raise ValueError(f"`directions` must be an even integer >= 2, got {directions!r}.")
     return directions
 
@@ -91,7 +83,7 @@ def horizon_offsets(
         A list of `(d_row, d_col, offsets)`, one per direction: the unit direction and its `(row, col)` offsets in
         order of increasing distance.
     """
-    radius = _check_number("radius", radius, 1.0, inclusive=False)
+    radius = check_number("radius", radius, 1.0, exclusive_minimum=True)
     directions = _check_directions(directions)
     distances = [2.0**k for k in range(math.ceil(math.log2(radius)))]
     plan = []
@@ -229,6 +221,6 @@ def ambient_occlusion(
     Returns:
         Ambient occlusion `[B, 1, H, W]` in [0, 1], 1 = unoccluded, in the dtype and on the device of `height`.
     """
-    strength = _check_number("strength", strength, 0.0, inclusive=True)
+    strength = check_number("strength", strength, 0.0)
     visibility = 1.0 - horizon_occlusion(height, radius=radius, directions=directions, periodic=periodic)
     return visibility.pow(strength)

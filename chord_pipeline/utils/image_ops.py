@@ -26,6 +26,8 @@ import PIL.Image
 import torch
 import torch.nn.functional as F
 
+from .validation import check_int_pair
+
 __all__ = [
     "REC601",
     "REC709",
@@ -260,13 +262,7 @@ def resize_periodic(image: torch.Tensor, size: tuple[int, int], resample: Resamp
 
 
 def _check_size(size: object) -> tuple[int, int]:
-    if (
-        not isinstance(size, (tuple, list))
-        or len(size) != 2
-        or not all(isinstance(s, (int, np.integer)) and not isinstance(s, bool) and s > 0 for s in size)
-    ):
-        raise ValueError(f"`size` must be a (height, width) pair of positive integers, got {size!r}.")
-    return int(size[0]), int(size[1])
+    return check_int_pair("size", size, 1, "a (height, width) pair of positive integers", single=False)
 
 
 def _triangle(distance: torch.Tensor) -> torch.Tensor:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 
+import numpy as np
 import torch
 
 
@@ -34,6 +35,26 @@ def check_int(
     ):
         raise ValueError(f"`{name}` must be {expected or _describe('an integer', minimum, maximum)}, got {value!r}.")
     return int(value)
+
+
+def check_int_pair(
+    name: str, value: object, minimum: int = 1, expected: str | None = None, single: bool = True
+) -> tuple[int, int]:
+    """`value`, a pair of ints (a tuple or list, e.g. `(height, width)`) each at least `minimum`, or with `single` one
+    int used for both, as a tuple of ints; else a `ValueError` naming `name`, worded by `expected` (default: from the
+    bounds). NumPy integers count as ints (sizes often come from array shapes)."""
+    if expected is None:
+        pair = f"a pair of integers >= {minimum}"
+        expected = f"an integer >= {minimum} or {pair}" if single else pair
+    if single and _is_int(value):
+        value = (value, value)
+    if not isinstance(value, (tuple, list)) or len(value) != 2 or not all(_is_int(v) and v >= minimum for v in value):
+        raise ValueError(f"`{name}` must be {expected}, got {value!r}.")
+    return int(value[0]), int(value[1])
+
+
+def _is_int(value: object) -> bool:
+    return isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_))
 
 
 def check_number(

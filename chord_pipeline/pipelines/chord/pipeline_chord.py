@@ -147,10 +147,9 @@ class ChordPipeline(DiffusionPipeline):
         the modules, their names and state dicts stay as they are).
 
         Worth it for many calls at one size (a batch of textures on a GPU): each new image size, padding mode and
-        each of the chain's three targets compiles once, and the first call pays for all of them. On this
-        project's 2-core CPU the inductor compilation of even the tiny test model's three targets took about 7
-        minutes, and the convolutions are oneDNN's either way, so on a CPU it is not expected to repay its compile
-        time for a few images (README, Performance). Results differ from eager by float rounding only.
+        each of the chain's three targets compiles once, and the first call pays for all of them. On a CPU the
+        convolutions are oneDNN's either way, so compiling is not expected to repay its time for a few images
+        (README, Performance, has the measured compile times). Results differ from eager by float rounding only.
 
         Args:
             **compile_kwargs: Passed to `torch.compile` (`mode="max-autotune"`, `backend=...`, `dynamic=...`).

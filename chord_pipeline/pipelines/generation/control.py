@@ -19,7 +19,7 @@ import torch.nn.functional as F
 
 from ...materials import Material
 from ...utils.image_ops import gaussian_blur, luminance, resize, to_image_tensor
-from ...utils.validation import check_int, check_number
+from ...utils.validation import check_int_pair, check_number
 
 __all__ = [
     "CONTROL_KINDS",
@@ -186,10 +186,7 @@ def _check_size(size: Any) -> tuple[int, int] | None:
         return None
     if isinstance(size, int) and not isinstance(size, bool):
         size = (size, size)
-    expected = "a positive int or (height, width)"
-    if not isinstance(size, (tuple, list)) or len(size) != 2:
-        raise ValueError(f"`size` must be {expected}, got {size!r}.")
-    return check_int("size", size[0], 1, expected=expected), check_int("size", size[1], 1, expected=expected)
+    return check_int_pair("size", size, 1, "a positive int or (height, width)")
 
 
 def control_image(kind: str, image_or_height: Any, size: Any = None, periodic: bool = True, **kwargs: Any):
