@@ -32,21 +32,27 @@ from typing import Any, NamedTuple
 import torch
 
 from ..materials import Material
-from ..physics.color import linear_to_srgb, srgb_to_linear
-from ..physics.height import height_to_normal
-from ..procedural import relief_strength
+from ..procedural.families.common import (
+    METAL_TINTS,
+    f0_color,
+    fbm_across,
+    relief_strength,
+    srgb_color,
+    surface_maps,
+    top_fraction,
+)
 from ..procedural.noise import (
     aspect_cells,
     blur,
     check_size,
     domain_warp,
     fbm,
-    normalize,
     periodic_grid,
     ridged_fbm,
     smoothstep,
     worley,
 )
+from ..utils.validation import check_int
 from .benchmark import TEST_SEEDS, check_names, check_seeds
 
 
@@ -74,11 +80,8 @@ class Surface(NamedTuple):
 
 Kind = Callable[[tuple[int, int], torch.Generator], Surface]
 
-# Metals' linear reflectance at normal incidence (F0).
-METAL_F0: dict[str, tuple[float, float, float]] = {
-    "steel": (0.56, 0.57, 0.58),
-    "aluminium": (0.91, 0.92, 0.92),
-}
+# The metals of `brushed_metal`: their linear reflectance at normal incidence (F0), as the families tint them.
+METAL_F0: dict[str, tuple[float, float, float]] = {name: METAL_TINTS[name] for name in ("steel", "aluminium")}
 
 
 # --------------------------------------------------------------------------------------------------- helpers
@@ -98,30 +101,11 @@ def _choice(generator: torch.Generator, options: Sequence[str]) -> str:
     return options[_integer(generator, 0, len(options) - 1)]
 
 
-def _srgb(rgb: tuple[float, float, float]) -> torch.Tensor:
-    """An sRGB triple as a linear `[3, 1, 1]` colour."""
-    return srgb_to_linear(torch.tensor(rgb, dtype=torch.float32)).view(3, 1, 1)
-
-
-def _f0(rgb: tuple[float, float, float]) -> torch.Tensor:
-    """A linear triple (a metal's F0) as a `[3, 1, 1]` colour."""
-    return torch.tensor(rgb, dtype=torch.float32).view(3, 1, 1)
-
-
 def _noise(u: torch.Tensor, v: torch.Tensor, count: int, generator: torch.Generator, octaves: int = 6) -> torch.Tensor:
     """Periodic fBm in about [-1, 1] with `count` cells across the width (square cells; fewer where a cell would be
-    narrower than two pixels), at most `octaves` octaves and none finer than about two pixels."""
+    narrower than two pixels), at most `octaves` octaves and none finer than about two pixels (`fbm_across`)."""
     size = tuple(u.shape)
-    cells = aspect_cells(min(count, max(1, size[1] // 2)), size)  # no cell narrower than two pixels
-    finest = 1 if cells[1] * 2 >= size[1] else 1 + int(math.log2(size[1] / (cells[1] * 2)))
-    return fbm(u, v, cells, generator, octaves=max(1, min(octaves, finest)))
-
-
-def _top_fraction(field: torch.Tensor, fraction: float) -> torch.Tensor:
-    """Boolean mask of the `fraction` of pixels where `field` is highest (a hard threshold)."""
-    flat = field.flatten()
-    threshold = flat.kthvalue(min(flat.numel(), max(1, round((1.0 - fraction) * flat.numel())))).values
-    return field > threshold
+    return fbm_across(u, v, min(count, max(1, size[1] // 2)), generator, size, octaves=octaves)
 
 
 def _soft(mask: torch.Tensor) -> torch.Tensor:
@@ -132,17 +116,10 @@ def _soft(mask: torch.Tensor) -> torch.Tensor:
 
 def assemble_maps(surface: Surface) -> dict[str, torch.Tensor]:
     """The `Material` maps of a `Surface`: sRGB basecolor, height rescaled to [0, 1] with its exact normal
-    (`height_to_normal`, periodic), clamped roughness and a 0/1 metalness."""
-    width = surface.height.shape[-1]
-    height = normalize(surface.height.float())
-    normal = height_to_normal(height[None, None], strength=relief_strength(surface.normal_strength, width))[0]
-    return {
-        "basecolor": linear_to_srgb(surface.basecolor.clamp(0.0, 1.0)).float(),
-        "normal": normal.float(),
-        "height": height[None],
-        "roughness": surface.roughness.clamp(0.0, 1.0)[None].float(),
-        "metalness": surface.metal.float()[None],
-    }
+    (`height_to_normal`, periodic), clamped roughness and a 0/1 metalness (`surface_maps`, without the occlusion)."""
+    return surface_maps(
+        surface.basecolor, surface.height, surface.roughness, surface.metal, surface.normal_strength, occlusion=False
+    )
 
 
 # ------------------------------------------------------------------------------------------------------ kinds
@@ -208,14 +185,14 @@ def rusty_metal_plate(size: tuple[int, int], generator: torch.Generator) -> Surf
     pit_cells = aspect_cells(blotches * 8, size)
     pits = worley(u, v, pit_cells, g, jitter=0.75)
     pit = smoothstep(0.3, 0.05, pits.f1) * _per_cell(pits.cell_id, pit_cells, g)  # round pits that rust first
-    is_rust = _top_fraction(_noise(u, v, blotches, g) + 0.35 * pit, params["rust_fraction"])
+    is_rust = top_fraction(_noise(u, v, blotches, g) + 0.35 * pit, params["rust_fraction"])
     crust = _noise(u, v, blotches * 12, g, octaves=3)
     grain = _noise(u, v, blotches * 24, g, octaves=2)
     dents = _noise(u, v, blotches * 2, g, octaves=3)
     mix = (0.5 + 0.7 * crust).clamp(0.0, 1.0)
-    dark, middle, bright = (_srgb(rgb) for rgb in RUST_COLORS)
+    dark, middle, bright = (srgb_color(rgb) for rgb in RUST_COLORS)
     rust = torch.where(mix < 0.5, torch.lerp(dark, middle, mix * 2.0), torch.lerp(middle, bright, mix * 2.0 - 1.0))
-    steel = _f0(METAL_F0["steel"]) * params["brightness"] * (0.97 + 0.03 * grain)
+    steel = f0_color(METAL_F0["steel"]) * params["brightness"] * (0.97 + 0.03 * grain)
     cover = _soft(is_rust)
     basecolor = torch.lerp(steel, rust, cover)
     roughness = torch.lerp(
@@ -241,7 +218,7 @@ def crackle_glaze(size: tuple[int, int], generator: torch.Generator) -> Surface:
     crack_px = size[1] / cells[1]  # one cell's width in pixels (worley distances are in cells)
     crack = smoothstep(1.6, 0.2, crazing.edge * crack_px)
     tone = _noise(u, v, 3, g, octaves=3)
-    glaze = _srgb(GLAZE_COLORS[params["color"]]) * (0.95 + 0.05 * tone) * (1.0 - 0.45 * crack)
+    glaze = srgb_color(GLAZE_COLORS[params["color"]]) * (0.95 + 0.05 * tone) * (1.0 - 0.45 * crack)
     roughness = params["roughness"] + 0.01 * tone + 0.2 * crack
     height = 0.25 * _noise(u, v, 2, g, octaves=3) - 0.2 * crack
     metal = torch.zeros(size, dtype=torch.bool)
@@ -266,7 +243,7 @@ def concrete(size: tuple[int, int], generator: torch.Generator) -> Surface:
     mottle = _noise(u, v, 4, g)
     aggregate = _noise(u, v, 48, g, octaves=2)
     grey = params["grey"]
-    cement = _srgb((grey + params["warmth"], grey + params["warmth"] / 2, grey))
+    cement = srgb_color((grey + params["warmth"], grey + params["warmth"] / 2, grey))
     basecolor = cement * (1.0 + 0.12 * mottle + 0.1 * aggregate) * (1.0 - 0.55 * pore)
     roughness = params["roughness"] + 0.04 * aggregate + 0.05 * pore
     height = 0.3 * aggregate + 0.1 * mottle - 0.8 * pore
@@ -291,7 +268,7 @@ def sand_ripples(size: tuple[int, int], generator: torch.Generator) -> Surface:
     ripple = torch.sin(phase) + 0.3 * torch.sin(2 * phase)
     grain = _noise(u, v, 96, g, octaves=1)
     trough = smoothstep(0.2, -0.9, ripple)
-    basecolor = _srgb(SAND_COLORS[params["color"]]) * (1.0 + 0.08 * grain) * (1.0 - 0.2 * trough)
+    basecolor = srgb_color(SAND_COLORS[params["color"]]) * (1.0 + 0.08 * grain) * (1.0 - 0.2 * trough)
     roughness = params["roughness"] + 0.03 * grain
     height = ripple + 0.08 * grain
     metal = torch.zeros(size, dtype=torch.bool)
@@ -322,7 +299,7 @@ def studded_rubber(size: tuple[int, int], generator: torch.Generator) -> Surface
     stud = smoothstep(radius, radius - 0.06, distance)
     texture = _noise(u, v, 64, g, octaves=2)
     wear = _noise(u, v, 4, g, octaves=3)
-    basecolor = _srgb(RUBBER_COLORS[params["color"]]) * (1.0 + 0.08 * texture + 0.06 * wear) * (1.0 + 0.1 * stud)
+    basecolor = srgb_color(RUBBER_COLORS[params["color"]]) * (1.0 + 0.08 * texture + 0.06 * wear) * (1.0 + 0.1 * stud)
     roughness = params["roughness"] + 0.04 * texture - 0.12 * stud
     height = stud + 0.03 * texture
     metal = torch.zeros(size, dtype=torch.bool)
@@ -344,11 +321,11 @@ def chipped_paint_wall(size: tuple[int, int], generator: torch.Generator) -> Sur
     }
     plaster_relief = _noise(u, v, 16, g)
     ragged = _noise(u, v, params["patches"] * 10, g, octaves=3)
-    is_chip = _top_fraction(_noise(u, v, params["patches"], g) + 0.25 * ragged, params["chipped"])
+    is_chip = top_fraction(_noise(u, v, params["patches"], g) + 0.25 * ragged, params["chipped"])
     brush = fbm(u, v, (max(4, size[0] // 4), 4), g, octaves=2)  # streaks along the rows
     mottle = _noise(u, v, 3, g, octaves=3)
-    paint = _srgb(PAINT_COLORS[params["color"]]) * (0.97 + 0.03 * mottle)
-    plaster = _srgb(PLASTER_COLOR) * (1.0 + 0.1 * plaster_relief + 0.05 * mottle)
+    paint = srgb_color(PAINT_COLORS[params["color"]]) * (0.97 + 0.03 * mottle)
+    plaster = srgb_color(PLASTER_COLOR) * (1.0 + 0.1 * plaster_relief + 0.05 * mottle)
     painted = 1.0 - _soft(is_chip)
     basecolor = torch.lerp(plaster, paint, painted)
     roughness = torch.lerp(
@@ -374,7 +351,7 @@ def brushed_metal(size: tuple[int, int], generator: torch.Generator) -> Surface:
     cells = (8, max(8, width_px // 2)) if params["vertical"] else (max(8, height_px // 2), 8)
     streak = fbm(u, v, cells, g, octaves=2)
     dents = _noise(u, v, 3, g, octaves=3)
-    basecolor = _f0(METAL_F0[params["metal"]]) * (0.96 + 0.04 * streak)
+    basecolor = f0_color(METAL_F0[params["metal"]]) * (0.96 + 0.04 * streak)
     roughness = params["roughness"] + 0.05 * streak + 0.02 * dents
     height = 0.15 * streak + dents
     metal = torch.ones(size, dtype=torch.bool)
@@ -398,7 +375,7 @@ def polished_marble(size: tuple[int, int], generator: torch.Generator) -> Surfac
     vein = smoothstep(0.55, 0.8, crest)
     clouds = _noise(u, v, 3, g, octaves=4)
     ground_rgb, vein_rgb = MARBLE_COLORS[params["color"]]
-    basecolor = torch.lerp(_srgb(ground_rgb) * (1.0 + 0.08 * clouds), _srgb(vein_rgb), vein)
+    basecolor = torch.lerp(srgb_color(ground_rgb) * (1.0 + 0.08 * clouds), srgb_color(vein_rgb), vein)
     roughness = params["roughness"] + 0.01 * clouds + 0.06 * vein
     height = 0.1 * clouds - 0.3 * vein
     metal = torch.zeros(size, dtype=torch.bool)
@@ -432,8 +409,7 @@ def unseen_material(kind: str, size: int | tuple[int, int] = 256, seed: int = 0)
     if not isinstance(kind, str) or kind not in UNSEEN_KINDS:
         raise ValueError(f"`kind` must be one of {tuple(UNSEEN_KINDS)}, got {kind!r}.")
     size = check_size(size, min_size=16)
-    if not isinstance(seed, int) or isinstance(seed, bool) or not 0 <= seed < 2**63:
-        raise ValueError(f"`seed` must be an integer in [0, 2**63 - 1], got {seed!r}.")
+    check_int("seed", seed, 0, 2**63 - 1, expected="an integer in [0, 2**63 - 1]")
     surface = UNSEEN_KINDS[kind](size, torch.Generator().manual_seed(seed))
     metadata = {
         "generator": "chord_pipeline.evaluation.unseen",

@@ -15,6 +15,7 @@ from typing import Any
 import torch
 
 from ..materials import Material
+from ..utils.validation import check_int
 from .families import FAMILIES, METALLIC_FAMILIES, relief_strength, sample_params
 from .noise import check_size
 
@@ -124,9 +125,8 @@ def caption(family: str, params: dict[str, Any] | None = None) -> str:
 
 
 def _check_seed(seed: object) -> int:
-    if not isinstance(seed, int) or isinstance(seed, bool) or not 0 <= seed <= _MAX_SEED:
-        raise ValueError(f"`seed` must be an integer in [0, 2**63 - 1], got {seed!r}.")
-    return seed
+    """`seed` as an int in [0, 2**63 - 1] (a bool is not one); else a `ValueError`."""
+    return check_int("seed", seed, 0, _MAX_SEED, expected="an integer in [0, 2**63 - 1]")
 
 
 def generate_material(family: str, size: int | tuple[int, int] = 512, seed: int = 0, **params: Any) -> Material:

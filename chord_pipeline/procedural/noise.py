@@ -20,6 +20,7 @@ import torch
 
 # The Gaussian blur on the torus the families use (periodic by default).
 from ..utils.image_ops import gaussian_blur as blur
+from ..utils.validation import check_int, check_int_pair, check_number
 
 __all__ = [
     "WorleyCells",
@@ -44,28 +45,12 @@ Cells = int | tuple[int, int]
 
 def check_size(size: object, name: str = "size", min_size: int = 8) -> tuple[int, int]:
     """Validates an image size given as `int` (square) or `(height, width)` and returns `(height, width)`."""
-    if isinstance(size, int) and not isinstance(size, bool):
-        size = (size, size)
-    if (
-        not isinstance(size, (tuple, list))
-        or len(size) != 2
-        or not all(isinstance(s, int) and not isinstance(s, bool) and s >= min_size for s in size)
-    ):
-        raise ValueError(f"`{name}` must be an integer >= {min_size} or a (height, width) pair of them, got {size!r}.")
-    return int(size[0]), int(size[1])
+    return check_int_pair(name, size, min_size, f"an integer >= {min_size} or a (height, width) pair of them")
 
 
 def _check_cells(cells: object, name: str = "cells") -> tuple[int, int]:
     """`cells` as `(rows, cols)`: lattice cells down the rows and along the columns of one period."""
-    if isinstance(cells, int) and not isinstance(cells, bool):
-        cells = (cells, cells)
-    if (
-        not isinstance(cells, (tuple, list))
-        or len(cells) != 2
-        or not all(isinstance(c, int) and not isinstance(c, bool) and c >= 1 for c in cells)
-    ):
-        raise ValueError(f"`{name}` must be a positive integer or a (rows, cols) pair of them, got {cells!r}.")
-    return int(cells[0]), int(cells[1])
+    return check_int_pair(name, cells, 1, "a positive integer or a (rows, cols) pair of them")
 
 
 def _check_generator(generator: object) -> torch.Generator:
@@ -119,10 +104,8 @@ def aspect_cells(count: int, size: int | tuple[int, int], multiple: int = 1) -> 
         `(rows, cols)`, each at least `multiple`.
     """
     height, width = check_size(size, min_size=1)
-    if not isinstance(count, int) or isinstance(count, bool) or count < 1:
-        raise ValueError(f"`count` must be a positive integer, got {count!r}.")
-    if not isinstance(multiple, int) or isinstance(multiple, bool) or multiple < 1:
-        raise ValueError(f"`multiple` must be a positive integer, got {multiple!r}.")
+    check_int("count", count, 1, expected="a positive integer")
+    check_int("multiple", multiple, 1, expected="a positive integer")
     cols = max(multiple, round(count / multiple) * multiple)
     rows = max(multiple, round(count * height / width / multiple) * multiple)
     return rows, cols
@@ -256,14 +239,11 @@ def _octave_sum(
     """The sum over the octaves of `weighted_layer(octave_cells, amplitude)`, the amplitude starting at 1 and
     multiplied by `gain` from one octave to the next, each octave with `lacunarity` times more cells, normalised by
     the total amplitude."""
-    if not isinstance(gain, (int, float)) or not 0.0 < gain <= 1.0:
-        raise ValueError(f"`gain` must be a number in (0, 1], got {gain!r}.")
+    check_number("gain", gain, 0.0, 1.0, exclusive_minimum=True, expected="a number in (0, 1]")
     cells = _check_cells(cells)
-    if not isinstance(octaves, int) or isinstance(octaves, bool) or octaves < 1:
-        raise ValueError(f"`octaves` must be a positive integer, got {octaves!r}.")
+    check_int("octaves", octaves, 1, expected="a positive integer")
     # An integer lacunarity keeps every octave's lattice periodic over the same texture period.
-    if not isinstance(lacunarity, int) or isinstance(lacunarity, bool) or lacunarity < 2:
-        raise ValueError(f"`lacunarity` must be an integer >= 2, got {lacunarity!r}.")
+    check_int("lacunarity", lacunarity, 2, expected="an integer >= 2")
     total = torch.zeros_like(u)
     amplitude, norm = 1.0, 0.0
     for octave in range(octaves):
@@ -430,14 +410,11 @@ def worley(
     """
     _check_coordinates(u, v)
     rows, cols = _check_cells(cells)
-    if not isinstance(jitter, (int, float)) or not 0.0 <= jitter <= 1.0:
-        raise ValueError(f"`jitter` must be a number in [0, 1], got {jitter!r}.")
-    if not isinstance(stagger, (int, float)) or not 0.0 <= stagger < 1.0:
-        raise ValueError(f"`stagger` must be a number in [0, 1), got {stagger!r}.")
+    check_number("jitter", jitter, 0.0, 1.0, expected="a number in [0, 1]")
+    check_number("stagger", stagger, 0.0, 1.0, exclusive_maximum=True, expected="a number in [0, 1)")
     if stagger and rows % 2:
         raise ValueError(f"`cells` must have an even number of rows when `stagger` is non-zero, got {rows}.")
-    if not isinstance(aspect, (int, float)) or not aspect > 0:
-        raise ValueError(f"`aspect` must be a positive number, got {aspect!r}.")
+    check_number("aspect", aspect, 0.0, exclusive_minimum=True, expected="a positive number")
     if phase is None:
         phase = tuple(torch.rand(2, generator=_check_generator(generator), dtype=torch.float64).tolist())
     elif not (

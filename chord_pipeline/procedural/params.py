@@ -21,6 +21,8 @@ from typing import Any
 
 import torch
 
+from ..utils.validation import check_int, check_number
+
 __all__ = [
     "UNIT",
     "Choice",
@@ -50,9 +52,7 @@ class Number:
 
     def check(self, name: str, value: object) -> float:
         """`value` as a `float`, or a `ValueError` naming `name` and the valid range."""
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not self.low <= value <= self.high:
-            raise ValueError(f"`{name}` must be {self.describe()}, got {value!r}.")
-        return float(value)
+        return check_number(name, value, self.low, self.high, expected=self.describe())
 
 
 @dataclasses.dataclass(frozen=True)
@@ -71,13 +71,9 @@ class Integer:
 
     def check(self, name: str, value: object) -> int:
         """`value` itself, or a `ValueError` naming `name` and the valid values."""
-        if (
-            isinstance(value, bool)
-            or not isinstance(value, int)
-            or not (value == self.off or self.low <= value <= self.high)
-        ):
-            raise ValueError(f"`{name}` must be {self.describe()}, got {value!r}.")
-        return value
+        if self.off is not None and isinstance(value, int) and not isinstance(value, bool) and value == self.off:
+            return value
+        return check_int(name, value, self.low, self.high, expected=self.describe())
 
 
 @dataclasses.dataclass(frozen=True)

@@ -25,10 +25,11 @@ from typing import Any
 import torch
 
 from ..materials import Material
-from ..physics.color import linear_to_srgb, srgb_to_linear
+from ..physics.color import linear_to_srgb
 from ..physics.height import height_to_normal
 from ..physics.occlusion import ambient_occlusion
 from ..utils.image_ops import luminance, resize
+from ..utils.validation import check_int
 from .families import (
     BARK_COLORS,
     BRICK_COLORS,
@@ -46,6 +47,7 @@ from .families import (
     WOOD_COLORS,
     relief_strength,
 )
+from .families.common import f0_color, srgb_color
 from .noise import aspect_cells, blur, check_size, fbm, normalize, periodic_grid, smoothstep
 from .prompts import match_prompt
 
@@ -76,60 +78,50 @@ class _Palette:
     grime: float = 0.0  # darkening in large patches (weathering, tarnish, wear)
 
 
-def _srgb(rgb: tuple[float, float, float], scale: float = 1.0) -> torch.Tensor:
-    """An sRGB triple (a dielectric's colour) as a linear `[3, 1, 1]` colour, scaled in brightness."""
-    return srgb_to_linear(torch.tensor(rgb, dtype=torch.float32)).view(3, 1, 1) * scale
-
-
-def _metal(rgb: tuple[float, float, float], scale: float = 1.0) -> torch.Tensor:
-    """A metal's linear reflectance (F0) as a `[3, 1, 1]` colour, scaled in brightness."""
-    return torch.tensor(rgb, dtype=torch.float32).view(3, 1, 1) * scale
-
-
 def _palette(family: str, p: dict[str, Any]) -> _Palette:
     """The colours, roughness and metalness of `family` with its parameters `p`, for a relief of any shape."""
     if family == "bricks":
         return _Palette(
-            _srgb(BRICK_COLORS[p["brick_color"]]),
-            _srgb(MORTAR_COLORS[p["mortar_color"]]),
+            srgb_color(BRICK_COLORS[p["brick_color"]]),
+            srgb_color(MORTAR_COLORS[p["mortar_color"]]),
             (0.85, 0.95),
             False,
             grime=p["weathering"],
         )
     if family == "tiles":
         glaze, grout = GLAZE_COLORS[p["glaze_color"]], MORTAR_COLORS[p["grout_color"]]
-        return _Palette(_srgb(glaze), _srgb(grout), (p["glaze_roughness"], 0.9), False)
+        return _Palette(srgb_color(glaze), srgb_color(grout), (p["glaze_roughness"], 0.9), False)
     if family == "wood_planks":
         early, late = WOOD_COLORS[p["wood"]]
         rough = _WOOD_ROUGHNESS[p["finish"]]
-        return _Palette(_srgb(early), _srgb(late), (rough, min(1.0, rough + 0.1)), False)
+        return _Palette(srgb_color(early), srgb_color(late), (rough, min(1.0, rough + 0.1)), False)
     if family == "cobblestones":
         stone, dirt = STONE_COLORS[p["stone_color"]], SOIL_COLORS[p["dirt_color"]]
-        return _Palette(_srgb(stone), _srgb(dirt), (0.8, 0.95), False, _srgb(_MOSS), p["moss"])
+        return _Palette(srgb_color(stone), srgb_color(dirt), (0.8, 0.95), False, srgb_color(_MOSS), p["moss"])
     if family == "metal_plates":
-        rust = _srgb(RUST_COLORS[1])
+        rust = srgb_color(RUST_COLORS[1])
         if p["paint"] is not None:
             paint = PAINT_COLORS[p["paint"]]
-            return _Palette(_srgb(paint), _srgb(paint, 0.6), _PAINT_ROUGHNESS, False, rust, p["rust"])
+            return _Palette(srgb_color(paint), srgb_color(paint) * 0.6, _PAINT_ROUGHNESS, False, rust, p["rust"])
         tint = METAL_TINTS[p["metal"]]
-        return _Palette(_metal(tint), _metal(tint, 0.7), (0.35, 0.5), True, rust, p["rust"])
+        return _Palette(f0_color(tint), f0_color(tint) * 0.7, (0.35, 0.5), True, rust, p["rust"])
     if family == "woven_fabric":
         weft = FABRIC_COLORS[p["weft_color"] or p["color"]]
-        return _Palette(_srgb(FABRIC_COLORS[p["color"]]), _srgb(weft, 0.6), (0.85, 0.95), False)
+        return _Palette(srgb_color(FABRIC_COLORS[p["color"]]), srgb_color(weft) * 0.6, (0.85, 0.95), False)
     if family == "rock_ground":
         rock, soil = ROCK_COLORS[p["rock_color"]], SOIL_COLORS[p["soil_color"]]
-        return _Palette(_srgb(rock), _srgb(soil), (0.85, 0.95), False)
+        return _Palette(srgb_color(rock), srgb_color(soil), (0.85, 0.95), False)
     if family == "leather":
         color, rough = LEATHER_COLORS[p["color"]], 0.65 - 0.3 * p["gloss"]
-        return _Palette(_srgb(color), _srgb(color, 0.6), (rough, rough + 0.1), False)
+        return _Palette(srgb_color(color), srgb_color(color) * 0.6, (rough, rough + 0.1), False)
     if family == "bark":
         ridge, fissure = BARK_COLORS[p["color"]]
-        return _Palette(_srgb(ridge), _srgb(fissure), (0.85, 0.95), False, _srgb(_LICHEN), p["lichen"])
+        return _Palette(srgb_color(ridge), srgb_color(fissure), (0.85, 0.95), False, srgb_color(_LICHEN), p["lichen"])
     if family == "gold_ornament":
         tint = METAL_TINTS[p["metal"]]
-        return _Palette(_metal(tint), _metal(tint, 1.0 - 0.5 * p["wear"]), (0.2, 0.2 + 0.3 * p["wear"]), True)
+        return _Palette(f0_color(tint), f0_color(tint) * (1.0 - 0.5 * p["wear"]), (0.2, 0.2 + 0.3 * p["wear"]), True)
     tint = METAL_TINTS[p["metal"]]  # hammered_copper
-    return _Palette(_metal(tint), _metal(tint, 0.8), (0.25, 0.35), True, grime=p["tarnish"])
+    return _Palette(f0_color(tint), f0_color(tint) * 0.8, (0.25, 0.35), True, grime=p["tarnish"])
 
 
 # ------------------------------------------------------------------------------------------------------ arguments
@@ -156,8 +148,7 @@ def _check_arguments(kind: object, prompt: object, seed: object, size: object) -
         raise ValueError(f"`kind` must be one of {STRUCTURE_KINDS}, got {kind!r}.")
     if not isinstance(prompt, str):
         raise ValueError(f"`prompt` must be a str, got {type(prompt).__name__}.")
-    if not isinstance(seed, int) or isinstance(seed, bool) or not 0 <= seed <= _MAX_SEED:
-        raise ValueError(f"`seed` must be an integer in [0, 2**63 - 1], got {seed!r}.")
+    check_int("seed", seed, 0, _MAX_SEED, expected="an integer in [0, 2**63 - 1]")
     return None if size is None else check_size(size, min_size=16)
 
 
