@@ -37,7 +37,7 @@ from ..io.images import probe_image
 from ..materials import MAP_NAMES, REQUIRED_MAPS, SIDECAR_NAME, Material, find_map_files
 from ..physics.normals import NORMAL_CONVENTIONS
 from ..procedural import FAMILIES, generate_material, sample_params
-from ..utils.validation import check_bool, check_int, check_int_pair
+from ..utils.validation import check_bool, check_int, check_int_pair, check_number
 from .augment import random_crop, random_dihedral, resize
 from .rendering import render_training_image
 
@@ -64,8 +64,7 @@ def item_generator(seed: int, index: int) -> torch.Generator:
         A freshly seeded CPU generator.
     """
     for name, value in (("seed", seed), ("index", index)):
-        if not isinstance(value, int) or isinstance(value, bool) or value < 0:
-            raise ValueError(f"`{name}` must be a non-negative integer, got {value!r}.")
+        check_int(name, value, 0, expected="a non-negative integer")
     state = np.random.SeedSequence([seed, index]).generate_state(1, dtype=np.uint64)[0]
     return torch.Generator().manual_seed(int(state) & _MAX_SEED)
 
@@ -133,9 +132,7 @@ class ProceduralMaterialDataset(torch.utils.data.Dataset):
     ) -> None:
         self.length = check_int("length", length, 1)
         self.size = _check_crop_size("size", size, minimum=16)
-        if not isinstance(seed, int) or isinstance(seed, bool) or not 0 <= seed <= _MAX_SEED:
-            raise ValueError(f"`seed` must be an integer in [0, 2**63 - 1], got {seed!r}.")
-        self.seed = seed
+        self.seed = check_int("seed", seed, 0, _MAX_SEED, expected="an integer in [0, 2**63 - 1]")
         if families is None:
             families = tuple(FAMILIES)
         if isinstance(families, str) or not isinstance(families, Iterable):
@@ -275,11 +272,9 @@ class MaterialFolderDataset(torch.utils.data.Dataset):
         self.size = _check_crop_size("size", size)
         self.seed = check_int("seed", seed, 0)
         self.augment = check_bool("augment", augment)
-        if scale is not None and (
-            not isinstance(scale, (int, float)) or isinstance(scale, bool) or not math.isfinite(scale) or scale <= 0
-        ):
-            raise ValueError(f"`scale` must be a positive number or None, got {scale!r}.")
-        self.scale = None if scale is None else float(scale)
+        if scale is not None:
+            scale = check_number("scale", scale, 0.0, exclusive_minimum=True, expected="a positive number or None")
+        self.scale = scale
         self.wrap = check_bool("wrap", wrap)
         self.defaults = {"metalness": 0.0} if defaults is None else dict(defaults)
         for name, value in self.defaults.items():

@@ -27,7 +27,7 @@ from PIL import Image, ImageFile, UnidentifiedImageError
 
 from ..utils import image_ops
 from ..utils.files import atomic_write_bytes
-from ..utils.validation import check_image_tensor
+from ..utils.validation import check_image_tensor, check_int
 
 __all__ = ["IMAGE_EXTENSIONS", "ImageHeader", "encode_image", "load_image", "probe_image", "save_image", "to_pil"]
 
@@ -314,8 +314,7 @@ def load_image(
     """
     if channels not in (1, 3) or isinstance(channels, bool):
         raise ValueError(f"`channels` must be 1 or 3, got {channels!r}.")
-    if not isinstance(min_size, int) or isinstance(min_size, bool) or min_size < 1:
-        raise ValueError(f"`min_size` must be a positive integer, got {min_size!r}.")
+    check_int("min_size", min_size, 1, expected="a positive integer")
     if isinstance(image, (str, os.PathLike)):
         source = f"`image` file {os.fspath(image)!r}"
         array = _decode_file(Path(image))

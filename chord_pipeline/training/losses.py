@@ -109,8 +109,7 @@ def normal_cosine_loss(prediction: torch.Tensor, target: torch.Tensor) -> torch.
 def random_loss_lights(num_lights: int, generator: torch.Generator | None = None) -> Lights:
     """`num_lights` directional lights at random azimuths (paper section 4.2.2: "randomly sampled 8 times"), with the
     elevation of the training inputs (`random_training_light`), shared by the batch."""
-    if not isinstance(num_lights, int) or isinstance(num_lights, bool) or num_lights < 1:
-        raise ValueError(f"`num_lights` must be a positive integer, got {num_lights!r}.")
+    check_int("num_lights", num_lights, 1, expected="a positive integer")
     return Lights.cat([random_training_light(generator) for _ in range(num_lights)])
 
 

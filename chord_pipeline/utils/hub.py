@@ -16,6 +16,8 @@ import urllib.request
 from pathlib import Path
 from typing import Any
 
+from .validation import check_number
+
 __all__ = [
     "AVAILABILITY_STATES",
     "CHECKPOINT_ENV",
@@ -156,8 +158,7 @@ def hub_reachable(timeout: float = PROBE_TIMEOUT, refresh: bool = False) -> bool
     """
     if is_offline():
         return False
-    if not isinstance(timeout, (int, float)) or isinstance(timeout, bool) or timeout <= 0:
-        raise ValueError(f"`timeout` must be a positive number of seconds, got {timeout!r}.")
+    check_number("timeout", timeout, 0.0, exclusive_minimum=True, expected="a positive number of seconds")
     endpoint = hub_endpoint()
     with _probe_lock:
         probed = _probes.get(endpoint)

@@ -26,7 +26,7 @@ import PIL.Image
 import torch
 import torch.nn.functional as F
 
-from .validation import check_int_pair
+from .validation import check_int_pair, check_number
 
 __all__ = [
     "REC601",
@@ -336,12 +336,11 @@ def gaussian_blur(image: torch.Tensor, sigma: float | tuple[float, float], perio
     """
     if not isinstance(image, torch.Tensor) or image.ndim < 2 or not image.is_floating_point():
         raise ValueError("`image` must be a floating-point torch.Tensor of shape [..., H, W].")
-    sigma_y, sigma_x = (sigma, sigma) if isinstance(sigma, (int, float)) else tuple(sigma)
-    if not all(
-        isinstance(s, (int, float)) and not isinstance(s, bool) and math.isfinite(s) and s >= 0
-        for s in (sigma_y, sigma_x)
-    ):
-        raise ValueError(f"`sigma` must be a non-negative number or a (rows, cols) pair of them, got {sigma!r}.")
+    expected = "a non-negative number or a (rows, cols) pair of them"
+    pair = (sigma, sigma) if isinstance(sigma, (int, float)) else sigma
+    if not isinstance(pair, (tuple, list)) or len(pair) != 2:
+        raise ValueError(f"`sigma` must be {expected}, got {sigma!r}.")
+    sigma_y, sigma_x = (check_number("sigma", s, 0.0, expected=expected) for s in pair)
     if sigma_y == 0 and sigma_x == 0:
         return image
     height, width = image.shape[-2:]
