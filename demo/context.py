@@ -115,6 +115,7 @@ class JobRunner:
         self._jobs: dict[int, _Job] = {}
         self._ids = itertools.count(1)
         self._lock = threading.Lock()
+        self._last_notes: dict[tuple[str, str], str] = {}  # (session, kind) -> what its last cancel or failure said
 
     @staticmethod
     def _session(request: gr.Request | None) -> str:
@@ -136,10 +137,23 @@ class JobRunner:
             job.token.cancel()
         job = jobs[-1]
         seconds = time.monotonic() - job.started
-        return (
+        message = (
             f"**Cancelled** the {JOB_NAMES.get(job.kind, job.kind)} after {seconds:.0f} s; nothing was saved. "
             "Change the settings and run again."
         )
+        for stopped in jobs:
+            self._record(stopped, message)
+        return message
+
+    def _record(self, job: _Job, note: str) -> None:
+        with self._lock:
+            self._last_notes[(job.session, job.kind)] = note
+
+    def note_after_failure(self, request: gr.Request | None, kind: str) -> str:
+        """The note a tab shows when its event ends without a result (Gradio reports a cancelled event as failed):
+        what Cancel said, or the failure's message, of the session's last such job of tab `kind`."""
+        with self._lock:
+            return self._last_notes.pop((self._session(request), kind), FAILED_NOTE)
 
     def run(
         self,
@@ -156,6 +170,7 @@ class JobRunner:
         token = job.token
         with self._lock:
             self._jobs[job.id] = job
+            self._last_notes.pop((job.session, kind), None)
         folder = None
         try:
             material, note, texture = work(token, progress)
@@ -170,32 +185,48 @@ class JobRunner:
             return values
         except Cancelled:
             message = "**Cancelled.** The job was stopped; nothing was saved."
-            return [gr.skip(), message, *[gr.skip()] * (len(view.outputs) - 2)]
-        except InputError as err:
-            raise gr.Error(
-                str(err), title="Please check the input", duration=ERROR_TOAST_SECONDS, print_exception=False
-            ) from None
-        except ModelUnavailable as err:
-            raise gr.Error(
-                str(err), title="Model not available", duration=ERROR_TOAST_SECONDS, print_exception=False
-            ) from None
-        except torch.cuda.OutOfMemoryError:  # torch.OutOfMemoryError from torch 2.5 on; this name since 1.13
-            raise gr.Error(
-                "The accelerator ran out of memory. Lower the resolution (or the number of steps) and try again.",
-                title="Out of memory",
-                duration=ERROR_TOAST_SECONDS,
-            ) from None
+            return _note_only(view, message)
         except Exception as err:
-            logger.exception("%s job failed", kind)
-            raise gr.Error(
-                f"The job failed: {type(err).__name__}: {err}", title="Error", duration=ERROR_TOAST_SECONDS
-            ) from None
+            title, message = _failure_message(kind, err)
+            if not _from_browser(request):  # a script (gradio_client, MCP) gets an error it can catch
+                raise gr.Error(message, title=title, duration=ERROR_TOAST_SECONDS, print_exception=False) from None
+            # A browser keeps the earlier result on screen, the message beside it (no error on every output).
+            gr.Warning(message, title=title, duration=ERROR_TOAST_SECONDS)
+            note = f"**{title}.** {message} What is shown below, if anything, is an earlier result."
+            self._record(job, note)
+            return _note_only(view, note)
         finally:
             if folder is not None:  # failed or cancelled after the folder was made: nothing half-written stays
                 shutil.rmtree(folder, ignore_errors=True)
             with self._lock:
                 self._jobs.pop(job.id, None)
             release_memory()
+
+
+def _failure_message(kind: str, err: Exception) -> tuple[str, str]:
+    """The title and message that tell a person why a job failed."""
+    if isinstance(err, InputError):
+        return "Please check the input", str(err)
+    if isinstance(err, ModelUnavailable):
+        return "Model not available", str(err)
+    if isinstance(err, torch.cuda.OutOfMemoryError):  # torch.OutOfMemoryError from torch 2.5 on
+        return "Out of memory", (
+            "The accelerator ran out of memory. Lower the resolution (or the number of steps) and try again."
+        )
+    logger.error("%s job failed", kind, exc_info=err)
+    return "Error", f"The job failed: {type(err).__name__}: {err}"
+
+
+def _from_browser(request: gr.Request | None) -> bool:
+    """Whether the request comes from the app's page (not `gradio_client` or MCP, which mark their requests, nor a
+    direct call without a request)."""
+    headers = getattr(request, "headers", None)
+    return headers is not None and headers.get("x-gradio-user") not in ("api", "mcp")
+
+
+def _note_only(view: MaterialView, note: str) -> list[Any]:
+    """The view's outputs with only the note changed: the earlier result stays on screen."""
+    return [gr.skip(), note, *[gr.skip()] * (len(view.outputs) - 2)]
 
 
 def _malloc_trim() -> Callable[[], Any] | None:
@@ -249,7 +280,8 @@ def connect_job(
 ) -> Any:
     """Wires a tab's Run and Cancel buttons: Run calls `work(context, *input values, token, progress)` through
     `JobRunner.run` in the accelerator's concurrency group, and fills the material view; Cancel stops it and says
-    what it stopped; a failed run replaces the previous run's note. On ZeroGPU, `work` runs under `spaces.GPU`.
+    what it stopped, and that stays after the stopped run ends; a failed run keeps the earlier result on screen with
+    its message in the note. On ZeroGPU, `work` runs under `spaces.GPU`.
 
     The handler's signature names the inputs (`inputs` keys, then the view's controls), so the API page and
     `gradio_client` show them by name; Gradio passes the request and the progress tracker after them, by position.
@@ -286,7 +318,11 @@ def connect_job(
         concurrency_id=ACCELERATOR,
         concurrency_limit=context.settings.concurrency,
     )
-    event.failure(lambda: FAILED_NOTE, None, view.note, api_visibility="private", queue=False)
+
+    def after_failure(request: gr.Request) -> str:
+        return context.jobs.note_after_failure(request, kind)
+
+    event.failure(after_failure, None, view.note, api_visibility="private", queue=False)
 
     def cancel_job(request: gr.Request) -> str:
         return context.jobs.cancel(request, kind)
