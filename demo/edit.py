@@ -15,6 +15,7 @@ from chord_pipeline.physics.render import Lights
 from chord_pipeline.pipelines.generation.editing import composite_materials, edit_material, feather_mask
 from chord_pipeline.procedural import generate_material
 from chord_pipeline.procedural.prompts import match_prompt
+from chord_pipeline.utils.validation import size_problem
 
 from .context import AppContext, CancelToken, connect_job, progress_step
 from .files import InputError, mask_from_editor
@@ -40,8 +41,9 @@ def editor_texture(context: AppContext, value: dict | None) -> torch.Tensor:
     limit = context.settings.max_resolution
     if max(height, width) > limit:
         raise InputError(f"Texture: the image is {width}x{height}; the largest side allowed here is {limit} px.")
-    if min(height, width) < 16:
-        raise InputError(f"Texture: the image is {width}x{height}; it must be at least 16 px on each side.")
+    problem = size_problem(width, height)
+    if problem is not None:
+        raise InputError(f"Texture: the image {problem}.")
     return torch.from_numpy(array[..., :3].astype(np.float32) / 255.0).permute(2, 0, 1)[None].contiguous()
 
 

@@ -20,6 +20,7 @@ import torch
 from PIL import Image
 
 from chord_pipeline.io.images import load_image, probe_image
+from chord_pipeline.utils.validation import MIN_TEXTURE_SIDE, size_problem
 
 from .settings import Settings
 
@@ -33,7 +34,6 @@ class InputError(ValueError):
 NOT_AN_IMAGE = "this file is not an image the app can read (PNG, JPEG, WebP, TIFF, BMP or EXR)."
 
 
-MIN_SIDE = 8  # the smallest image side the app accepts, in pixels
 _EXTENSIONS = "PNG, JPEG, WebP, TIFF, BMP or EXR"
 
 
@@ -52,8 +52,9 @@ def check_upload_file(path: Path, argument: str, settings: Settings) -> str | No
     except ValueError:
         return f"{argument}: {NOT_AN_IMAGE}"
     width, height = header.width, header.height
-    if min(width, height) < MIN_SIDE:
-        return f"{argument}: the image is {width}x{height} pixels; it must be at least {MIN_SIDE} px on each side."
+    problem = size_problem(width, height)
+    if problem is not None:
+        return f"{argument}: the image {problem}."
     if max(width, height) > settings.max_resolution:
         return (
             f"{argument}: the image is {width}x{height}; the largest side allowed here is {settings.max_resolution} "
@@ -203,7 +204,7 @@ class Workspace:
         if problem is not None:
             raise InputError(problem)
         try:
-            tensor = load_image(resolved, channels=channels, min_size=MIN_SIDE)
+            tensor = load_image(resolved, channels=channels, min_size=MIN_TEXTURE_SIDE)
         except (OSError, ValueError) as err:
             # The message may name the file; the user knows it by its name, never by the server's path.
             reason = str(err).replace(str(resolved), resolved.name).replace(str(path), resolved.name)

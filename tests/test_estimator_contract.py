@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import inspect
 import math
+import re
 
 import numpy as np
 import pytest
@@ -14,6 +15,7 @@ from chord_support import tiny_chord
 from chord_pipeline.pipelines.chord import ChordPipelineOutput
 from chord_pipeline.pipelines.chord.estimation import MaterialEstimator
 from chord_pipeline.pipelines.classic import ClassicChordEstimator
+from chord_pipeline.utils.validation import MIN_TEXTURE_SIDE, size_problem
 
 pytestmark = pytest.mark.usefixtures("one_thread")
 
@@ -98,3 +100,14 @@ def test_tileable_false_runs_without_wrap_around(estimator):
 def test_bad_declared_arguments_name_themselves(estimator, kwargs, argument):
     with pytest.raises(ValueError, match=f"`{argument}`"):
         estimator(torch.rand(1, 3, 16, 16), **kwargs)
+
+
+@pytest.mark.parametrize("size", [(1, 1), (7, 64), (64, 7)])
+def test_one_minimum_texture_size_worded_for_people(size):
+    """The estimators, `chord estimate` and the app share one rule (`MIN_TEXTURE_SIDE`), in one wording."""
+    height, width = size
+    expected = f"is {width}x{height} pixels; it must be at least {MIN_TEXTURE_SIDE} px on each side"
+    assert size_problem(width, height) == expected
+    with pytest.raises(ValueError, match=re.escape(f"`image` {expected}.")):
+        ClassicChordEstimator()(torch.rand(1, 3, height, width), output_type="pt")
+    assert size_problem(MIN_TEXTURE_SIDE, MIN_TEXTURE_SIDE) is None

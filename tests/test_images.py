@@ -226,7 +226,7 @@ def test_truncated_exr_raises(tmp_path, rng):
 
 def test_one_pixel_image_fails_clearly(tmp_path):
     _write_png8(tmp_path / "dot.png", np.zeros((1, 1, 3), dtype=np.uint8))
-    with pytest.raises(ValueError, match=r"dot\.png.*1x1 pixels.*at least 2x2.*`min_size`"):
+    with pytest.raises(ValueError, match=r"dot\.png.*1x1 pixels; it must be at least 2 px on each side\.$"):
         load_image(tmp_path / "dot.png")
     assert load_image(tmp_path / "dot.png", min_size=1).shape == (1, 3, 1, 1)
     _write_png8(tmp_path / "small.png", np.zeros((4, 8, 3), dtype=np.uint8))

@@ -317,6 +317,7 @@ def _estimate_input(
     """Estimates and writes one input into `args.out / name`, recording the outcome in `report`: a failure is
     reported (with its reason) and never stops the batch."""
     from ..io.images import load_image
+    from ..utils.validation import MIN_TEXTURE_SIDE
     from ..utils.version import __version__
     from .writing import destination_problem, failure_reason, write_material
 
@@ -333,7 +334,7 @@ def _estimate_input(
                 share_note(f"failed {str(image_path)!r}: {message}")
         return
     try:
-        image = load_image(image_path)
+        image = load_image(image_path, min_size=MIN_TEXTURE_SIDE)
         metadata = {
             "name": name,
             "source": str(image_path.resolve()),

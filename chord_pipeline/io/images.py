@@ -27,7 +27,7 @@ from PIL import Image, ImageFile, UnidentifiedImageError
 
 from ..utils import image_ops
 from ..utils.files import atomic_write_bytes
-from ..utils.validation import check_image_tensor, check_int
+from ..utils.validation import check_image_tensor, check_int, size_problem
 
 __all__ = ["IMAGE_EXTENSIONS", "ImageHeader", "encode_image", "load_image", "probe_image", "save_image", "to_pil"]
 
@@ -337,10 +337,9 @@ def load_image(
         )
 
     height, width = array.shape[:2]
-    if height < min_size or width < min_size:
-        raise ValueError(
-            f"{source} is {width}x{height} pixels; images must be at least {min_size}x{min_size} (`min_size`)."
-        )
+    problem = size_problem(width, height, min_size)
+    if problem is not None:
+        raise ValueError(f"{source} {problem}.")
     if array.shape[2] in (2, 4):
         array = array[:, :, :-1]
     if channels == 3 and array.shape[2] == 1:

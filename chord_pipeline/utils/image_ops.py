@@ -26,7 +26,7 @@ import PIL.Image
 import torch
 import torch.nn.functional as F
 
-from .validation import check_int_pair, check_number
+from .validation import check_int_pair, check_number, size_problem
 
 __all__ = [
     "REC601",
@@ -63,7 +63,7 @@ _CUBIC_A = -0.5
 # ---------------------------------------------------------------------------------------------------- inputs
 
 
-def to_image_tensor(image: ImageInput, name: str = "image", single: bool = False) -> torch.Tensor:
+def to_image_tensor(image: ImageInput, name: str = "image", single: bool = False, min_size: int = 2) -> torch.Tensor:
     """PIL image(s), numpy array(s) or tensors -> float32 `[B, 3, H, W]` in [0, 1].
 
     Args:
@@ -72,6 +72,7 @@ def to_image_tensor(image: ImageInput, name: str = "image", single: bool = False
             or a list of them of one size. Greyscale is repeated to RGB, alpha dropped.
         name: The caller's argument name, used in error messages.
         single: Require exactly one image (`B == 1`).
+        min_size: The smallest height and width allowed, in pixels.
 
     Raises:
         ValueError: Naming `name`, for an unsupported type, dtype, layout, value range or a mixed-size list.
@@ -79,6 +80,9 @@ def to_image_tensor(image: ImageInput, name: str = "image", single: bool = False
     tensor = _to_image_tensor(image, name)
     if single and tensor.shape[0] != 1:
         raise ValueError(f"`{name}` must be a single image, got a batch of {tensor.shape[0]}.")
+    problem = size_problem(tensor.shape[-1], tensor.shape[-2], min_size)
+    if problem is not None:
+        raise ValueError(f"`{name}` {problem}.")
     return tensor
 
 
@@ -143,8 +147,6 @@ def _check_image(image: torch.Tensor, name: str) -> torch.Tensor:
     low, high = tensor.min().item(), tensor.max().item()
     if low < 0.0 or high > 1.0:
         raise ValueError(f"`{name}` values must be in [0, 1], got [{low:.4g}, {high:.4g}].")
-    if min(tensor.shape[-2:]) < 2:
-        raise ValueError(f"`{name}` must be at least 2x2 pixels, got {tuple(tensor.shape[-2:])}.")
     return tensor.contiguous()
 
 

@@ -8,6 +8,18 @@ from collections.abc import Sequence
 import numpy as np
 import torch
 
+# The smallest side of a texture that the estimators, the command line and the app accept, in pixels: the networks'
+# total stride at the published size, and below it no map (a normal, a seam score) means anything.
+MIN_TEXTURE_SIDE = 8
+
+
+def size_problem(width: int, height: int, minimum: int = MIN_TEXTURE_SIDE) -> str | None:
+    """What is wrong with an image of `width` x `height` pixels whose sides must be at least `minimum`, worded for
+    people (`"is 1x1 pixels; it must be at least 8 px on each side"`, to follow the image's name), or `None`."""
+    if min(width, height) < minimum:
+        return f"is {width}x{height} pixels; it must be at least {minimum} px on each side"
+    return None
+
 
 def check_bool(name: str, value: object) -> bool:
     """`value` itself if it is a bool (not merely truthy); else a `ValueError` naming `name`."""

@@ -19,6 +19,7 @@ import torch.nn.functional as F
 
 from ...utils import image_ops
 from ...utils.image_ops import ImageInput
+from ...utils.validation import MIN_TEXTURE_SIDE
 
 # The inputs `ChordPipeline` accepts (see `image_ops.to_image_tensor`).
 PipelineImageInput = ImageInput
@@ -30,8 +31,9 @@ class ChordImageProcessor:
     @staticmethod
     def to_tensor(image: PipelineImageInput) -> torch.Tensor:
         """PIL image(s), numpy array(s) `[H,W]`, `[H,W,C]`, `[B,H,W,C]` (uint8, uint16 or float in [0, 1]) or tensors
-        `[C,H,W]`, `[B,C,H,W]` -> float32 `[B, 3, H, W]` in [0, 1]. Greyscale is repeated to RGB, alpha dropped."""
-        return image_ops.to_image_tensor(image, "image")
+        `[C,H,W]`, `[B,C,H,W]` -> float32 `[B, 3, H, W]` in [0, 1]. Greyscale is repeated to RGB, alpha dropped.
+        Sides shorter than `MIN_TEXTURE_SIDE` are refused."""
+        return image_ops.to_image_tensor(image, "image", min_size=MIN_TEXTURE_SIDE)
 
     @staticmethod
     def processing_size(height: int, width: int, resolution: int, multiple: int) -> tuple[int, int]:
