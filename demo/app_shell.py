@@ -8,6 +8,7 @@ from collections.abc import Callable
 import gradio as gr
 
 from .context import AppContext
+from .files import upload_limit_script
 from .zerogpu import on_zerogpu
 
 HEADER = """# Chord: PBR materials from texture images
@@ -52,6 +53,7 @@ def launch_kwargs(context: AppContext) -> dict:
     return {
         "allowed_paths": [str(context.settings.workdir)],
         "max_file_size": context.settings.max_file_size,
+        "head": upload_limit_script(context.settings),  # a file over the limit is refused with a message
         "server_name": os.environ.get("GRADIO_SERVER_NAME") or "127.0.0.1",
         "show_error": True,
     }

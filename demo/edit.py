@@ -18,7 +18,7 @@ from chord_pipeline.procedural.prompts import match_prompt
 from chord_pipeline.utils.validation import size_problem
 
 from .context import AppContext, CancelToken, connect_job, progress_step
-from .files import InputError, mask_from_editor
+from .files import InputError, editor_upload, mask_from_editor
 from .material_view import create_material_view, result_note
 from .models import describe_estimator
 from .text_to_material import check_prompt, check_seed
@@ -118,8 +118,11 @@ def build(context: AppContext) -> None:
     gr.Markdown(f"Generation: {context.models.generation_label()}")
     with gr.Row():
         with gr.Column(scale=1):
-            editor = gr.ImageEditor(
-                label="Texture and mask (paint the region to regenerate)",
+            editor = editor_upload(
+                context.settings,
+                "Texture and mask (paint the region to regenerate)",
+                "Texture",
+                elem_id=f"{NAME}-editor",
                 type="numpy",
                 image_mode="RGBA",
                 sources=["upload", "clipboard"],

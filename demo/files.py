@@ -96,20 +96,87 @@ def image_upload(settings: Settings, label: str, **kwargs) -> gr.Image:
 
     def on_upload(payload):
         path = payload.get("path") if isinstance(payload, dict) else None
-        if not path or not Path(path).is_file():
-            return gr.skip()
-        problem = check_upload_file(Path(path), label, settings)
-        if problem is not None:
-            gr.Warning(problem, title="Please check the input", duration=15)
-            return None  # clears the upload box instead of showing a broken image
-        if _has_transparency(Path(path)):
-            gr.Info(f"{label}: the image has transparency; it is dropped (maps are estimated from the RGB colour).")
-        return gr.skip()
+        return gr.skip() if upload_arrived(path, label, settings) else None  # None clears the upload box
 
     component.preprocess = checked_preprocess
     # Queued: Gradio shows `gr.Warning` and `gr.Info` only for queued events.
     component.upload(on_upload, component, component, preprocess=False, api_visibility="private")
     return component
+
+
+def upload_arrived(path: str | None, label: str, settings: Settings) -> bool:
+    """Checks a file as soon as it is uploaded: `False` (after a warning that says why) when the app cannot use it,
+    so the caller clears the input instead of showing a broken image; `True` otherwise (said: dropped alpha)."""
+    if not path or not Path(path).is_file():
+        return True  # nothing arrived yet (or a clear): nothing to say
+    problem = check_upload_file(Path(path), label, settings)
+    if problem is not None:
+        gr.Warning(problem, title="Please check the input", duration=15)
+        return False
+    if _has_transparency(Path(path)):
+        gr.Info(f"{label}: the image has transparency; it is dropped (maps are estimated from the RGB colour).")
+    return True
+
+
+def editor_upload(settings: Settings, label: str, argument: str, **kwargs) -> gr.ImageEditor:
+    """A `gr.ImageEditor` whose label states the limits and whose uploaded background is checked as soon as it
+    arrives, as `image_upload` checks its image: a file that is not an image, too small or too large is cleared
+    with a message naming `argument` (before anyone paints on it, not after a run)."""
+    component = gr.ImageEditor(label=f"{label} ({upload_limits(settings)})", **kwargs)
+
+    def on_upload(payload):
+        background = payload.get("background") if isinstance(payload, dict) else None
+        path = background.get("path") if isinstance(background, dict) else None
+        return gr.skip() if upload_arrived(path, argument, settings) else None
+
+    component.upload(on_upload, component, component, preprocess=False, api_visibility="private")
+    return component
+
+
+def upload_limit_script(settings: Settings) -> str:
+    """A `<script>` for the page's head that refuses, in the browser, a file over the server's upload limit with a
+    message naming the file and the limit (the server would answer 413, which the page shows nowhere)."""
+    return UPLOAD_LIMIT_SCRIPT.replace("LIMIT_BYTES", str(settings.max_file_size)).replace(
+        "LIMIT_MB", str(settings.max_file_mb)
+    )
+
+
+UPLOAD_LIMIT_SCRIPT = """<script>
+(() => {
+  const limit = LIMIT_BYTES;
+  function show(text) {
+    let box = document.getElementById("chord-upload-limit");
+    if (!box) {
+      box = document.createElement("div");
+      box.id = "chord-upload-limit";
+      box.setAttribute("role", "alert");
+      box.style.cssText = "position:fixed;top:16px;right:16px;z-index:10000;max-width:440px;padding:12px 16px;" +
+        "border-radius:8px;background:#fff4e5;color:#663c00;border:1px solid #f0b429;font:14px sans-serif;" +
+        "box-shadow:0 2px 8px rgba(0,0,0,.2)";
+      document.body.appendChild(box);
+    }
+    box.textContent = text;
+    box.hidden = false;
+    clearTimeout(box.chordTimer);
+    box.chordTimer = setTimeout(() => { box.hidden = true; }, 15000);
+  }
+  function refuse(event, files) {
+    const file = Array.from(files || []).find((item) => item.size > limit);
+    if (!file) return false;
+    event.stopImmediatePropagation();
+    event.preventDefault();
+    const size = Math.round(file.size / 1048576);
+    show(`${file.name}: the file is ${size} MB; uploads here are limited to LIMIT_MB MB. ` +
+      "Use a smaller file (a PNG or JPEG of the texture), or the chord command line, which has no limit.");
+    return true;
+  }
+  document.addEventListener("change", (event) => {
+    const input = event.target;
+    if (input instanceof HTMLInputElement && input.type === "file" && refuse(event, input.files)) input.value = "";
+  }, true);
+  document.addEventListener("drop", (event) => refuse(event, event.dataTransfer && event.dataTransfer.files), true);
+})();
+</script>"""
 
 
 def gradio_upload_folder() -> Path:
