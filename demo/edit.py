@@ -14,14 +14,13 @@ from chord_pipeline.materials import Material
 from chord_pipeline.physics.render import Lights
 from chord_pipeline.pipelines.generation.editing import composite_materials, edit_material, feather_mask
 from chord_pipeline.procedural import generate_material
-from chord_pipeline.procedural.prompts import match_prompt
 from chord_pipeline.utils.validation import size_problem
 
 from .context import AppContext, CancelToken, connect_job, progress_step
 from .files import InputError, editor_upload, mask_from_editor
 from .material_view import create_material_view, result_note
 from .models import describe_estimator
-from .text_to_material import check_prompt, check_seed
+from .text_to_material import check_prompt, check_seed, offline_match
 
 NAME = "edit"
 TITLE = "Edit"
@@ -65,6 +64,7 @@ def edit_region(
     height, width = texture.shape[-2:]
     mask = mask_from_editor(value, (height, width))
     seed_value = check_seed(seed)
+    match = offline_match(prompt) if backend == BACKENDS[1] else None  # says at once what offline cannot paint
     if backend == BACKENDS[0] and (height % SIZE_MULTIPLE or width % SIZE_MULTIPLE):
         raise InputError(f"Texture: SDXL needs sides that are multiples of 8, got {width}x{height}; crop it first.")
     progress_step(progress, 0.05, "Estimating the texture's material")
@@ -73,8 +73,7 @@ def edit_region(
         texture, {"name": "edited", "source": "edit tab"}, callback_on_step_end=token.chain_callback()
     )
     token.check()
-    if backend == BACKENDS[1]:
-        match = match_prompt(prompt)
+    if match is not None:
         patch = generate_material(match.family, (height, width), seed=seed_value or 0, **match.params)
         material = composite_materials(original, patch, mask, feather=float(feather))
         weight = feather_mask(mask, float(feather), size=(height, width))[0]

@@ -12,7 +12,7 @@ from chord_pipeline.io.images import load_image
 from chord_pipeline.materials import Material
 from chord_pipeline.physics.render import Lights
 from chord_pipeline.pipelines.generation.prompts import DEFAULT_NEGATIVE_PROMPT
-from chord_pipeline.procedural.prompts import match_prompt
+from chord_pipeline.procedural.prompts import PromptMatch, match_prompt, repertoire
 
 from .context import AppContext, CancelToken, connect_job, progress_step
 from .examples import EXAMPLE_PROMPTS
@@ -43,12 +43,25 @@ def check_seed(seed: float | None) -> int | None:
     return int(seed)
 
 
+def offline_match(prompt: str) -> PromptMatch:
+    """The procedural family for `prompt`, or an `InputError` that says no family matches and lists what the
+    offline painter can paint (it never paints something else without saying so)."""
+    match = match_prompt(prompt)
+    if not match.matched:
+        words = ", ".join(repr(word) for word in match.ignored) or repr(prompt)
+        raise InputError(
+            f"Prompt: offline, the procedural painter cannot paint {words}: no procedural material matches. "
+            f"It can paint (with the words that change each): {repertoire()}."
+        )
+    return match
+
+
 def procedural_texture(prompt: str, size: int, seed: int | None) -> tuple[Material, torch.Tensor, str]:
     """The offline fallback: a procedural material for the prompt, its rendering under Chord's light, and what
     was matched."""
     from chord_pipeline.procedural import generate_material
 
-    match = match_prompt(prompt)
+    match = offline_match(prompt)
     material = generate_material(match.family, size, seed=seed or 0, **match.params)
     texture = render_training_image(material, Lights.directional())[0][0]
     return material, texture, match.describe()

@@ -5,7 +5,13 @@ from __future__ import annotations
 import pytest
 
 from chord_pipeline.procedural import FAMILIES, generate_material
-from chord_pipeline.procedural.prompts import FAMILY_KEYWORDS, SURFACE_WORDS, match_prompt, material_from_prompt
+from chord_pipeline.procedural.prompts import (
+    FAMILY_KEYWORDS,
+    SURFACE_WORDS,
+    match_prompt,
+    material_from_prompt,
+    repertoire,
+)
 
 
 @pytest.mark.parametrize(
@@ -31,7 +37,8 @@ def test_prompt_selects_family_and_palette(prompt, family, params):
 def test_unmatched_prompt_uses_the_fallback_and_says_so():
     match = match_prompt("a photo of a cat", fallback="leather")
     assert (match.family, match.matched, match.params, match.keywords) == ("leather", False, {}, ())
-    assert "no material keyword" in match.describe()
+    assert "no material keyword" in match.describe() and "'photo'" not in match.describe()
+    assert match.ignored == ("cat",)  # "a photo of" is filler
 
 
 def test_every_family_has_keywords():
@@ -58,26 +65,46 @@ def test_errors_name_the_argument(kwargs, argument):
 @pytest.mark.parametrize(
     "word, family, params",
     [
-        ("moss", "cobblestones", {"moss": 0.7}),
         ("rust", "metal_plates", {"rust": 0.7}),
         ("dirt", "rock_ground", {"soil_color": "brown"}),
         ("cracks", "rock_ground", {"rock_cover": 0.8}),
         ("mud", "rock_ground", {"soil_color": "dark brown"}),
         ("sand", "rock_ground", {"soil_color": "sandy"}),
-        ("grass", "cobblestones", {"moss": 0.9}),
         ("puddle", "rock_ground", {"soil_color": "dark brown"}),
         ("scratches", "metal_plates", {"rust": 0.0}),
-        ("stains", "bricks", {"weathering": 0.9}),
-        ("paint", "metal_plates", {"paint": "white"}),
-        ("snow", "cobblestones", {"stone_color": "pale limestone"}),
     ],
 )
 def test_surface_words_of_the_edit_tab_select_a_family(word, family, params):
     match = match_prompt(word)
     assert match.matched and match.family == family
     assert match.params.items() >= params.items()
-    assert match.keywords == (word,)
+    assert match.keywords == (word,) and match.ignored == ()
     assert f"'{family}'" in match.describe() and repr(word) in match.describe()
+
+
+@pytest.mark.parametrize("word", ["moss", "grass", "stains", "paint", "snow", "lichen"])
+def test_a_cover_no_family_is_matches_nothing_and_is_named(word):
+    """Moss, snow, paint or stains are not a material of their own offline: no cobblestones for "moss"."""
+    match = match_prompt(word)
+    assert not match.matched and match.keywords == () and match.ignored == (word,)
+    assert repr(word) in match.describe() and "not recognised" in match.describe()
+    # With the family they cover named, they set its parameters.
+    assert match_prompt(f"{word} on cobblestones").family == "cobblestones"
+
+
+def test_the_ignored_words_are_named():
+    lava = match_prompt("glowing lava cracks, seamless texture")
+    assert (lava.family, lava.keywords, lava.ignored) == ("rock_ground", ("cracks",), ("glowing", "lava"))
+    assert "ignored: 'glowing', 'lava'" in lava.describe()
+    assert match_prompt("old red brick wall").ignored == ("wall",)
+    assert match_prompt("mossy cobblestones, top-down").ignored == ()
+
+
+def test_the_repertoire_lists_every_family_and_its_words():
+    text = repertoire()
+    for family in FAMILIES:
+        assert family.replace("_", " ") in text
+    assert "cobblestones (mossy, moss" in text and "rust" in text
 
 
 def test_surface_words_keep_family_keywords_and_palette_words_first():
@@ -86,14 +113,8 @@ def test_surface_words_keep_family_keywords_and_palette_words_first():
     assert match_prompt("muddy cobblestones").params == {"dirt_color": "dark brown"}
     assert match_prompt("cracked bark").params == {"fissure_depth": 1.0}
     # Without one, the first surface word decides, and later ones add what that family has.
-    assert match_prompt("moss and dirt").params == {"moss": 0.7, "dirt_color": "brown"}
-    # A palette word wins over a surface word's default, and the surface word still counts as used.
-    red_paint = match_prompt("red paint")
-    assert (red_paint.family, red_paint.params, red_paint.keywords) == (
-        "metal_plates",
-        {"paint": "red"},
-        ("red", "paint"),
-    )
+    assert match_prompt("mud and cracks").params == {"soil_color": "dark brown", "rock_cover": 0.1}
+    assert match_prompt("moss and dirt").ignored == ("moss",)  # rocky ground has no moss
 
 
 @pytest.mark.parametrize("word", sorted(SURFACE_WORDS))

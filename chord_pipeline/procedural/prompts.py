@@ -2,10 +2,12 @@
 
 `match_prompt("old red brick wall")` picks the family whose keywords the prompt names (`bricks`), the palette
 entries it names (`brick_color="red"`) and wear words (`"old"`: `weathering=0.7`), and `material_from_prompt` builds
-it. A prompt that names no family but a surface ("moss", "rust", "mud", "cracks", ...: `SURFACE_WORDS`) gets the
-family that can show it, with the parameters that do (`"moss"`: cobblestones with `moss=0.7`). Matching is plain
-keyword lookup, so the result is predictable and the caller can say which words were understood; a prompt that
-names neither gets the family named by `fallback`.
+it. A prompt that names no family but a surface that one family *is* ("rust", "mud", "cracks", ...: `SURFACE_WORDS`)
+gets that family, with the parameters that show it (`"rust"`: metal plates with `rust=0.7`); a cover or finish that
+no family is on its own ("moss", "snow", "paint", "stains") matches nothing, and the caller says so and lists what
+can be painted (`repertoire`). Matching is plain keyword lookup, so the result is predictable and the caller can say
+which words were used and which ignored (`PromptMatch.ignored`); a prompt that names no family gets the family named
+by `fallback`, with `matched=False`.
 """
 
 from __future__ import annotations
@@ -18,7 +20,7 @@ from ..materials import Material
 from . import families as _families
 from . import generate_material
 
-__all__ = ["FAMILY_KEYWORDS", "SURFACE_WORDS", "PromptMatch", "match_prompt", "material_from_prompt"]
+__all__ = ["FAMILY_KEYWORDS", "SURFACE_WORDS", "PromptMatch", "match_prompt", "material_from_prompt", "repertoire"]
 
 # Words (singular stems; a trailing "s" or "es" also matches) that select each family, most specific first.
 FAMILY_KEYWORDS: dict[str, tuple[str, ...]] = {
@@ -90,18 +92,20 @@ _AMOUNT_WORDS: dict[str, dict[str, dict[str, Any]]] = {
     "gold_ornament": {"worn": {"wear": 0.8}, "pristine": {"wear": 0.1}},
 }
 
-# Surface words that name no family, and the family that can show each (with its `_AMOUNT_WORDS` parameters), for
-# prompts that name no family: the first such word of the prompt decides. Moss and grass grow between cobblestones
-# (the only green cover of the families), snow is approximated by pale stones.
+# Surface words that name no family, and the family that is that surface (with its `_AMOUNT_WORDS` parameters), for
+# prompts that name no family: the first such word of the prompt decides. Only surfaces a family shows on its own:
+# rust and scratches are metal plates', dirt, mud, sand, cracks and puddles the rocky ground's. Covers and finishes
+# ("moss", "snow", "paint", "stains", "lichen") need the family they cover named ("mossy cobblestones").
 SURFACE_WORDS: dict[str, str] = {
-    **dict.fromkeys(("moss", "mossy", "grass", "grassy", "snow", "snowy"), "cobblestones"),
-    **dict.fromkeys(
-        ("rust", "rusty", "rusted", "corroded", "scratch", "scratched", "paint", "painted"), "metal_plates"
-    ),
-    **dict.fromkeys(("stain", "stained", "dirty"), "bricks"),
+    **dict.fromkeys(("rust", "rusty", "rusted", "corroded", "scratch", "scratched"), "metal_plates"),
     **dict.fromkeys(("dirt", "mud", "muddy", "sand", "sandy", "crack", "cracked", "puddle"), "rock_ground"),
-    "lichen": "bark",
 }
+
+# Words a prompt may hold that say nothing about the material: not reported as ignored.
+_FILLER_WORDS = frozenset(
+    "a an the of and with on in at for to by or from top down top-down view texture material seamless tileable "
+    "surface pattern photo closeup close up detailed highly realistic pbr high quality".split()
+)
 
 _WORD = re.compile(r"[a-z][a-z-]*")
 
@@ -129,20 +133,37 @@ class PromptMatch:
         keywords: The prompt words that were used, in prompt order.
         matched: Whether a family keyword or a surface word (`SURFACE_WORDS`) was found (`False` means the fallback
             family was used).
+        ignored: The prompt's words that chose and set nothing (filler words such as "seamless" aside), in prompt
+            order.
     """
 
     family: str
     params: dict[str, Any]
     keywords: tuple[str, ...]
     matched: bool
+    ignored: tuple[str, ...] = ()
 
     def describe(self) -> str:
-        """One line for a user: the family, and the words it came from."""
+        """One line for a user: the family, the words it came from, and the words it ignored."""
+        ignored = ", ".join(repr(word) for word in self.ignored)
         if not self.matched:
-            return f"no material keyword recognised; showing the '{self.family}' family"
+            told = f" ({ignored} not recognised)" if ignored else ""
+            return f"no material keyword recognised{told}; showing the '{self.family}' family"
         words = ", ".join(repr(word) for word in self.keywords)
         settings = "".join(f", {name}={value!r}" for name, value in self.params.items())
-        return f"family '{self.family}' from {words}{settings}"
+        line = f"family '{self.family}' from {words}{settings}"
+        return f"{line}; ignored: {ignored}" if ignored else line
+
+
+def repertoire() -> str:
+    """What the procedural families can paint, for a user whose prompt matched none: each family by its first
+    keyword, with the words that change it (wear, cover)."""
+    entries = []
+    for family in FAMILY_KEYWORDS:
+        extras = ", ".join(_AMOUNT_WORDS.get(family, {}))
+        name = family.replace("_", " ")
+        entries.append(f"{name} ({extras})" if extras else name)
+    return "; ".join(entries)
 
 
 def match_prompt(prompt: str, fallback: str = "rock_ground") -> PromptMatch:
@@ -190,7 +211,8 @@ def match_prompt(prompt: str, fallback: str = "rock_ground") -> PromptMatch:
             params.update(unset)
             used.extend(found)
     ordered = tuple(dict.fromkeys(word for word in words if word in set(used)))
-    return PromptMatch(family=family, params=params, keywords=ordered, matched=matched)
+    ignored = tuple(dict.fromkeys(word for word in words if word not in set(used) and word not in _FILLER_WORDS))
+    return PromptMatch(family=family, params=params, keywords=ordered, matched=matched, ignored=ignored)
 
 
 def material_from_prompt(prompt: str, size: int = 512, seed: int = 0, fallback: str = "rock_ground") -> Material:
