@@ -129,12 +129,14 @@ def build(context: AppContext) -> None:
                 transforms=(),
                 layers=False,
             )
-            prompt = gr.Textbox(label="What to paint there", placeholder="moss")
-            backend = gr.Radio(list(BACKENDS), value=BACKENDS[0] if sdxl else BACKENDS[1], label="Backend")
+            prompt = gr.Textbox(label="What to paint there", placeholder="e.g. mossy cobblestones")
+            backend = gr.Radio(
+                list(BACKENDS), value=BACKENDS[0] if sdxl else BACKENDS[1], label="Backend", visible=sdxl
+            )
             feather = gr.Slider(0, 32, value=4, step=1, label="Feather (px)")
             with gr.Accordion("Settings", open=False):
                 seed = gr.Number(label="Seed (-1 = random)", value=-1, precision=0)
-                steps = gr.Slider(1, 100, value=context.settings.generation_steps, step=1, label="Steps")
+                steps = gr.Slider(1, 100, value=context.settings.generation_steps, step=1, label="Steps", visible=sdxl)
             with gr.Row():
                 run = gr.Button("Regenerate region", variant="primary", elem_id=f"{NAME}-run")
                 cancel = gr.Button("Cancel", variant="stop", elem_id=f"{NAME}-cancel")

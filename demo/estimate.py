@@ -1,21 +1,25 @@
 """Estimate tab: upload a texture, get its PBR material (Chord with its weights, else the classic estimator)."""
 
 import dataclasses
+from functools import partial
 from pathlib import Path
 
 import gradio as gr
 import torch
 
+from chord_pipeline.io.images import probe_image
 from chord_pipeline.materials import Material
+from chord_pipeline.materials.tiling import TILEABLE_THRESHOLD, tileability
 from chord_pipeline.pipelines.classic import MAP_NOTES
 
 from .context import AppContext, CancelToken, connect_job, progress_step
 from .examples import example_textures
-from .files import image_upload
+from .files import InputError, image_upload
 from .material_view import create_material_view, result_note
 from .models import describe_estimator, estimator_details
 
 NAME = "estimate"
+MAKE_TILEABLE_LABEL = "Make tileable first"
 TITLE = "Estimate"
 DESCRIPTION = (
     "Upload a top-down, evenly lit texture (ideally tileable, lit from the top-left as Chord's generator makes them) "
@@ -24,10 +28,17 @@ DESCRIPTION = (
 
 
 def estimate_material(
-    context: AppContext, image: str | None, resolution: float, token: CancelToken, progress: gr.Progress | None = None
+    context: AppContext,
+    image: str | None,
+    resolution: float,
+    token: CancelToken,
+    progress: gr.Progress | None = None,
+    make_tileable: bool | None = None,
 ) -> tuple[Material, str, torch.Tensor]:
-    """The tab's work: load the upload within the limits, run the estimator, describe what ran."""
-    tensor = context.workspace.load_image(image, "Texture")
+    """The tab's work: load the upload (a larger one downscaled to the largest side shown), make it tileable when
+    asked (`None`: as the input's seam score says), run the estimator, describe what ran."""
+    original = probe_size(context, image)
+    tensor = context.workspace.load_image(image, "Texture", downscale=True)
     resolution = int(resolution or 0)
     progress_step(progress, 0.05, "Loading the estimator")
     estimator = context.models.estimator()
@@ -42,15 +53,59 @@ def estimate_material(
         tensor,
         {"source": Path(image).name, "name": Path(image).stem[:48] or "material"},
         callback_on_step_end=token.chain_callback(),
+        make_tileable=None if make_tileable is None else bool(make_tileable),
     )
     height, width = material.size
     details = {"size": f"{width}x{height}", "processing resolution": resolution or "native"}
+    if original is not None and original != (width, height):
+        details["size"] += f" (downscaled from {original[0]}x{original[1]}; `chord estimate` keeps full size)"
     tiling = material.metadata.get("tiling", {})
     if "input_seam_score" in tiling:
-        verdict = "tiles" if material.tileable else "does not tile (estimated without wrap-around)"
+        if tiling.get("made_tileable"):
+            verdict = "did not tile; made tileable first"
+        else:
+            verdict = "tiles" if material.tileable else "does not tile (estimated without wrap-around)"
         details["input"] = f"{verdict}, seam score {tiling['input_seam_score']:.2f}"
     note = result_note("Estimated material", describe_estimator(estimator), details, estimator_details(estimator))
     return material, note, tensor
+
+
+def estimate_job(
+    context: AppContext,
+    image: str | None,
+    resolution: float,
+    make_tileable: bool,
+    token: CancelToken,
+    progress: gr.Progress | None = None,
+) -> tuple[Material, str, torch.Tensor]:
+    """The Run button's job: `estimate_material` with the tab's make-tileable box."""
+    return estimate_material(context, image, resolution, token, progress, make_tileable=bool(make_tileable))
+
+
+def probe_size(context: AppContext, image: str | None) -> tuple[int, int] | None:
+    """The upload's own `(width, height)`, read from its header, or None when there is no readable upload."""
+    if not image:
+        return None
+    try:
+        header = probe_image(context.workspace.check_readable(image, "Texture"))
+    except (InputError, ValueError):
+        return None  # `load_image` says what is wrong
+    return header.width, header.height
+
+
+def tiling_hint(context: AppContext, image: str | None) -> dict:
+    """The make-tileable checkbox for a new upload: ticked when its seam score says it does not tile, the score in
+    its label."""
+    if not image:
+        return gr.update(value=False, label=MAKE_TILEABLE_LABEL)
+    try:
+        tensor = context.workspace.load_image(image, "Texture", downscale=True)
+    except InputError:
+        return gr.update()
+    score = tileability(tensor)
+    tiles = score < TILEABLE_THRESHOLD
+    verdict = "tiles" if tiles else "does not tile"
+    return gr.update(value=not tiles, label=f"{MAKE_TILEABLE_LABEL} (seam score {score:.2f}: it {verdict})")
 
 
 def build(context: AppContext) -> None:
@@ -64,10 +119,20 @@ def build(context: AppContext) -> None:
             image = image_upload(
                 context.settings,
                 "Texture",
+                downscaled=True,
                 type="filepath",
                 format="png",
                 sources=["upload", "clipboard"],
                 elem_id=f"{NAME}-input",
+            )
+            make_tileable = gr.Checkbox(
+                value=False,
+                label=MAKE_TILEABLE_LABEL,
+                info=(
+                    "Replaces the strips along the borders so the texture tiles (the 3x3 preview then shows no seam); "
+                    f"ticked for you when the upload's seam score is {TILEABLE_THRESHOLD:g} or more."
+                ),
+                elem_id=f"{NAME}-make-tileable",
             )
             resolution = gr.Slider(
                 0,
@@ -90,14 +155,15 @@ def build(context: AppContext) -> None:
     event = connect_job(
         context,
         NAME,
-        estimate_material,
-        {"image": image, "resolution": resolution},
+        estimate_job,
+        {"image": image, "resolution": resolution, "make_tileable": make_tileable},
         view,
         run,
         cancel,
         NAME,
     )
     event.then(lambda: f"Estimator: {context.models.estimator_label()}", None, backend, api_visibility="private")
+    image.upload(partial(tiling_hint, context), image, make_tileable, api_visibility="private")
 
 
 def create_demo(context: AppContext | None = None) -> gr.Blocks:

@@ -20,6 +20,7 @@ import torch
 from PIL import Image
 
 from chord_pipeline.io.images import load_image, probe_image
+from chord_pipeline.utils.image_ops import resize_periodic
 from chord_pipeline.utils.validation import MIN_TEXTURE_SIDE, size_problem
 
 from .settings import Settings
@@ -37,14 +38,25 @@ NOT_AN_IMAGE = "this file is not an image the app can read (PNG, JPEG, WebP, TIF
 _EXTENSIONS = "PNG, JPEG, WebP, TIFF, BMP or EXR"
 
 
-def upload_limits(settings: Settings) -> str:
+def upload_limits(settings: Settings, downscaled: bool = False) -> str:
     """The limits of an upload, as a label states them before anyone uploads."""
+    if downscaled:
+        return (
+            f"{_EXTENSIONS}; larger than {settings.max_resolution} px a side is downscaled to it; "
+            f"up to {settings.max_file_mb} MB"
+        )
     return f"{_EXTENSIONS}; up to {settings.max_resolution} px a side and {settings.max_file_mb} MB"
 
 
-def check_upload_file(path: Path, argument: str, settings: Settings) -> str | None:
+# How much larger than the largest side shown (`max_resolution`) an input that is downscaled may be: the limit on
+# what is decoded at all (memory), not on what is accepted.
+DOWNSCALE_FACTOR = 4
+
+
+def check_upload_file(path: Path, argument: str, settings: Settings, downscaled: bool = False) -> str | None:
     """What is wrong with the uploaded file at `path` (a message naming `argument`, never the server's path), or
-    `None` when the app can use it."""
+    `None` when the app can use it. `downscaled`: the caller downscales a larger image to `max_resolution` (up to
+    `DOWNSCALE_FACTOR` times as large is decoded)."""
     if path.stat().st_size > settings.max_file_size:
         return f"{argument}: the file is over the {settings.max_file_mb} MB limit."
     try:
@@ -55,10 +67,11 @@ def check_upload_file(path: Path, argument: str, settings: Settings) -> str | No
     problem = size_problem(width, height)
     if problem is not None:
         return f"{argument}: the image {problem}."
-    if max(width, height) > settings.max_resolution:
+    limit = settings.max_resolution * (DOWNSCALE_FACTOR if downscaled else 1)
+    if max(width, height) > limit:
         return (
-            f"{argument}: the image is {width}x{height}; the largest side allowed here is {settings.max_resolution} "
-            "px. Resize it, or use the `chord estimate` command line (no limit, tiled mode)."
+            f"{argument}: the image is {width}x{height}; the largest side allowed here is {limit} px. Resize it, or "
+            "use the `chord estimate` command line (no limit, tiled mode)."
         )
     return None
 
@@ -73,11 +86,12 @@ def _has_transparency(path: Path) -> bool:
     return False
 
 
-def image_upload(settings: Settings, label: str, **kwargs) -> gr.Image:
+def image_upload(settings: Settings, label: str, downscaled: bool = False, **kwargs) -> gr.Image:
     """A `gr.Image` input whose label states the limits, that checks an upload as soon as it arrives (a file that
     is not an image, too small or too large is cleared with a message; dropped transparency is said), and whose
-    failure to decode at run time reads as a clear message naming the input instead of Gradio's generic error."""
-    component = gr.Image(label=f"{label} ({upload_limits(settings)})", **kwargs)
+    failure to decode at run time reads as a clear message naming the input instead of Gradio's generic error.
+    `downscaled`: the tab works on larger images downscaled (`Workspace.load_image(..., downscale=True)`)."""
+    component = gr.Image(label=f"{label} ({upload_limits(settings, downscaled)})", **kwargs)
     preprocess = component.preprocess
 
     def checked_preprocess(payload):
@@ -96,7 +110,7 @@ def image_upload(settings: Settings, label: str, **kwargs) -> gr.Image:
 
     def on_upload(payload):
         path = payload.get("path") if isinstance(payload, dict) else None
-        return gr.skip() if upload_arrived(path, label, settings) else None  # None clears the upload box
+        return gr.skip() if upload_arrived(path, label, settings, downscaled) else None  # None clears the box
 
     component.preprocess = checked_preprocess
     # Queued: Gradio shows `gr.Warning` and `gr.Info` only for queued events.
@@ -104,12 +118,12 @@ def image_upload(settings: Settings, label: str, **kwargs) -> gr.Image:
     return component
 
 
-def upload_arrived(path: str | None, label: str, settings: Settings) -> bool:
+def upload_arrived(path: str | None, label: str, settings: Settings, downscaled: bool = False) -> bool:
     """Checks a file as soon as it is uploaded: `False` (after a warning that says why) when the app cannot use it,
     so the caller clears the input instead of showing a broken image; `True` otherwise (said: dropped alpha)."""
     if not path or not Path(path).is_file():
         return True  # nothing arrived yet (or a clear): nothing to say
-    problem = check_upload_file(Path(path), label, settings)
+    problem = check_upload_file(Path(path), label, settings, downscaled)
     if problem is not None:
         gr.Warning(problem, title="Please check the input", duration=15)
         return False
@@ -262,12 +276,16 @@ class Workspace:
             raise InputError("This material has expired (results are kept for a while only); please run again.")
         return resolved
 
-    def load_image(self, path: str | os.PathLike | None, argument: str, channels: int = 3) -> torch.Tensor:
-        """Loads an uploaded image as `[1, C, H, W]` in [0, 1], within the size limits, or raises `InputError`."""
+    def load_image(
+        self, path: str | os.PathLike | None, argument: str, channels: int = 3, downscale: bool = False
+    ) -> torch.Tensor:
+        """Loads an uploaded image as `[1, C, H, W]` in [0, 1], within the size limits, or raises `InputError`.
+        `downscale`: an image larger than `max_resolution` (up to `DOWNSCALE_FACTOR` times) is resized to it, its
+        aspect kept (periodically: a tileable image stays tileable)."""
         if path is None or path == "":
             raise InputError(f"{argument}: please upload an image.")
         resolved = self.check_readable(path, argument)
-        problem = check_upload_file(resolved, argument, self.settings)
+        problem = check_upload_file(resolved, argument, self.settings, downscale)
         if problem is not None:
             raise InputError(problem)
         try:
@@ -277,7 +295,12 @@ class Workspace:
             reason = str(err).replace(str(resolved), resolved.name).replace(str(path), resolved.name)
             raise InputError(f"{argument}: this file could not be read as an image ({reason}).") from None
         limit = self.settings.max_resolution
-        if max(tensor.shape[-2:]) > limit:
+        height, width = tensor.shape[-2:]
+        if max(height, width) > limit and downscale:
+            scale = limit / max(height, width)
+            size = (max(MIN_TEXTURE_SIDE, round(height * scale)), max(MIN_TEXTURE_SIDE, round(width * scale)))
+            return resize_periodic(tensor, size, "bilinear").clamp(0, 1)
+        if max(height, width) > limit:
             raise InputError(f"{argument}: the largest side allowed here is {limit} px.")
         return tensor
 

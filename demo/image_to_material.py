@@ -116,16 +116,16 @@ def build(context: AppContext) -> None:
     with gr.Row():
         with gr.Column(scale=1):
             reference = image_upload(context.settings, "Reference image", type="filepath", format="png")
-            prompt = gr.Textbox("", label="Prompt (optional, SDXL)", placeholder="weathered oak planks")
-            backend = gr.Radio(
-                list(BACKENDS),
-                value=BACKENDS[0] if ready else BACKENDS[1],
-                label="Backend",
-                info=None if ready else "SDXL is not available here (see above); the offline path needs no weights.",
+            # Offline the reference is made tileable and estimated: the SDXL controls have nothing to act on.
+            prompt = gr.Textbox(
+                "", label="Prompt (optional, SDXL)", placeholder="e.g. weathered oak planks", visible=ready
             )
-            mode = gr.Radio(list(MODES), value=MODES[0], label="Mode (SDXL)")
-            strength = gr.Slider(0.05, 1.0, value=0.75, step=0.05, label="Strength")
-            with gr.Accordion("Settings", open=False):
+            backend = gr.Radio(
+                list(BACKENDS), value=BACKENDS[0] if ready else BACKENDS[1], label="Backend", visible=ready
+            )
+            mode = gr.Radio(list(MODES), value=MODES[0], label="Mode (SDXL)", visible=ready)
+            strength = gr.Slider(0.05, 1.0, value=0.75, step=0.05, label="Strength", visible=ready)
+            with gr.Accordion("Settings", open=False, visible=ready):
                 seed = gr.Number(label="Seed (-1 = random)", value=-1, precision=0)
                 steps = gr.Slider(1, 100, value=context.settings.generation_steps, step=1, label="Steps")
             with gr.Row():

@@ -168,14 +168,17 @@ class ModelManager:
         return f"{help_text} (Here: {self.availability(model).reason}.)"
 
     def status_markdown(self) -> str:
-        """A short list of the app's models and where each stands, for the header's model panel."""
+        """A short list of the app's models and where each stands, for the header's model panel, with how to add each
+        one that cannot be used here (the environment variables: the one place the app states them)."""
+        models = [("chord", "Chord weights"), ("sdxl", "SDXL"), ("ip_adapter", "IP-Adapter")]
+        models += [(f"controlnet:{kind}", f"{kind} ControlNet") for kind in self.settings.controlnets]
         lines = []
-        for model, label in (("chord", "Chord weights"), ("sdxl", "SDXL"), ("ip_adapter", "IP-Adapter")):
+        for model, label in models:
             found = self.availability(model)
             lines.append(f"- **{label}**: {found.state} ({found.reason})")
-        for kind in self.settings.controlnets:
-            found = self.availability(f"controlnet:{kind}")
-            lines.append(f"- **{kind} ControlNet**: {found.state} ({found.reason})")
+            if not found.usable:  # how to add it: said here only, not in every tab
+                source = self._source(model)
+                lines.append(f"  {unavailable_help(source.what, source.reference, source.size_key, source.setting)}")
         return "\n".join(lines)
 
     def preload(self) -> None:
@@ -264,7 +267,11 @@ class ModelManager:
         models = ["sdxl"] + ([f"controlnet:{controlnet}"] if controlnet else [])
         missing = [model for model in models if not self.availability(model).usable]
         if missing:
-            return " ".join(self.unavailable_message(model) for model in missing)
+            what = "SDXL" if missing == ["sdxl"] else f"SDXL or its {controlnet} ControlNet"
+            return (
+                f"{what} is not available on this server, so this tab runs its offline path (no weights); "
+                "*Models on this server*, above, says how to add it."
+            )
         if any(self.availability(model).state == "downloadable" for model in models):
             return (
                 f"SDXL `{self.settings.sdxl_model}` is downloaded on first use ({DOWNLOAD_SIZES['sdxl']}); that "

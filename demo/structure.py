@@ -111,17 +111,16 @@ def build(context: AppContext) -> None:
             kind = gr.Radio(list(CONTROL_KINDS), value=CONTROL_KINDS[0], label="Control type")
             preview_button = gr.Button("Preview control map")
             control = gr.Image(label="Control map (what the ControlNet sees)", type="filepath", interactive=False)
-            prompt = gr.Textbox(label="Prompt", placeholder="ornate stone carving")
+            prompt = gr.Textbox(label="Prompt", placeholder="e.g. ornate stone carving")
             backend = gr.Radio(
-                list(BACKENDS),
-                value=BACKENDS[0] if ready else BACKENDS[1],
-                label="Backend",
-                info=None if ready else "SDXL or the ControlNet is not available here (see above).",
+                list(BACKENDS), value=BACKENDS[0] if ready else BACKENDS[1], label="Backend", visible=ready
             )
-            scale = gr.Slider(0.0, 2.0, value=0.8, step=0.05, label="Control strength (SDXL)")
+            scale = gr.Slider(0.0, 2.0, value=0.8, step=0.05, label="Control strength (SDXL)", visible=ready)
             with gr.Accordion("Settings", open=False):
                 seed = gr.Number(label="Seed (-1 = random)", value=-1, precision=0)
-                steps = gr.Slider(1, 100, value=context.settings.generation_steps, step=1, label="Steps")
+                steps = gr.Slider(
+                    1, 100, value=context.settings.generation_steps, step=1, label="Steps", visible=ready
+                )
             with gr.Row():
                 run = gr.Button("Generate material", variant="primary", elem_id=f"{NAME}-run")
                 cancel = gr.Button("Cancel", variant="stop", elem_id=f"{NAME}-cancel")

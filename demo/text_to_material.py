@@ -127,18 +127,19 @@ def build(context: AppContext) -> None:
     gr.Markdown(f"Generation: {context.models.generation_label()}", elem_id="text-backend")
     with gr.Row():
         with gr.Column(scale=1):
-            prompt = gr.Textbox(label="Prompt", placeholder="mossy cobblestones", lines=2)
+            prompt = gr.Textbox(label="Prompt", placeholder="e.g. mossy cobblestones", lines=2)
             backend = gr.Radio(
                 list(BACKENDS),
                 value=BACKENDS[0] if sdxl else BACKENDS[1],
                 label="Backend",
                 info="Procedural: offline stand-in from the prompt's keywords (bricks, tiles, wood, metal, ...).",
+                visible=sdxl,  # offline there is one backend: nothing to choose
             )
             with gr.Accordion("Settings", open=False):
-                negative = gr.Textbox(label="Negative prompt", value=DEFAULT_NEGATIVE_PROMPT, lines=2)
+                negative = gr.Textbox(label="Negative prompt", value=DEFAULT_NEGATIVE_PROMPT, lines=2, visible=sdxl)
                 seed = gr.Number(label="Seed (-1 = random)", value=-1, precision=0)
-                steps = gr.Slider(1, 100, value=context.settings.generation_steps, step=1, label="Steps")
-                guidance = gr.Slider(0.0, 15.0, value=5.0, step=0.5, label="Guidance scale")
+                steps = gr.Slider(1, 100, value=context.settings.generation_steps, step=1, label="Steps", visible=sdxl)
+                guidance = gr.Slider(0.0, 15.0, value=5.0, step=0.5, label="Guidance scale", visible=sdxl)
             with gr.Row():
                 run = gr.Button("Generate material", variant="primary", elem_id=f"{NAME}-run")
                 cancel = gr.Button("Cancel", variant="stop", elem_id=f"{NAME}-cancel")
