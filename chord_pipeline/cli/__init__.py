@@ -5,15 +5,16 @@ from __future__ import annotations
 import argparse
 import sys
 
-from . import demo, estimate, evaluate, generate, train
+from . import adjust, demo, estimate, evaluate, generate, train
 
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
-        prog="chord", description="Chord: PBR materials from texture images (generate, estimate, export, evaluate)."
+        prog="chord",
+        description="Chord: PBR materials from texture images (generate, estimate, adjust, export, evaluate).",
     )
     subparsers = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for module in (demo, generate, estimate, evaluate, train):
+    for module in (demo, generate, estimate, adjust, evaluate, train):
         module.add_parser(subparsers)
     return parser
 

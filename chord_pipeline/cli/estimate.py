@@ -9,6 +9,10 @@ that does not). An input that does not tile is estimated without wrap-around and
 `"tileable": false`; `--make-tileable` makes it tileable first instead, so its material tiles. `--tileable yes|no`
 says for every input whether it tiles instead of measuring it.
 
+Corrections: `--adjust KEY=VALUE` (repeatable) and `--adjust-settings FILE` correct each material before it is
+written (`chord adjust --help` lists the settings); the folder then also keeps the unadjusted maps in `source/`,
+so that `chord adjust` can change the corrections later.
+
 Several processes or GPUs: `accelerate launch [accelerate options] -m chord_pipeline estimate IMAGES --out DIR ...`
 (the usual accelerate config, e.g. `--multi_gpu --num_processes 4`, or several machines sharing the folders; on
 CPUs `ACCELERATE_USE_CPU=1 accelerate launch --multi_gpu --num_processes 2 -m chord_pipeline estimate ...`). The
@@ -34,9 +38,11 @@ from pathlib import Path
 from .common import CommandError, Console, ExitCode, Processes, UsageError, estimator_from_args
 from .inputs import INPUT_EXTENSIONS, Inputs, collect_images, name_clashes, output_names, process_share
 from .options import (
+    add_adjustment_arguments,
     add_device_arguments,
     add_estimator_arguments,
     add_output_arguments,
+    adjustments_from_args,
     check_output_options,
     command_parser,
 )
@@ -117,6 +123,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         "out, the detail across its borders replaced by its centre's along minimum-error seams; same size and "
         "scale), so that its material tiles",
     )
+    add_adjustment_arguments(parser.add_argument_group("corrections (applied to each material before it is written)"))
     add_output_arguments(parser, per_input=True)
     parser.set_defaults(run=run)
 
@@ -131,6 +138,7 @@ def _validate(args: argparse.Namespace) -> None:
         raise UsageError(f"--base-config {str(args.base_config)!r} is not a folder.")
     if args.make_tileable and args.tileable == "yes":
         raise UsageError("--make-tileable does nothing with --tileable yes (every input is taken to tile already).")
+    args.adjustments_resolved = adjustments_from_args(args)
     check_output_options(args)
 
 
@@ -344,6 +352,10 @@ def _estimate_input(
             "library_version": __version__,
         }
         material = estimator.estimate(image, metadata)
+        if args.adjustments_resolved is not None:
+            from ..materials.adjust import adjust_material
+
+            material = adjust_material(material, args.adjustments_resolved)
         args.out.mkdir(parents=True, exist_ok=True)
         write_material(material, destination, name, args.formats, args.export)
     except Exception as err:  # one bad image is reported; the others are still written

@@ -1,4 +1,5 @@
-"""The option groups the `chord` commands share, and their checks: argument types, device, model, output."""
+"""The option groups the `chord` commands share, and their checks: argument types, device, model, output, and the
+corrections of the maps (`--adjust`)."""
 
 from __future__ import annotations
 
@@ -165,3 +166,77 @@ def resolve_device_options(args: argparse.Namespace) -> None:
         args.dtype_resolved = resolve_dtype(args.dtype, args.device_resolved)
     except ValueError as err:
         raise UsageError(str(err)) from err
+
+
+def add_adjustment_arguments(group, settings_option: str = "--adjust-settings") -> None:
+    """`--adjust KEY=VALUE` (repeatable) and `settings_option FILE` (a JSON object of settings, or a material.json
+    whose recorded adjustments are taken): the corrections `chord_pipeline.materials.adjust.adjust_material` makes."""
+    from ..materials.adjust import MaterialAdjustments
+
+    group.add_argument(
+        "--adjust",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="a correction of the maps, repeatable (e.g. roughness_level=-0.2, metalness=rust_free, "
+        f"normal_strength=2); keys: {', '.join(MaterialAdjustments.field_names())}",
+    )
+    group.add_argument(
+        settings_option,
+        type=Path,
+        metavar="FILE",
+        help="corrections from a JSON file: an object of KEY: VALUE, or a material.json (its recorded adjustments); "
+        "--adjust values override it",
+    )
+
+
+def read_adjustment_file(path: Path, option: str) -> dict:
+    """The settings of an adjustments file (see `add_adjustment_arguments`), checked; a `UsageError` naming `option`
+    otherwise."""
+    import json
+
+    from ..materials.adjust import MaterialAdjustments
+    from ..materials.folder import SIDECAR_FORMAT
+
+    try:
+        settings = json.loads(path.expanduser().read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, ValueError) as err:
+        raise UsageError(f"{option} {str(path)!r} is not a readable JSON file: {err}") from None
+    if isinstance(settings, dict) and settings.get("format") == SIDECAR_FORMAT:
+        settings = (settings.get("metadata") or {}).get("adjustments") or {}
+        settings = {key: value for key, value in settings.items() if key != "metal_mask"}
+    if not isinstance(settings, dict):
+        raise UsageError(f"{option} {str(path)!r} must hold a JSON object of settings, got {type(settings).__name__}.")
+    try:
+        MaterialAdjustments.from_dict(settings)
+    except ValueError as err:
+        raise UsageError(f"{option} {str(path)!r}: {err}") from None
+    return settings
+
+
+def parse_adjust_options(strings: list[str]) -> dict:
+    """The settings of the `--adjust KEY=VALUE` options; a `UsageError` naming `--adjust` for a bad one."""
+    from ..materials.adjust import MaterialAdjustments, parse_adjustment_strings
+
+    try:
+        settings = parse_adjustment_strings(strings)
+        MaterialAdjustments.from_dict(settings)
+    except ValueError as err:
+        raise UsageError(f"--adjust: {err}") from None
+    return settings
+
+
+def adjustments_from_args(args: argparse.Namespace, settings_option: str = "--adjust-settings"):
+    """The `MaterialAdjustments` of `--adjust` and the settings file (the `--adjust` values win), or `None` when
+    neither is given. Raises `UsageError`."""
+    from ..materials.adjust import MaterialAdjustments
+
+    path = getattr(args, settings_option.lstrip("-").replace("-", "_"))
+    if not args.adjust and path is None:
+        return None
+    settings = read_adjustment_file(path, settings_option) if path is not None else {}
+    settings.update(parse_adjust_options(args.adjust))
+    try:
+        return MaterialAdjustments.from_dict(settings)
+    except ValueError as err:
+        raise UsageError(f"--adjust and {settings_option} together: {err}") from None

@@ -8,6 +8,11 @@ destination only once everything has been written.
 A folder without a sidecar (a download from a texture site, a dataset) is read by file names: `find_map_files`
 matches each map's usual names (`albedo`, `normal_gl`, `Bricks_1K_Roughness`, ...).
 
+An adjusted material (`chord_pipeline.materials.adjust`) also keeps the maps it was made from, unadjusted, in a
+`source/` sub-folder (`SOURCE_FOLDER`) written by this same writer, so that its adjustments can be re-edited; the
+folder's own maps, the ones every reader loads, are the adjusted ones. A material without a source is written
+exactly as before.
+
 This module works on plain tensors; `chord_pipeline.materials.Material.save` and `Material.load` are its front end.
 """
 
@@ -36,10 +41,13 @@ __all__ = [
     "SIDECAR_FORMAT",
     "SIDECAR_NAME",
     "SIDECAR_VERSION",
+    "SOURCE_FOLDER",
     "MaterialFolderContent",
     "check_bit_depth",
     "find_map_files",
     "read_material_folder",
+    "read_sidecar",
+    "source_folder",
     "write_material_folder",
 ]
 
@@ -47,6 +55,8 @@ MATERIAL_FILE_FORMATS: tuple[str, ...] = ("png", "exr")
 SIDECAR_NAME = "material.json"
 SIDECAR_FORMAT = "chord_pipeline.material"
 SIDECAR_VERSION = 1
+# The sub-folder of an adjusted material that holds its unadjusted maps (a material folder itself).
+SOURCE_FOLDER = "source"
 HEIGHT_MEANING = (
     "relative surface height, unitless: 0 is the lowest and 1 the highest point of the material; multiply by "
     "`scale` (when known) for a displacement distance"
@@ -207,6 +217,8 @@ def write_material_folder(
     height_bit_depth: int = 16,
     normal_bit_depth: int = 16,
     overwrite: bool = False,
+    source: MaterialFolderContent | None = None,
+    source_images: Mapping[str, torch.Tensor] | None = None,
 ) -> Path:
     """Writes a material folder atomically; the implementation of `Material.save` (which documents the files).
 
@@ -220,6 +232,11 @@ def write_material_folder(
         height_bit_depth: 8 or 16 bits for `height.png`.
         normal_bit_depth: 8 or 16 bits for `normal.png`.
         overwrite: Replace an existing material folder (one that holds a `material.json`, or an empty one).
+        source: The unadjusted material that `maps` were made from (an adjusted material's source), written as a
+            material folder of its own into `SOURCE_FOLDER` inside the folder, in the same formats and bit depths and
+            with its own metadata; `None` (default) writes no sub-folder, the folder exactly as without this option.
+        source_images: Further images the source needs, written into `SOURCE_FOLDER` as 8-bit PNGs by file name
+            (`{"metal_mask.png": mask}`: `[C, H, W]` tensors in [0, 1] of the material's size); only with `source`.
 
     Returns:
         The material folder as a `Path`.
@@ -236,6 +253,7 @@ def write_material_folder(
     check_bit_depth("height_bit_depth", height_bit_depth)
     check_bit_depth("normal_bit_depth", normal_bit_depth)
     check_bool("overwrite", overwrite)
+    source_images = _check_source_images(source, source_images, maps)
 
     directory = Path(directory)
     if directory.name in ("", ".", ".."):
@@ -252,22 +270,85 @@ def write_material_folder(
                 "folder that is not a saved material."
             )
 
-    sidecar, files = _sidecar(
-        maps, normal_convention, tileable, metadata, tuple(formats), height_bit_depth, normal_bit_depth
-    )
+    depths = (tuple(formats), height_bit_depth, normal_bit_depth)
+    planned = _planned_folder(maps, normal_convention, tileable, metadata, *depths, name="metadata")
+    if source is not None:
+        planned_source = _planned_folder(
+            source.maps, source.normal_convention, source.tileable, source.metadata, *depths, name="source.metadata"
+        )
+
+    with staged_folder(directory) as staging:
+        if source is not None:
+            (staging / SOURCE_FOLDER).mkdir()
+            _write_planned(staging / SOURCE_FOLDER, source.maps, *planned_source)
+            for file_name, image in source_images.items():
+                save_image(staging / SOURCE_FOLDER / file_name, image, bit_depth=8)
+        _write_planned(staging, maps, *planned)
+    return directory
+
+
+def _planned_folder(
+    maps: Mapping[str, torch.Tensor],
+    normal_convention: str,
+    tileable: bool,
+    metadata: dict[str, Any],
+    formats: tuple[str, ...],
+    height_bit_depth: int,
+    normal_bit_depth: int,
+    name: str,
+) -> tuple[bytes, list[tuple[str, str, str, int]]]:
+    """The encoded material.json of a folder and its files to write; a `ValueError` naming `name` when the metadata
+    is not JSON-serialisable."""
+    sidecar, files = _sidecar(maps, normal_convention, tileable, metadata, formats, height_bit_depth, normal_bit_depth)
     try:
         sidecar_bytes = json.dumps(sidecar, indent=2, ensure_ascii=False, allow_nan=False).encode("utf-8")
     except (TypeError, ValueError) as err:
-        raise ValueError(f"`metadata` must be JSON-serialisable: {err}") from err
+        raise ValueError(f"`{name}` must be JSON-serialisable: {err}") from err
+    return sidecar_bytes, files
 
-    with staged_folder(directory) as staging:
-        for name, file_name, fmt, bit_depth in files:
-            tensor = maps[name]
-            if fmt == "exr" and MAP_COLOR_SPACES[name] == "srgb":
-                tensor = srgb_to_linear(tensor)
-            save_image(staging / file_name, tensor, bit_depth=bit_depth)
-        atomic_write_bytes(staging / SIDECAR_NAME, sidecar_bytes)
-    return directory
+
+def _write_planned(
+    folder: Path, maps: Mapping[str, torch.Tensor], sidecar_bytes: bytes, files: list[tuple[str, str, str, int]]
+) -> None:
+    """Writes the map files, then the material.json, of a planned folder into the existing `folder`."""
+    for name, file_name, fmt, bit_depth in files:
+        tensor = maps[name]
+        if fmt == "exr" and MAP_COLOR_SPACES[name] == "srgb":
+            tensor = srgb_to_linear(tensor)
+        save_image(folder / file_name, tensor, bit_depth=bit_depth)
+    atomic_write_bytes(folder / SIDECAR_NAME, sidecar_bytes)
+
+
+def _check_source_images(
+    source: MaterialFolderContent | None,
+    source_images: Mapping[str, torch.Tensor] | None,
+    maps: Mapping[str, torch.Tensor],
+) -> dict[str, torch.Tensor]:
+    """`source_images` as a dict, checked against `source` and the material's size."""
+    if source is not None and not isinstance(source, MaterialFolderContent):
+        raise ValueError(f"`source` must be None or a MaterialFolderContent, got {type(source).__name__}.")
+    if not source_images:
+        return {}
+    if source is None:
+        raise ValueError("`source_images` needs a `source` to be written beside.")
+    if not isinstance(source_images, Mapping):
+        raise ValueError(f"`source_images` must map file names to tensors, got {type(source_images).__name__}.")
+    size = tuple(maps["basecolor"].shape[-2:])
+    taken = {f"{name}.{fmt}" for name in MAP_NAMES for fmt in MATERIAL_FILE_FORMATS} | {SIDECAR_NAME}
+    for file_name, image in source_images.items():
+        if (
+            not isinstance(file_name, str)
+            or Path(file_name).name != file_name
+            or not file_name.endswith(".png")
+            or file_name in taken
+        ):
+            raise ValueError(f"`source_images` has an invalid or reserved file name {file_name!r}.")
+        if not isinstance(image, torch.Tensor) or image.ndim != 3 or tuple(image.shape[-2:]) != size:
+            shape = tuple(image.shape) if isinstance(image, torch.Tensor) else type(image).__name__
+            raise ValueError(
+                f"`source_images[{file_name!r}]` must be a [C, {size[0]}, {size[1]}] tensor, got {shape}."
+            )
+    return dict(source_images)
 
 
 # ------------------------------------------------------------------------------------------------- reading
@@ -319,12 +400,47 @@ def read_material_folder(
     return _read_by_names(directory, normal_convention, defaults)
 
 
-def _read_with_sidecar(directory: Path, file_format: str | None) -> MaterialFolderContent:
-    sidecar_path = directory / SIDECAR_NAME
+def source_folder(directory: str | os.PathLike) -> Path | None:
+    """The `SOURCE_FOLDER` of a material folder (its unadjusted maps, a material folder itself) if it has one, else
+    `None`."""
+    source = Path(directory) / SOURCE_FOLDER
+    return source if (source / SIDECAR_NAME).is_file() and not source.is_symlink() else None
+
+
+def read_sidecar(directory: str | os.PathLike) -> dict[str, Any]:
+    """The parsed `material.json` of a material folder, without reading any map.
+
+    Raises:
+        ValueError: If the folder has no readable material.json of this library's format, or one of a newer version.
+    """
+    if not isinstance(directory, (str, os.PathLike)):
+        raise ValueError(f"`directory` must be a str or os.PathLike, got {type(directory).__name__}.")
+    directory = Path(directory)
+    if not (directory / SIDECAR_NAME).is_file():
+        raise ValueError(f"`directory` {str(directory)!r} has no {SIDECAR_NAME}.")
+    sidecar = _load_sidecar(directory)
     try:
-        sidecar = json.loads(sidecar_path.read_text(encoding="utf-8"))
+        if not isinstance(sidecar, dict) or sidecar.get("format") != SIDECAR_FORMAT:
+            found = sidecar.get("format") if isinstance(sidecar, dict) else type(sidecar).__name__
+            raise ValueError(f'its "format" is {found!r}, expected {SIDECAR_FORMAT!r}')
+        if int(sidecar.get("format_version", 0)) > SIDECAR_VERSION:
+            raise ValueError(
+                f"format_version {sidecar['format_version']} is newer than this library reads ({SIDECAR_VERSION})"
+            )
+    except (TypeError, ValueError) as err:
+        raise ValueError(f"`directory` {str(directory)!r}: {SIDECAR_NAME} is invalid: {err}") from err
+    return sidecar
+
+
+def _load_sidecar(directory: Path) -> Any:
+    try:
+        return json.loads((directory / SIDECAR_NAME).read_text(encoding="utf-8"))
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
         raise ValueError(f"`directory` {str(directory)!r} has an unreadable {SIDECAR_NAME}: {err}") from err
+
+
+def _read_with_sidecar(directory: Path, file_format: str | None) -> MaterialFolderContent:
+    sidecar = _load_sidecar(directory)
     # Parse everything first, so a malformed sidecar is reported as such and an unreadable image as itself.
     try:
         if sidecar.get("format") != SIDECAR_FORMAT:
