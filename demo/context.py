@@ -328,6 +328,7 @@ def connect_job(
         return context.jobs.cancel(request, kind)
 
     cancel.click(cancel_job, None, view.note, cancels=[event], api_visibility="private", queue=False)
+    view.after_result(event)
     return event
 
 

@@ -32,6 +32,10 @@ class InputError(ValueError):
     """An upload or a value from the UI the app cannot use; the message is shown to the user as it is."""
 
 
+# A result folder's layout: the material (its maps and material.json) and the texture it was estimated from.
+MATERIAL_DIR = "material"
+TEXTURE_FILE = "texture.png"
+
 NOT_AN_IMAGE = "this file is not an image the app can read (PNG, JPEG, WebP, TIFF, BMP or EXR)."
 
 

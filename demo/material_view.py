@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import shutil
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -23,10 +25,18 @@ from chord_pipeline.materials.preview import relit_tiling
 from chord_pipeline.physics.lighting import CHORD_LIGHT_AZIMUTH
 from chord_pipeline.physics.render import Lights, relight
 
-from .files import InputError, Workspace
+from .adjust_panel import (
+    AdjustPanel,
+    SourceCache,
+    adjust_result,
+    before_after_files,
+    create_adjust_panel,
+    preset_controls,
+    reset_values,
+    values_for_result,
+)
+from .files import MATERIAL_DIR, TEXTURE_FILE, InputError, Workspace
 
-MATERIAL_DIR = "material"
-TEXTURE_FILE = "texture.png"
 # The gallery's captions: each map's label, with what a download needs to know about the normal, the height and AO.
 MAP_LABELS = {name: MAP_PROPERTIES[name].label for name in MAP_NAMES} | {
     "normal": "Normal (DirectX)",
@@ -119,8 +129,18 @@ def saved_maps(folder: Path) -> dict[str, Path]:
 
 
 def map_files(folder: Path, glb: str) -> list[str]:
-    """The single files offered for download: every map PNG of the result, and the `.glb` being previewed."""
-    return [str(path) for path in saved_maps(folder).values()] + [glb]
+    """The single files offered for download: every map PNG of the result (the normal named by its convention,
+    `normal_directx.png`, as the zips' are by their engine's), and the `.glb` being previewed."""
+    files = []
+    for name, path in saved_maps(folder).items():
+        if name == "normal":
+            named = folder / "downloads" / "normal_directx.png"
+            if not named.is_file():
+                named.parent.mkdir(exist_ok=True)
+                shutil.copyfile(path, named)
+            path = named
+        files.append(str(path))
+    return files + [glb]
 
 
 def result_values(
@@ -176,6 +196,8 @@ class MaterialView:
     bits: gr.Radio
     archive: gr.File
     files: gr.File
+    adjust: AdjustPanel
+    sources: SourceCache = dataclasses.field(default_factory=SourceCache)
 
     @property
     def outputs(self) -> list[gr.components.Component]:
@@ -245,6 +267,53 @@ class MaterialView:
                 api_visibility="private",
                 queue=False,
             )
+        self.wire_adjust()
+
+    def wire_adjust(self) -> None:
+        """Connects the adjust panel: any change re-applies every setting and refreshes the maps, the previews, the
+        before/after, the `.glb` and the downloads (only the latest change is applied once one is in progress)."""
+        panel = self.adjust
+
+        def apply(folder, *values):
+            own, controls = values[: len(panel.controls)], values[len(panel.controls) :]
+            try:
+                path, source, adjusted = adjust_result(self.workspace, self.sources, folder, *own)
+                shown = result_values(path, *controls, material=adjusted)
+                lights = preview_lights(*controls[:3])
+                before_after = before_after_files(path, source, adjusted, lights)
+            except InputError as err:
+                gr.Warning(str(err), title="Please check the adjustment", duration=15)
+                return [gr.skip()] * 8
+            # The gallery, the tiled and relit previews, the glb, the zip and the single files.
+            return [*shown[3:], before_after, "Adjusted: the maps, previews and downloads show the adjustment."]
+
+        inputs = [self.result, *panel.controls, *self.controls()]
+        outputs = [self.maps, self.tiled, self.relit, self.model3d, self.archive, self.files]
+        outputs += [panel.before_after, panel.status]
+        options = {"api_visibility": "private", "trigger_mode": "always_last"}
+        triggers = [slider.release for slider in panel.sliders.values()]
+        triggers += [panel.flip_green.input, panel.metalness.input, panel.brush.input]
+        gr.on(triggers, apply, inputs, outputs, **options)
+        panel.preset.input(
+            preset_controls,
+            panel.preset,
+            [panel.metalness, panel.sliders["roughness_low"], panel.sliders["roughness_high"]],
+            api_visibility="private",
+            queue=False,
+        ).then(apply, inputs, outputs, **options)
+        panel.reset.click(
+            partial(reset_values, self.workspace), self.result, panel.panel_outputs, api_visibility="private"
+        ).then(apply, inputs, outputs, **options)
+
+    def after_result(self, event: Any) -> None:
+        """After `event` shows a new result: the panel takes the result's recorded settings (a Text to Material
+        preset picked by the prompt, say) and its texture for the brush."""
+        event.success(
+            partial(values_for_result, self.workspace),
+            self.result,
+            self.adjust.panel_outputs,
+            api_visibility="private",
+        )
 
 
 def create_material_view(workspace: Workspace, name: str) -> MaterialView:
@@ -311,6 +380,7 @@ def create_material_view(workspace: Workspace, name: str) -> MaterialView:
         bits,
         archive,
         files,
+        create_adjust_panel(name),
     )
     view.wire()
     return view

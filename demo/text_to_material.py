@@ -10,6 +10,7 @@ import torch
 from chord_pipeline.data.rendering import render_training_image
 from chord_pipeline.io.images import load_image
 from chord_pipeline.materials import Material
+from chord_pipeline.materials.adjust import adjust_material, preset_for_prompt
 from chord_pipeline.physics.render import Lights
 from chord_pipeline.pipelines.generation.prompts import DEFAULT_NEGATIVE_PROMPT
 from chord_pipeline.procedural.prompts import PromptMatch, match_prompt, repertoire
@@ -110,10 +111,19 @@ def text_to_material(
     token.check()
     material = result.material
     material.metadata["name"] = "generated"
+    preset = preset_for_prompt(prompt)
+    if preset is not None:  # the estimate's roughness and metalness, steered by what the prompt says it is
+        material = adjust_material(material, preset=preset)
     note = result_note(
         "Generated material",
         f"SDXL `{generator.model_id}` + {describe_estimator(context.models.estimator())}",
-        {"seed": result.seed, "steps": int(steps), "guidance": float(guidance), "size": f"{size}x{size}"},
+        {
+            "seed": result.seed,
+            "steps": int(steps),
+            "guidance": float(guidance),
+            "size": f"{size}x{size}",
+            "surface preset": preset or "none (no finish word in the prompt)",
+        },
     )
     return material, note, load_image(result.texture)[0]
 
