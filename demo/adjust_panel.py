@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 import shutil
 import threading
+import time
 from collections import OrderedDict
 from pathlib import Path
 from typing import Any
@@ -29,7 +30,9 @@ from chord_pipeline.materials.adjust import (
     load_source_material,
     recorded_adjustments,
 )
-from chord_pipeline.physics.render import Lights, relight
+from chord_pipeline.materials.preview import relit_tiling
+from chord_pipeline.physics.render import Lights
+from chord_pipeline.utils.image_ops import resize_periodic
 
 from .files import MATERIAL_DIR, TEXTURE_FILE, InputError, Workspace, mask_from_editor
 
@@ -73,6 +76,7 @@ NEUTRAL = {
     "ambient_occlusion_strength": 1.0,
 }
 _CACHE_SIZE = 4  # unadjusted materials kept in memory (the results being adjusted)
+THUMBNAIL_SIDE = 512  # the largest side of the maps and of the relit preview while an adjustment is previewed
 
 
 def settings_from_controls(
@@ -116,32 +120,44 @@ def controls_from_settings(recorded: dict[str, Any]) -> tuple[str, bool, str, di
     return preset, bool(merged.get("flip_green", False)), merged.get("metalness") or "estimate", values
 
 
-class SourceCache:
-    """The unadjusted materials of the results being adjusted, by material folder (a few, least recently used
-    dropped), so a slider move does not decode the source maps again."""
+class AdjustCache:
+    """For the results being adjusted (a few, the least recently used dropped), by material folder: the unadjusted
+    material, so a slider move does not decode the source maps again, and the latest adjustment, which the preview
+    step makes and the save step then writes."""
 
     def __init__(self, size: int = _CACHE_SIZE):
-        self._items: OrderedDict[Path, Material] = OrderedDict()
+        self._sources: OrderedDict[Path, Material] = OrderedDict()
+        self._adjusted: dict[Path, Material] = {}
         self._size = size
         self._lock = threading.Lock()
 
-    def get(self, folder: Path) -> Material:
+    def source(self, folder: Path) -> Material:
         with self._lock:
-            if folder in self._items:
-                self._items.move_to_end(folder)
-                return self._items[folder]
+            if folder in self._sources:
+                self._sources.move_to_end(folder)
+                return self._sources[folder]
         material = load_source_material(folder)
         with self._lock:
-            self._items[folder] = material
-            while len(self._items) > self._size:
-                self._items.popitem(last=False)
+            self._sources[folder] = material
+            while len(self._sources) > self._size:
+                dropped, _ = self._sources.popitem(last=False)
+                self._adjusted.pop(dropped, None)
         return material
+
+    def keep(self, folder: Path, adjusted: Material) -> None:
+        with self._lock:
+            self._adjusted[folder] = adjusted
+
+    def take(self, folder: Path) -> Material | None:
+        """The latest adjustment of `folder` not yet saved (None when it is saved already)."""
+        with self._lock:
+            return self._adjusted.pop(folder, None)
 
 
 def _forget_derived_files(folder: Path) -> None:
-    """Removes what was made from the result's maps (exports, `.glb` files, previews), so that each is made again
-    from the adjusted maps when the view asks for it."""
-    for derived in ("exports", "previews", "downloads"):
+    """Removes what was made from the result's maps (exports, `.glb` files, renamed downloads), so that each is made
+    again from the adjusted maps when the view asks for it (previews are rendered for each request anyway)."""
+    for derived in ("exports", "downloads"):
         shutil.rmtree(folder / derived, ignore_errors=True)
     for glb in folder.glob("*.glb"):
         glb.unlink(missing_ok=True)
@@ -235,36 +251,78 @@ def create_adjust_panel(name: str) -> AdjustPanel:
 
 def adjust_result(
     workspace: Workspace,
-    cache: SourceCache,
+    cache: AdjustCache,
     folder: str | None,
     preset: str | None,
     flip_green: bool,
     metalness: str,
     *rest: Any,
 ) -> tuple[Path, Material, Material]:
-    """Applies the panel's settings to the result in `folder`: re-adjusts its unadjusted maps, saves the adjusted
-    maps over the result's (the unadjusted ones kept in `source/`) and forgets the files made from the old maps.
-    `rest` is the sliders' values in `SLIDERS` order, then the brush. Returns the folder, the unadjusted and the
-    adjusted material."""
+    """Applies the panel's settings to the unadjusted maps of the result in `folder`, in memory (kept in `cache`
+    for `save_adjustment`). `rest` is the sliders' values in `SLIDERS` order, then the brush. Returns the result
+    folder, the unadjusted and the adjusted material."""
     path = workspace.check_result(folder)
     values = dict(zip((field for field, *_ in SLIDERS), rest[: len(SLIDERS)], strict=True))
     brush = rest[len(SLIDERS)]
     settings = settings_from_controls(preset, flip_green, metalness, values)
-    source = cache.get(path / MATERIAL_DIR)
+    source = cache.source(path / MATERIAL_DIR)
     mask = metal_mask_tensor(brush, source.size)
     if mask is None and brush is None:
         mask = load_metal_mask(path / MATERIAL_DIR)  # the brush was not shown yet: keep the saved strokes
     adjusted = adjust_material(source, metal_mask=mask, **settings)
-    adjusted.save(path / MATERIAL_DIR, overwrite=True)
-    _forget_derived_files(path)
+    cache.keep(path, adjusted)
     return path, source, adjusted
 
 
-def before_after_files(folder: Path, source: Material, adjusted: Material, lights: Lights) -> tuple[str, str]:
-    """The relit preview of the unadjusted and of the adjusted material, under the view's light."""
-    before = save_image(folder / "previews" / "before.png", relight(source, lights)[0].clamp(0, 1))
-    after = save_image(folder / "previews" / "after.png", relight(adjusted, lights)[0].clamp(0, 1))
-    return str(before), str(after)
+def save_adjustment(workspace: Workspace, cache: AdjustCache, folder: str | None) -> Path | None:
+    """Saves the latest adjustment of the result in `folder` over its maps (the unadjusted ones in `source/`) and
+    forgets the files made from the old maps (exports, `.glb`, previews). None when there is nothing new to save
+    (a later move already saved it)."""
+    path = workspace.check_result(folder)
+    adjusted = cache.take(path)
+    if adjusted is None:
+        return None
+    adjusted.save(path / MATERIAL_DIR, overwrite=True)
+    _forget_derived_files(path)
+    return path
+
+
+def map_thumbnails(
+    path: Path, material: Material, labels: dict[str, str], side: int = THUMBNAIL_SIDE
+) -> list[tuple[str, str]]:
+    """The gallery of an adjustment being previewed: each map at most `side` pixels (8-bit), captioned by `labels`,
+    written under the result's `previews/` (the full maps follow with `save_adjustment`)."""
+    folder = path / "previews" / f"maps_{time.monotonic_ns()}"
+    gallery = []
+    for name, tensor in material.maps.items():
+        height, width = tensor.shape[-2:]
+        scale = min(1.0, side / max(height, width))
+        size = (max(1, round(height * scale)), max(1, round(width * scale)))
+        small = resize_periodic(tensor, size, "bilinear").clamp(0, 1) if scale < 1 else tensor
+        gallery.append((str(save_image(folder / f"{name}.png", small)), labels[name]))
+    return gallery
+
+
+def relit_small(material: Material, lights: Lights, side: int = THUMBNAIL_SIDE) -> torch.Tensor:
+    """The material relit, at most `side` pixels (the maps area-averaged first, as the tiled preview's are)."""
+    return relit_tiling(material, lights, repeats=1, max_side=side)[0].clamp(0, 1)
+
+
+def adjustment_previews(
+    path: Path, source: Material, adjusted: Material, lights: Lights, tiled_side: int
+) -> tuple[str, str, tuple[str, str]]:
+    """The previews of an adjustment, quick to make: the 3x3 tiled preview (at most `tiled_side`), the relit
+    preview and the before/after of it (at most `THUMBNAIL_SIDE`), written under the result's `previews/`."""
+    stamp = time.monotonic_ns()
+    tiled = relit_tiling(adjusted, lights, repeats=3, max_side=tiled_side)[0].clamp(0, 1)
+    after = relit_small(adjusted, lights)
+    tag = "_".join(f"{value:.3f}" for value in lights.vectors.flatten().tolist())
+    before_file = path / "previews" / f"before_{tag}.png"
+    if not before_file.is_file():
+        save_image(before_file, relit_small(source, lights))
+    tiled_file = save_image(path / "previews" / f"tiled_adjusted_{stamp}.png", tiled)
+    after_file = save_image(path / "previews" / f"relit_adjusted_{stamp}.png", after)
+    return str(tiled_file), str(after_file), (str(before_file), str(after_file))
 
 
 def values_for_result(workspace: Workspace, folder: str | None) -> list[Any]:

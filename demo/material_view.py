@@ -26,13 +26,15 @@ from chord_pipeline.physics.lighting import CHORD_LIGHT_AZIMUTH
 from chord_pipeline.physics.render import Lights, relight
 
 from .adjust_panel import (
+    AdjustCache,
     AdjustPanel,
-    SourceCache,
     adjust_result,
-    before_after_files,
+    adjustment_previews,
     create_adjust_panel,
+    map_thumbnails,
     preset_controls,
     reset_values,
+    save_adjustment,
     values_for_result,
 )
 from .files import MATERIAL_DIR, TEXTURE_FILE, InputError, Workspace
@@ -197,7 +199,7 @@ class MaterialView:
     archive: gr.File
     files: gr.File
     adjust: AdjustPanel
-    sources: SourceCache = dataclasses.field(default_factory=SourceCache)
+    sources: AdjustCache = dataclasses.field(default_factory=AdjustCache)
 
     @property
     def outputs(self) -> list[gr.components.Component]:
@@ -274,36 +276,58 @@ class MaterialView:
         before/after, the `.glb` and the downloads (only the latest change is applied once one is in progress)."""
         panel = self.adjust
 
-        def apply(folder, *values):
+        def preview(folder, *values):
             own, controls = values[: len(panel.controls)], values[len(panel.controls) :]
             try:
                 path, source, adjusted = adjust_result(self.workspace, self.sources, folder, *own)
-                shown = result_values(path, *controls, material=adjusted)
                 lights = preview_lights(*controls[:3])
-                before_after = before_after_files(path, source, adjusted, lights)
+                tiled, relit, before_after = adjustment_previews(path, source, adjusted, lights, PREVIEW_SIDE)
+                gallery = map_thumbnails(path, adjusted, MAP_LABELS)
             except InputError as err:
                 gr.Warning(str(err), title="Please check the adjustment", duration=15)
-                return [gr.skip()] * 8
-            # The gallery, the tiled and relit previews, the glb, the zip and the single files.
-            return [*shown[3:], before_after, "Adjusted: the maps, previews and downloads show the adjustment."]
+                return [gr.skip()] * 5
+            return [gallery, tiled, relit, before_after, "Adjusted; saving the maps and the downloads..."]
+
+        def save(folder, *controls):
+            try:
+                path = save_adjustment(self.workspace, self.sources, folder)
+                if path is None:  # a later move saves its own
+                    return [gr.skip()] * 5
+                shown = result_values(path, *controls)
+            except InputError as err:
+                gr.Warning(str(err), title="Please check the adjustment", duration=15)
+                return [gr.skip()] * 5
+            # The full-size maps, the glb, the zip and the single files, all of the adjusted maps.
+            return [shown[3], shown[6], shown[7], shown[8], "Adjusted: the maps and the downloads are up to date."]
 
         inputs = [self.result, *panel.controls, *self.controls()]
-        outputs = [self.maps, self.tiled, self.relit, self.model3d, self.archive, self.files]
-        outputs += [panel.before_after, panel.status]
+        shown = [self.maps, self.tiled, self.relit, panel.before_after, panel.status]
+        saved = [self.maps, self.model3d, self.archive, self.files, panel.status]
         options = {"api_visibility": "private", "trigger_mode": "always_last"}
+
+        def then_save(event: Any) -> None:
+            event.then(save, [self.result, *self.controls()], saved, **options)
+
+        def chain(event: Any) -> None:
+            then_save(event.then(preview, inputs, shown, **options))
+
         triggers = [slider.release for slider in panel.sliders.values()]
         triggers += [panel.flip_green.input, panel.metalness.input, panel.brush.input]
-        gr.on(triggers, apply, inputs, outputs, **options)
-        panel.preset.input(
-            preset_controls,
-            panel.preset,
-            [panel.metalness, panel.sliders["roughness_low"], panel.sliders["roughness_high"]],
-            api_visibility="private",
-            queue=False,
-        ).then(apply, inputs, outputs, **options)
-        panel.reset.click(
-            partial(reset_values, self.workspace), self.result, panel.panel_outputs, api_visibility="private"
-        ).then(apply, inputs, outputs, **options)
+        then_save(gr.on(triggers, preview, inputs, shown, **options))
+        chain(
+            panel.preset.input(
+                preset_controls,
+                panel.preset,
+                [panel.metalness, panel.sliders["roughness_low"], panel.sliders["roughness_high"]],
+                api_visibility="private",
+                queue=False,
+            )
+        )
+        chain(
+            panel.reset.click(
+                partial(reset_values, self.workspace), self.result, panel.panel_outputs, api_visibility="private"
+            )
+        )
 
     def after_result(self, event: Any) -> None:
         """After `event` shows a new result: the panel takes the result's recorded settings (a Text to Material

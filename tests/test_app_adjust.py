@@ -22,15 +22,18 @@ from demo.adjust_panel import (  # noqa: E402
     NEUTRAL,
     NO_PRESET,
     SLIDERS,
-    SourceCache,
+    AdjustCache,
     adjust_result,
+    adjustment_previews,
     controls_from_settings,
+    map_thumbnails,
     reset_values,
+    save_adjustment,
     settings_from_controls,
     values_for_result,
 )
 from demo.files import MATERIAL_DIR, InputError  # noqa: E402
-from demo.material_view import result_values  # noqa: E402
+from demo.material_view import MAP_LABELS, preview_lights, result_values  # noqa: E402
 
 CONTROLS = (135.0, 45.0, "directional", "sphere", "gltf", "8-bit")
 SIZE = 48
@@ -60,12 +63,20 @@ def _sliders(**changes: float) -> list[float]:
     return [changes.get(field, NEUTRAL[field]) for field, *_ in SLIDERS]
 
 
+def _move(context, cache, folder, *controls):
+    """One move of the panel as the page makes it: the preview step, then the save step."""
+    path, source, adjusted = adjust_result(context.workspace, cache, folder, *controls)
+    assert save_adjustment(context.workspace, cache, folder) == path
+    assert save_adjustment(context.workspace, cache, folder) is None  # saved once
+    return path, source, adjusted
+
+
 def test_an_adjustment_is_saved_shown_and_exported(result):
     context, folder = result
-    cache = SourceCache()
+    cache = AdjustCache()
     estimated = Material.load(Path(folder) / MATERIAL_DIR)
-    path, source, adjusted = adjust_result(
-        context.workspace, cache, folder, NO_PRESET, False, "all", *_sliders(roughness_level=-0.3), None
+    path, source, adjusted = _move(
+        context, cache, folder, NO_PRESET, False, "all", *_sliders(roughness_level=-0.3), None
     )
     assert torch.equal(source.roughness, estimated.roughness)  # the unadjusted maps, from before
     expected = adjust_material(estimated, roughness_level=-0.3, metalness="all", roughness_range=(0.0, 1.0))
@@ -81,7 +92,7 @@ def test_an_adjustment_is_saved_shown_and_exported(result):
     files = [Path(name).name for name in values[8]]
     assert "normal_directx.png" in files and "normal.png" not in files  # the loose normal says its convention
     # A second change starts from the source again: the offsets do not stack.
-    adjust_result(context.workspace, cache, folder, NO_PRESET, False, "all", *_sliders(roughness_level=-0.3), None)
+    _move(context, cache, folder, NO_PRESET, False, "all", *_sliders(roughness_level=-0.3), None)
     again = Material.load(path / MATERIAL_DIR)
     torch.testing.assert_close(again.roughness, saved.roughness, atol=0, rtol=0)
 
@@ -89,9 +100,9 @@ def test_an_adjustment_is_saved_shown_and_exported(result):
 def test_the_controls_show_what_a_result_recorded_and_reset_goes_back(result):
     context, folder = result
     assert values_for_result(context.workspace, folder)[:3] == [NO_PRESET, False, "estimate"]
-    adjust_result(
-        context.workspace,
-        SourceCache(),
+    _move(
+        context,
+        AdjustCache(),
         folder,
         "polished_stone",
         True,
@@ -108,7 +119,7 @@ def test_the_controls_show_what_a_result_recorded_and_reset_goes_back(result):
     assert neutral[:3] == [NO_PRESET, False, "estimate"]
     assert neutral[3 : 3 + len(SLIDERS)] == _sliders()
     source = Material.load(Path(folder) / MATERIAL_DIR / "source")
-    adjust_result(context.workspace, SourceCache(), folder, *neutral[:3], *neutral[3 : 3 + len(SLIDERS)], None)
+    _move(context, AdjustCache(), folder, *neutral[:3], *neutral[3 : 3 + len(SLIDERS)], None)
     back = Material.load(Path(folder) / MATERIAL_DIR)
     for name, tensor in source.maps.items():
         assert torch.equal(getattr(back, name), tensor), name
@@ -118,7 +129,7 @@ def test_the_metal_brush_paints_metal_where_painted(result):
     context, folder = result
     image = load_image(Path(folder) / "texture.png")[0]
     brush = editor_value(image, (4, 20, 4, 20))
-    adjust_result(context.workspace, SourceCache(), folder, NO_PRESET, False, "none", *_sliders(), brush)
+    _move(context, AdjustCache(), folder, NO_PRESET, False, "none", *_sliders(), brush)
     metal = Material.load(Path(folder) / MATERIAL_DIR).metalness[0]
     assert metal[8:16, 8:16].min() > 0.99 and metal[30:, 30:].max() < 0.01
 
@@ -135,3 +146,19 @@ def test_a_preset_shows_its_range_and_metalness_on_the_controls():
     assert (preset, flip, metalness) == ("rusty_metal", False, "rust_free")
     assert (values["roughness_low"], values["roughness_high"]) == (0.4, 0.95)
     assert np.isclose(values["saturation"], 1.0)
+
+
+def test_the_preview_step_shows_the_adjustment_before_it_is_saved(result):
+    context, folder = result
+    cache = AdjustCache()
+    before_maps = (Path(folder) / MATERIAL_DIR / "roughness.png").read_bytes()
+    path, source, adjusted = adjust_result(
+        context.workspace, cache, folder, NO_PRESET, False, "estimate", *_sliders(roughness_level=0.4), None
+    )
+    assert (path / MATERIAL_DIR / "roughness.png").read_bytes() == before_maps  # nothing saved yet
+    tiled, relit, (before, after) = adjustment_previews(path, source, adjusted, preview_lights(135, 45, "point"), 96)
+    assert load_image(tiled).shape[-2:] == (96, 96) and load_image(after).shape[-2:] == (SIZE, SIZE)
+    assert not torch.equal(load_image(before), load_image(after))  # rougher: the relit picture changed
+    gallery = map_thumbnails(path, adjusted, MAP_LABELS, side=16)
+    assert [caption for _, caption in gallery][:2] == ["Base colour", "Normal (DirectX)"]
+    assert load_image(gallery[3][0]).shape[-2:] == (16, 16)
