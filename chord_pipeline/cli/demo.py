@@ -11,7 +11,7 @@ import torch
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
         "demo",
-        help="write the built-in example material with previews and engine exports (offline)",
+        help="write the built-in example material, a .glb preview, a tiled preview and relit images (offline)",
         description=__doc__,
     )
     parser.add_argument("--out", type=Path, default=Path("outputs/demo"), help="output folder (default: %(default)s)")
@@ -43,8 +43,17 @@ def run(args: argparse.Namespace) -> int:
     save_image(out / "relit_corners.png", relit_row)
     print(f"Example material written to {material_dir}/ ({args.size}x{args.size}, tileable)")
     for name, score in material.seam_scores().items():
-        print(f"  seam score {name:<10} {score:.2f}  (about 1 = seamless)")
+        print(f"  {seam_line(name, getattr(material, name), score)}")
     print(f"glTF preview: {out / 'material.glb'}")
     print(f"Tiled preview: {out / 'basecolor_tiled_3x3.png'}")
     print(f"Relit under the paper's four corner lights: {out / 'relit_corners.png'}")
     return 0
+
+
+def seam_line(name: str, tensor: torch.Tensor, score: float) -> str:
+    """One line of the seam report: the map's seam score and what it means (a constant map has no seam to
+    measure; at most about 1 the wrap-around step is like the steps beside it; well above 1 is a visible seam)."""
+    if float(tensor.max() - tensor.min()) < 1e-6:
+        return f"seam score {name:<10} -     (a constant map: nothing to measure)"
+    verdict = "seamless" if score <= 1.5 else "a visible seam"
+    return f"seam score {name:<10} {score:.2f}  ({verdict}; about 1 or less tiles, well above 1 is a seam)"

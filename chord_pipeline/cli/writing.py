@@ -10,6 +10,7 @@ from pathlib import Path
 import torch
 
 from ..materials import SIDECAR_NAME, Material, export_glb, export_material
+from ..materials.export import write_export_manifest
 from ..utils.files import staged_folder
 
 __all__ = ["destination_problem", "export_name", "failure_reason", "is_material_folder", "write_material"]
@@ -62,6 +63,8 @@ def write_material(
                 export_glb(material, staging / f"{name}.glb")
             else:
                 export_material(material, staging / profile, profile=profile, name=export_name(name))
+                # What the app's zips hold beside the textures: what each file is, and the engine's import steps.
+                write_export_manifest(material, staging / profile, profile=profile, name=export_name(name))
 
 
 def failure_reason(error: BaseException) -> str:

@@ -338,6 +338,36 @@ def export_manifest(
     return _manifest(material, profile, bit_depth, height_bit_depth, name)
 
 
+def write_export_manifest(
+    material: Material,
+    directory: str | os.PathLike,
+    profile: str = "gltf",
+    bit_depth: int = 8,
+    height_bit_depth: int = 16,
+    name: str | None = None,
+) -> list[Path]:
+    """Writes the `material.json` and `README.txt` that explain an `export_material` folder (what `zip_material`
+    puts in its archive), atomically, beside the exported files. Same arguments as `export_material`; returns the
+    two files."""
+    name = _check_arguments(material, profile, bit_depth, height_bit_depth, name)
+    manifest = _manifest(material, profile, bit_depth, height_bit_depth, name)
+    text = _manifest_text(manifest)
+    directory = Path(directory)
+    written = []
+    for file_name, content in ((SIDECAR_NAME, text), (README_NAME, export_readme(manifest))):
+        with atomic_file(directory / file_name) as file:
+            file.write(content.encode("utf-8"))
+        written.append(directory / file_name)
+    return written
+
+
+def _manifest_text(manifest: dict[str, Any]) -> str:
+    try:
+        return json.dumps(manifest, indent=2, ensure_ascii=False, allow_nan=False)
+    except (TypeError, ValueError) as err:
+        raise ValueError(f"`material.metadata` must be JSON-serialisable: {err}") from err
+
+
 def zip_material(
     material: Material,
     path: str | os.PathLike,
@@ -380,10 +410,7 @@ def zip_material(
     if path.exists() and not overwrite:
         raise FileExistsError(f"`path` {str(path)!r} already exists; pass `overwrite=True`.")
     manifest = _manifest(material, profile, bit_depth, height_bit_depth, name)
-    try:
-        manifest_text = json.dumps(manifest, indent=2, ensure_ascii=False, allow_nan=False)
-    except (TypeError, ValueError) as err:
-        raise ValueError(f"`material.metadata` must be JSON-serialisable: {err}") from err
+    manifest_text = _manifest_text(manifest)
 
     with tempfile.TemporaryDirectory(prefix="chord_export_") as staging:
         files = export_material(material, staging, profile, bit_depth, height_bit_depth, name)
