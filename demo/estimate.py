@@ -3,6 +3,7 @@
 import dataclasses
 from functools import partial
 from pathlib import Path
+from typing import Any
 
 import gradio as gr
 import torch
@@ -56,7 +57,7 @@ def estimate_material(
         make_tileable=None if make_tileable is None else bool(make_tileable),
     )
     height, width = material.size
-    details = {"size": f"{width}x{height}", "processing resolution": resolution or "native"}
+    details = {"size": f"{width}x{height}", "processing resolution": processing_note(estimator, resolution, tensor)}
     if original is not None and original != (width, height):
         details["size"] += f" (downscaled from {original[0]}x{original[1]}; `chord estimate` keeps full size)"
     tiling = material.metadata.get("tiling", {})
@@ -68,6 +69,17 @@ def estimate_material(
         details["input"] = f"{verdict}, seam score {tiling['input_seam_score']:.2f}"
     note = result_note("Estimated material", describe_estimator(estimator), details, estimator_details(estimator))
     return material, note, tensor
+
+
+def processing_note(estimator: Any, resolution: int, image: torch.Tensor) -> str:
+    """What the processing resolution was for this image: the classic estimator never upsamples (an image smaller
+    than the setting is estimated at its own size), Chord runs at the setting whatever the image's size."""
+    side = max(image.shape[-2:])
+    if not resolution:
+        return f"native ({side} px)"
+    if estimator.model.get("name") == "classic" and resolution >= side:
+        return f"native ({side} px; the setting {resolution} is above the image's size, which is not upsampled)"
+    return f"{resolution} px (longer side)"
 
 
 def estimate_job(

@@ -106,9 +106,20 @@ class ModelManager:
 
     @property
     def generation_size(self) -> int:
+        """The side of generated textures: `CHORD_GENERATION_SIZE`, else SDXL's 1024 on an accelerator and 512 on a
+        CPU (a quarter of the work)."""
         if self.settings.generation_size:
             return self.settings.generation_size
         return 1024 if self.device.type != "cpu" else 512
+
+    def size_note(self) -> str:
+        """Why results of the generation tabs have the size they have, for their notes."""
+        size = self.generation_size
+        if self.settings.generation_size:
+            return f"{size}x{size} (CHORD_GENERATION_SIZE)"
+        if size == 512:
+            return "512x512 (the size on a CPU: a quarter of SDXL's 1024; set CHORD_GENERATION_SIZE to change it)"
+        return f"{size}x{size}"
 
     # --- availability -------------------------------------------------------------------------------------------
 

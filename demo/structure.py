@@ -66,7 +66,7 @@ def structure_to_material(
         note = result_note(
             f"Offline: a material from the {kind} map",
             material.metadata.get("prompt_match", "procedural palette"),
-            {"size": f"{size}x{size}"},
+            {"size": context.models.size_note()},
             f"No generation: the {kind} map is the height (normal from its slopes), and the colours and roughness "
             "come from the procedural palette the prompt's words name. The texture shown is the control map.",
         )
@@ -92,7 +92,12 @@ def structure_to_material(
         f"Material following a {kind} map",
         f"SDXL `{generator.model_id}` + ControlNet `{context.settings.controlnets[kind]}` + "
         f"{describe_estimator(context.models.estimator())}",
-        {"seed": result.seed, "control scale": float(scale), "steps": int(steps), "size": f"{size}x{size}"},
+        {
+            "seed": result.seed,
+            "control scale": float(scale),
+            "steps": int(steps),
+            "size": context.models.size_note(),
+        },
         estimator_details(context.models.estimator()),
     )
     return result.material, note, load_image(result.texture)[0]
@@ -134,6 +139,12 @@ def build(context: AppContext) -> None:
             raise gr.Error(str(err), title="Please check the input", print_exception=False) from None
 
     preview_button.click(preview, [source, kind], control, api_name="control_map")
+
+    def refresh(source, kind):  # a preview of another control type would be stale: make this one's, or clear it
+        return preview(source, kind) if source else None
+
+    kind.change(refresh, [source, kind], control, api_visibility="private")
+    source.change(lambda: None, None, control, api_visibility="private", queue=False)
 
     connect_job(
         context,

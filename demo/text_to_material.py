@@ -121,7 +121,7 @@ def text_to_material(
             "seed": result.seed,
             "steps": int(steps),
             "guidance": float(guidance),
-            "size": f"{size}x{size}",
+            "size": context.models.size_note(),
             "surface preset": preset or "none (no finish word in the prompt)",
         },
     )
