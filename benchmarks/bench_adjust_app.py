@@ -40,8 +40,8 @@ from demo.adjust_panel import (  # noqa: E402
 )
 from demo.context import AppContext  # noqa: E402
 from demo.material_view import (  # noqa: E402
+    ADJUST_PREVIEW_SIDE,
     MAP_LABELS,
-    PREVIEW_SIDE,
     preview_lights,
     publish_material,
     result_values,
@@ -72,7 +72,7 @@ def main() -> None:
             path, source, adjusted = adjust_result(
                 context.workspace, cache, str(folder), NO_PRESET, False, "rust_free", *sliders, None
             )
-            adjustment_previews(path, source, adjusted, lights, PREVIEW_SIDE)
+            adjustment_previews(path, source, adjusted, lights, ADJUST_PREVIEW_SIDE)
             map_thumbnails(path, adjusted, MAP_LABELS)
             shown_at = time.perf_counter()
             save_adjustment(context.workspace, cache, str(folder))

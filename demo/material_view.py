@@ -50,7 +50,10 @@ SHAPES = ("plane", "sphere")
 BIT_DEPTHS = ("8-bit", "16-bit")
 DEFAULT_AZIMUTH = CHORD_LIGHT_AZIMUTH  # Chord's light, from the top-left
 DEFAULT_ELEVATION = 45.0
-PREVIEW_SIDE = 768  # the tiled preview is shown at most this large
+# The tiled preview's largest side: 384 px a tile, worth the image's fullscreen button (a result's and a light's
+# preview are made at it; an adjustment's quick preview at `ADJUST_PREVIEW_SIDE`, its tiles 256 px).
+PREVIEW_SIDE = 1152
+ADJUST_PREVIEW_SIDE = 768
 POINT_LIGHT_DISTANCE = 8.0  # in the renderer's units (the material spans 10 x 10)
 
 
@@ -281,7 +284,7 @@ class MaterialView:
             try:
                 path, source, adjusted = adjust_result(self.workspace, self.sources, folder, *own)
                 lights = preview_lights(*controls[:3])
-                tiled, relit, before_after = adjustment_previews(path, source, adjusted, lights, PREVIEW_SIDE)
+                tiled, relit, before_after = adjustment_previews(path, source, adjusted, lights, ADJUST_PREVIEW_SIDE)
                 gallery = map_thumbnails(path, adjusted, MAP_LABELS)
             except InputError as err:
                 gr.Warning(str(err), title="Please check the adjustment", duration=15)
@@ -359,7 +362,10 @@ def create_material_view(workspace: Workspace, name: str) -> MaterialView:
             )
             with gr.Row():
                 tiled = gr.Image(
-                    label="3x3 tiled preview (relit)", type="filepath", interactive=False, elem_id=f"{name}-tiled"
+                    label="3x3 tiled preview (relit; the fullscreen button enlarges it)",
+                    type="filepath",
+                    interactive=False,
+                    elem_id=f"{name}-tiled",
                 )
                 relit = gr.Image(label="Relit", type="filepath", interactive=False, elem_id=f"{name}-relit")
             with gr.Row():
