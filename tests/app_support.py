@@ -5,10 +5,12 @@ Import from a test module after `pytest.importorskip("gradio")` (the compat envi
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 import numpy as np
 import torch
+from concurrency import closed_port_url, free_port
 
 from chord_pipeline.io.images import save_image
 from chord_pipeline.models.tiny_models import (
@@ -85,38 +87,23 @@ def editor_value(image: torch.Tensor, box: tuple[int, int, int, int] | None) -> 
     return {"background": background, "layers": [layer], "composite": background}
 
 
-# --- the app as `make run` starts it -------------------------------------------------------------------------------
+# --- the app as a user starts it -----------------------------------------------------------------------------------
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
+# The app's script, which `make run` and a Hugging Face Space run (the Space's `app_file`), under this interpreter.
+APP_COMMAND = (sys.executable, str(REPO_ROOT / "app.py"))
 URL_LINE = "Chord app running at "
 
 
-def make_run_command() -> list[str]:
-    """The recipe of `make run` (from the Makefile), with `$(BIN)/python` replaced by this interpreter."""
-    import shlex
-    import sys
-
-    lines = (REPO_ROOT / "Makefile").read_text().splitlines()
-    recipe = lines[lines.index(next(line for line in lines if line.startswith("run:"))) + 1].strip()
-    return shlex.split(recipe.replace("$(BIN)/python", shlex.quote(sys.executable)))
-
-
-def free_port() -> int:
-    import socket
-
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return sock.getsockname()[1]
-
-
 class AppProcess:
-    """`make run`'s command in a subprocess on a free port, offline, with its folders under `root`. `env` adds
-    environment variables; a value of `None` removes one (e.g. `HF_HUB_OFFLINE=None`)."""
+    """The app's script (`APP_COMMAND`) in a subprocess on a free port, offline, with its folders under `root`.
+    `env` adds environment variables; a value of `None` removes one (e.g. `HF_HUB_OFFLINE=None`)."""
 
     def __init__(self, root: Path, timeout: float = 240.0, **env: str | None):
         import os
         import subprocess
         import threading
+        import time
 
         self.root = root
         self.workdir = root / "workdir"
@@ -133,7 +120,7 @@ class AppProcess:
         }
         environment = {name: value for name, value in environment.items() if value is not None}
         self.process = subprocess.Popen(
-            make_run_command(),
+            list(APP_COMMAND),
             cwd=REPO_ROOT,
             env=environment,
             stdout=subprocess.PIPE,
@@ -150,7 +137,10 @@ class AppProcess:
                     found.set()
 
         threading.Thread(target=read, daemon=True).start()
-        if not found.wait(timeout) or self.process.poll() is not None:
+        deadline = time.monotonic() + timeout
+        while not found.wait(0.5) and self.process.poll() is None and time.monotonic() < deadline:
+            pass  # an app that exits (an import error) fails at once, not after the timeout
+        if not found.is_set() or self.process.poll() is not None:
             self.stop()
             raise RuntimeError("the app did not print its URL:\n" + "".join(self.lines[-40:]))
         self.url = next(line for line in self.lines if line.startswith(URL_LINE))[len(URL_LINE) :].strip()
@@ -164,3 +154,42 @@ class AppProcess:
                 self.process.wait(30)
             except subprocess.TimeoutExpired:
                 self.process.kill()
+
+
+def firewalled_app(root: Path) -> AppProcess:
+    """The app on a machine whose firewall blocks the hub: `HF_ENDPOINT` at a closed local port, no `HF_HUB_OFFLINE`,
+    every setting at its default."""
+    return AppProcess(
+        root, HF_ENDPOINT=closed_port_url(), HF_HUB_OFFLINE=None, CHORD_ESTIMATOR=None, CHORD_ALLOW_DOWNLOADS=None
+    )
+
+
+def rendered_texture(path: Path, family: str, size: int, seed: int = 3) -> Path:
+    """A procedural `family` material rendered by the reference renderer under the directional light, saved at
+    `path` (an input that looks like a photographed texture)."""
+    from chord_pipeline.data.rendering import render_training_image
+    from chord_pipeline.physics.render import Lights
+    from chord_pipeline.procedural import generate_material
+
+    material = generate_material(family, size, seed=seed)
+    return save_image(path, render_training_image(material, Lights.directional())[0][0])
+
+
+def estimate_call(client, image: Path, size: int):
+    """One Estimate request through `gradio_client` at processing size `size`, every other input (the view's
+    controls, making it tileable) at its default; returns the endpoint's outputs."""
+    from gradio_client import handle_file
+
+    return client.predict(image=handle_file(str(image)), resolution=size, api_name="/estimate")
+
+
+def at_once(call, count: int) -> tuple[list, float]:
+    """`call(index)` for every index below `count`, all on threads at the same time; the results in index order and
+    the wall time in seconds."""
+    import concurrent.futures
+    import time
+
+    started = time.perf_counter()
+    with concurrent.futures.ThreadPoolExecutor(count) as pool:
+        results = list(pool.map(call, range(count)))
+    return results, time.perf_counter() - started

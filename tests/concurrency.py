@@ -1,7 +1,9 @@
-"""Running test jobs on threads at the same time (requests that must not disturb each other)."""
+"""Test work side by side: jobs on threads released together (requests that must not disturb each other), and local
+ports for processes (a free one to listen on, a closed one that refuses at once)."""
 
 from __future__ import annotations
 
+import socket
 import threading
 from collections.abc import Callable
 from typing import Any
@@ -28,3 +30,15 @@ def run_at_once(jobs: dict[str, Callable[[], Any]], timeout: float = 120.0) -> t
         thread.join(timeout)
     assert not any(thread.is_alive() for thread in threads), f"a job ran past {timeout} s"
     return results, errors
+
+
+def free_port() -> int:
+    """A local TCP port nothing listens on now (bound, read, closed), for a server or launcher to take."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
+
+
+def closed_port_url() -> str:
+    """The URL of a local port nothing listens on: connecting to it is refused at once (a hub behind a firewall)."""
+    return f"http://127.0.0.1:{free_port()}"

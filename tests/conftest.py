@@ -9,8 +9,10 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
+import huggingface_hub.constants
 import pytest
 import torch
+from concurrency import closed_port_url
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 GOLDEN_ENV = "CHORD_GOLDEN_DIR"
@@ -68,8 +70,8 @@ def golden_cases(golden_dir: Path) -> dict[str, torch.Tensor]:
 @pytest.fixture(scope="module")
 def one_thread():
     """One intra-op thread for a module (`pytestmark = pytest.mark.usefixtures("one_thread")`): tiny networks gain
-    nothing from more, and on a busy machine several threads per process are many times slower (measured on two
-    shared cores: a 32x32 `ChordPipeline` call of the tiny model 1.4 s with one thread, 10-13 s with two)."""
+    nothing from more, and on a busy machine the threads of several processes contend for the same cores, which
+    makes each call many times slower than on one thread."""
     previous = torch.get_num_threads()
     torch.set_num_threads(1)
     yield
@@ -87,3 +89,35 @@ def isolated_cache(tmp_path_factory):
         os.environ.pop("CHORD_CACHE_DIR", None)
     else:
         os.environ["CHORD_CACHE_DIR"] = previous
+
+
+# --- The Hugging Face hub, never the real one ------------------------------------------------------------------------
+
+
+@pytest.fixture
+def offline_hub(monkeypatch, tmp_path) -> Path:
+    """`HF_HUB_OFFLINE` set (the variable and `huggingface_hub`'s constant) and an empty hub cache of the test's own
+    (returned): nothing is downloaded, nothing cached on this machine is found."""
+    cache = tmp_path / "hub-cache"
+    monkeypatch.setenv("HF_HUB_OFFLINE", "1")
+    monkeypatch.setattr(huggingface_hub.constants, "HF_HUB_OFFLINE", True)
+    monkeypatch.setattr(huggingface_hub.constants, "HF_HUB_CACHE", str(cache))
+    return cache
+
+
+@pytest.fixture
+def online_hub(monkeypatch, tmp_path) -> Path:
+    """No `HF_HUB_OFFLINE`, and an empty hub cache of the test's own (returned)."""
+    cache = tmp_path / "hub-cache"
+    monkeypatch.delenv("HF_HUB_OFFLINE", raising=False)
+    monkeypatch.setattr(huggingface_hub.constants, "HF_HUB_CACHE", str(cache))
+    return cache
+
+
+@pytest.fixture
+def closed_hub(online_hub: Path, monkeypatch) -> str:
+    """A firewall that blocks the hub: `online_hub` with the endpoint at a closed local port (returned; a fresh one per
+    test, so no remembered answer carries over)."""
+    url = closed_port_url()
+    monkeypatch.setattr(huggingface_hub.constants, "ENDPOINT", url)
+    return url

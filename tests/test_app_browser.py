@@ -1,6 +1,7 @@
-"""The app as `make run` starts it on a machine whose firewall blocks the hub (`HF_ENDPOINT` at a closed local port,
-no `HF_HUB_OFFLINE`, every setting at its default): called through `gradio_client` as a user's script would, and in
-a real browser (Debian's headless Chromium, driven by Playwright's Python package).
+"""The app as a user starts it (`python app.py`, what `make run` runs) on a machine whose firewall blocks the hub
+(`HF_ENDPOINT` at a closed local port, no `HF_HUB_OFFLINE`, every setting at its default): called through
+`gradio_client` as a user's script would, and in a real browser (Debian's headless Chromium, driven by Playwright's
+Python package). How long the first estimate takes there is a figure of `benchmarks/bench_app_server.py`.
 
 The set-up (`.ci/run`, or `make browser-deps`) installs the system `chromium` package; Playwright's own browser
 download is never used (`executable_path` points at the system browser). Without Chromium the test skips with the
@@ -18,12 +19,9 @@ import pytest
 pytest.importorskip("gradio")
 sync_api = pytest.importorskip("playwright.sync_api")
 
-from app_support import AppProcess, free_port  # noqa: E402
+from app_support import firewalled_app, rendered_texture  # noqa: E402
 
-from chord_pipeline.data.rendering import render_training_image  # noqa: E402
 from chord_pipeline.io.images import save_image  # noqa: E402
-from chord_pipeline.physics.render import Lights  # noqa: E402
-from chord_pipeline.procedural import generate_material  # noqa: E402
 
 # A subprocess, a browser, a notebook kernel, a load or a whole session: `make test` and CI run it, `make test-fast`
 # does not.
@@ -56,34 +54,18 @@ def _chromium() -> str:
 
 @pytest.fixture(scope="module")
 def app(tmp_path_factory):
-    process = AppProcess(
-        tmp_path_factory.mktemp("browser"),
-        HF_ENDPOINT=f"http://127.0.0.1:{free_port()}",  # nothing listens there
-        HF_HUB_OFFLINE=None,
-        CHORD_ESTIMATOR=None,
-        CHORD_ALLOW_DOWNLOADS=None,
-    )
+    process = firewalled_app(tmp_path_factory.mktemp("browser"))
     yield process
     process.stop()
-
-
-def rendered_texture(path: Path, family: str, size: int, seed: int = 3) -> Path:
-    material = generate_material(family, size, seed=seed)
-    return save_image(path, render_training_image(material, Lights.directional())[0][0])
 
 
 def test_every_tab_answers_with_the_hub_unreachable(app, tmp_path):
     """Only the inputs a user gives (an image, a prompt), every other parameter at its default: each endpoint
     returns a material, from the backend the app preselected because the hub does not answer."""
-    import time
-
     gradio_client = pytest.importorskip("gradio_client")
     client = gradio_client.Client(app.url, verbose=False)
     image = gradio_client.handle_file(str(rendered_texture(tmp_path / "cobblestones.png", "cobblestones", 512)))
-    started = time.perf_counter()
     note = client.predict(image=image, api_name="/estimate")[0]
-    first_estimate = time.perf_counter() - started
-    print(f"first 512x512 estimate answered in {first_estimate:.1f} s")  # the figure the README reports
     assert "Classic estimator, the offline default" in note and "did not answer" in note
     note, _, gallery = client.predict(prompt="mossy cobblestones", api_name="/text_to_material")[:3]
     assert "procedural" in note.lower() and len(gallery) >= 5

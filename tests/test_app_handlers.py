@@ -10,7 +10,7 @@ import torch
 
 gr = pytest.importorskip("gradio")
 
-from app_support import classic_context, editor_value, free_port, texture, tiny_context, upload  # noqa: E402
+from app_support import classic_context, editor_value, texture, tiny_context, upload  # noqa: E402
 
 from chord_pipeline.io.images import load_image  # noqa: E402
 from chord_pipeline.materials import MAP_NAMES, Material  # noqa: E402
@@ -93,7 +93,8 @@ def test_job_publishes_everything_the_view_shows(classic):
     with zipfile.ZipFile(archive) as bundle:
         names = bundle.namelist()
     assert any(name.endswith(".glb") for name in names) and any("normal" in name.lower() for name in names)
-    assert {Path(name).stem for name in files} >= set(MAP_NAMES[:5]) | {"sphere"}
+    stems = {Path(name).stem for name in files}
+    assert stems >= (set(MAP_NAMES[:5]) - {"normal"}) | {"normal_directx", "sphere"}  # the normal says its convention
     assert Material.load(folder / MATERIAL_DIR).size == (32, 32)
 
 
@@ -142,7 +143,13 @@ def test_non_images_and_oversized_images_get_clear_messages(classic):
         classic.workspace.load_image(str(root / "uploads" / "notes.png"), "Texture")
     big = upload(root, "big.png", torch.rand(3, 8, 300))
     with pytest.raises(InputError, match="largest side allowed here is 256 px"):
-        estimate.estimate_material(classic, big, 0, CancelToken())
+        classic.workspace.load_image(big, "Texture")  # the other tabs refuse it
+    # Estimate works on it downscaled to the largest side shown, and says so (up to 4x as large is decoded).
+    material, note, shown = estimate.estimate_material(classic, big, 0, CancelToken())
+    assert material.size == (8, 256) and "downscaled from 300x8" in note  # 6.8 rows: at least MIN_TEXTURE_SIDE
+    huge = upload(root, "huge.png", torch.rand(3, 8, 1100))
+    with pytest.raises(InputError, match="largest side allowed here is 1024 px"):
+        estimate.estimate_material(classic, huge, 0, CancelToken())
     with pytest.raises(InputError, match="please upload an image"):
         estimate.estimate_material(classic, None, 0, CancelToken())
 
@@ -449,7 +456,9 @@ def test_model_manager_offline(tmp_path):
     settings = Settings.from_env({}, workdir=tmp_path, allow_downloads=False, checkpoint=str(tmp_path / "none"))
     manager = ModelManager(settings)
     assert not manager.chord_weights_available() and not manager.sdxl_available()
-    assert "offline default" in manager.estimator_label() and "CHORD_SDXL_MODEL" in manager.generation_label()
+    assert "offline default" in manager.estimator_label() and "not available" in manager.generation_label()
+    # How to add SDXL is said in the Models panel, not in every tab.
+    assert "CHORD_SDXL_MODEL" in manager.status_markdown() and "CHORD_SDXL_MODEL" not in manager.generation_label()
     estimator = manager.estimator()
     assert estimator.model["name"] == "classic" and manager.estimator() is estimator  # loaded once
     with pytest.raises(ModelUnavailable, match="CHORD_SDXL_MODEL"):
@@ -519,23 +528,20 @@ def test_exr_uploads_are_checked_like_the_others(classic):
     assert check_upload_file(fake, "Texture", classic.settings) == f"Texture: {NOT_AN_IMAGE}"
 
 
-def test_model_manager_with_the_hub_unreachable(tmp_path, monkeypatch):
+def test_model_manager_with_the_hub_unreachable(tmp_path, monkeypatch, closed_hub):
     """Behind a firewall (downloads allowed, no HF_HUB_OFFLINE) every model reads as unavailable after one short
     probe, the backends fall back, and nothing waits on download retries."""
     import huggingface_hub
-    import huggingface_hub.constants
 
     from demo.models import ModelManager
 
-    monkeypatch.delenv("HF_HUB_OFFLINE", raising=False)
-    monkeypatch.setattr(huggingface_hub.constants, "ENDPOINT", f"http://127.0.0.1:{free_port()}")  # nothing there
     monkeypatch.setattr(huggingface_hub, "hf_hub_download", None)  # any download attempt would fail loudly
     settings = Settings.from_env({}, workdir=tmp_path, allow_downloads=True, estimator="auto")
     manager = ModelManager(settings)
     status = manager.recheck()
     assert "did not answer" in manager.availability("sdxl").reason and "**SDXL**: unavailable" in status
     assert not manager.generation_ready() and not manager.generation_ready(controlnet="depth")
-    assert "CHORD_SDXL_MODEL" in manager.generation_label()
+    assert "CHORD_SDXL_MODEL" in manager.status_markdown() and "not available" in manager.generation_label()
     estimator = manager.estimator()
     assert estimator.name == "classic" and "did not answer" in estimator.why
     assert manager.estimator_label().startswith("Classic estimator, the offline default")
@@ -562,7 +568,7 @@ def test_zerogpu_wraps_the_gpu_jobs_only_where_spaces_is_there(tmp_path, monkeyp
     preloaded = []
     monkeypatch.setattr(context.models, "preload", lambda: preloaded.append(True))
     chord_app.create_app(context)
-    jobs = ["text_to_material", "image_to_material", "structure_to_material", "edit_region", "estimate_material"]
+    jobs = ["text_to_material", "image_to_material", "structure_to_material", "edit_region", "estimate_job"]
     assert sorted(wrapped) == sorted(jobs) and preloaded == [True]
     wrapped.clear()
     monkeypatch.setitem(sys.modules, "spaces", None)  # `import spaces` raises ImportError

@@ -1,8 +1,9 @@
-"""`make run` on this machine, then a burst of 20 concurrent Estimate requests at 512x512 against that one app."""
+"""The app as a user starts it (`python app.py`, what `make run` runs), then a burst of 20 concurrent Estimate requests
+at 512x512 against that one app: every response the estimate of its own input, and the server's memory back where it
+was. How long the burst takes is a figure of `benchmarks/bench_app_server.py`."""
 
 from __future__ import annotations
 
-import concurrent.futures
 import gc
 import time
 from pathlib import Path
@@ -15,9 +16,9 @@ gradio_client = pytest.importorskip("gradio_client")
 psutil = pytest.importorskip("psutil")
 httpx = pytest.importorskip("httpx")
 
-from app_support import AppProcess  # noqa: E402
+from app_support import AppProcess, at_once, estimate_call, rendered_texture  # noqa: E402
 
-from chord_pipeline.io.images import load_image, save_image  # noqa: E402
+from chord_pipeline.io.images import load_image  # noqa: E402
 from chord_pipeline.loading import classic_estimator  # noqa: E402
 from demo.examples import EXAMPLE_MATERIALS  # noqa: E402
 
@@ -25,7 +26,6 @@ from demo.examples import EXAMPLE_MATERIALS  # noqa: E402
 # does not.
 pytestmark = pytest.mark.slow
 
-CONTROLS = (135.0, 45.0, "directional", "sphere", "gltf", "8-bit")
 BURST = 20
 SIZE = 512
 TTL = 900  # nothing expires during the test: the burst must not lose uploads waiting in the queue
@@ -45,24 +45,19 @@ def app(tmp_path_factory):
     process.stop()
 
 
-def test_make_run_starts_the_app_and_prints_its_url(app):
+def test_the_app_script_starts_the_app_and_prints_its_url(app):
     assert app.url.startswith("http://127.0.0.1:")
     page = httpx.get(app.url, timeout=30)
     assert page.status_code == 200 and "Chord" in page.text
 
 
 def test_burst_of_concurrent_estimates(app, tmp_path):
-    from chord_pipeline.data.rendering import render_training_image
-    from chord_pipeline.physics.render import Lights
-    from chord_pipeline.procedural import generate_material
-
     # Five different 512x512 textures, so a mixed-up response would show.
     inputs, expected = [], []
     # What the app runs: the classic estimator through `LoadedEstimator.estimate`, which judges each input's tiling.
     estimator = classic_estimator("the load test", processing_resolution=SIZE)
     for family, seed in EXAMPLE_MATERIALS:
-        image = render_training_image(generate_material(family, SIZE, seed=seed + 10), Lights.directional())[0]
-        path = save_image(tmp_path / f"{family}.png", image[0])
+        path = rendered_texture(tmp_path / f"{family}.png", family, SIZE, seed=seed + 10)
         inputs.append(path)
         expected.append(estimator.estimate(load_image(path), {}).basecolor)
 
@@ -70,9 +65,7 @@ def test_burst_of_concurrent_estimates(app, tmp_path):
     server = psutil.Process(app.process.pid)
 
     def estimate(index: int):
-        return client.predict(
-            gradio_client.handle_file(str(inputs[index % len(inputs)])), SIZE, *CONTROLS, api_name="/estimate"
-        )
+        return estimate_call(client, inputs[index % len(inputs)], SIZE)
 
     for index in range(3):  # warm-up: first use loads the estimator and fills the allocator's pools
         estimate(index)
@@ -80,10 +73,7 @@ def test_burst_of_concurrent_estimates(app, tmp_path):
     time.sleep(1)
     memory_before = server.memory_info().rss
 
-    started = time.time()
-    with concurrent.futures.ThreadPoolExecutor(BURST) as pool:
-        results = list(pool.map(estimate, range(BURST)))
-    burst_seconds = time.time() - started
+    results, _ = at_once(estimate, BURST)
 
     for index, (note, _, gallery, *_previews, archive, _) in enumerate(results):
         assert "Classic" in note
@@ -98,10 +88,6 @@ def test_burst_of_concurrent_estimates(app, tmp_path):
     time.sleep(1)
     memory_after = server.memory_info().rss
     grown = (memory_after - memory_before) / 2**20
-    print(
-        f"burst of {BURST}: {burst_seconds:.1f} s; server RSS {memory_before / 2**20:.0f} -> "
-        f"{memory_after / 2**20:.0f} MiB"
-    )
     assert grown < 100, f"server memory grew by {grown:.0f} MiB over the burst"
 
     # Temporary files: the app keeps at most MAX_RESULTS result folders (Gradio's copies expire with them after the

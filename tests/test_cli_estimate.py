@@ -461,31 +461,18 @@ def test_no_weights_configured_falls_back_to_the_classic_estimator_and_says_so(
     assert sidecar(tmp_path / "out2" / "a")["metadata"]["model"]["why"] == "--estimator classic"
 
 
-def closed_port_url() -> str:
-    """The URL of a local port nothing listens on (bound, read, closed): connecting to it is refused at once."""
-    import socket
-
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
-        sock.bind(("127.0.0.1", 0))
-        return f"http://127.0.0.1:{sock.getsockname()[1]}"
-
-
 def test_an_unreachable_hub_falls_back_to_the_classic_estimator_without_a_download(
-    tmp_path: Path, capsys: pytest.CaptureFixture, monkeypatch: pytest.MonkeyPatch
+    tmp_path: Path, capsys: pytest.CaptureFixture, monkeypatch: pytest.MonkeyPatch, closed_hub: str
 ) -> None:
     """A firewall that blocks the hub, without HF_HUB_OFFLINE (`HF_ENDPOINT` at a closed port, as `huggingface_hub`
-    reads it): the download whose retries took half a minute is never tried, the classic material is written, and
-    the output says why."""
+    reads it): the download, whose retries would hold the command up, is never tried, the classic material is
+    written, and the output says why."""
     import huggingface_hub
-    import huggingface_hub.constants
 
     def no_download(*args, **kwargs):
         raise AssertionError(f"no download may be tried when the hub does not answer: {kwargs}")
 
-    monkeypatch.delenv("HF_HUB_OFFLINE", raising=False)
     monkeypatch.delenv("CHORD_CHECKPOINT", raising=False)
-    monkeypatch.setattr(huggingface_hub.constants, "ENDPOINT", closed_port_url())
-    monkeypatch.setattr(huggingface_hub.constants, "HF_HUB_CACHE", str(tmp_path / "hub-cache"))
     monkeypatch.setattr(huggingface_hub, "hf_hub_download", no_download)
     image = write_image(tmp_path / "a.png", size=(32, 32))
     out = tmp_path / "out"

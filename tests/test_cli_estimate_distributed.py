@@ -6,15 +6,14 @@ from __future__ import annotations
 import json
 import os
 import re
-import socket
 import subprocess
 import sys
-import time
 from pathlib import Path
 from types import SimpleNamespace
 
 import pytest
 import torch
+from concurrency import free_port
 
 from chord_pipeline.cli import main
 from chord_pipeline.cli.common import Console, ExitCode, Processes, launched_by_accelerate, write_line
@@ -147,12 +146,6 @@ def write_textures(folder: Path) -> list[Path]:
     return sorted(folder.iterdir())
 
 
-def free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return sock.getsockname()[1]
-
-
 def folder_files(folder: Path) -> dict[str, bytes]:
     return {str(path.relative_to(folder)): path.read_bytes() for path in sorted(folder.rglob("*")) if path.is_file()}
 
@@ -181,9 +174,7 @@ def test_two_processes_estimate_each_input_once_and_match_one_process(
     command += ["--estimator", "classic"]
     env = {k: v for k, v in os.environ.items() if k not in ("WORLD_SIZE", "RANK", "LOCAL_RANK", "MASTER_PORT")}
     env.update(ACCELERATE_USE_CPU="1", OMP_NUM_THREADS="1", HF_HUB_OFFLINE="1")
-    started = time.perf_counter()
     result = subprocess.run(command, env=env, cwd=REPO_ROOT, capture_output=True, text=True, timeout=300)
-    elapsed = time.perf_counter() - started
     # A process exits 1 (an input failed), which the launcher reports as its own failure, status 1.
     assert result.returncode == 1, result.stderr[-3000:]
     assert f'File "{REPO_ROOT / "chord_pipeline"}' not in result.stderr, result.stderr[-3000:]  # no traceback of ours
@@ -214,4 +205,3 @@ def test_two_processes_estimate_each_input_once_and_match_one_process(
     assert sorted(os.listdir(launched)) == sorted(os.listdir(single)) == sorted(p.stem for p in inputs if p != corrupt)
     assert folder_files(launched) == folder_files(single)
     assert json.loads((launched / "bricks" / "material.json").read_text())["metadata"]["settings"]["device"] == "cpu"
-    print(f"2-process launch: {elapsed:.1f} s")

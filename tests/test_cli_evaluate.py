@@ -8,22 +8,14 @@ import sys
 from pathlib import Path
 
 import pytest
-import torch
 
 from chord_pipeline.cli import main
 from chord_pipeline.evaluation.metrics import EVALUATED_MAPS
 from chord_pipeline.procedural import generate_material
 
+pytestmark = pytest.mark.usefixtures("one_thread")
+
 SIZE = 32
-
-
-@pytest.fixture(autouse=True)
-def _one_thread():
-    # The test machine's cores are shared: small tensors run many times faster on one thread than contended on two.
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
 
 
 @pytest.fixture(autouse=True)

@@ -117,9 +117,7 @@ def test_generate_bad_inputs_exit_2(tiny_model, tmp_path, capsys, extra, prompt,
     assert not (tmp_path / "out").exists()
 
 
-def test_generate_missing_model_offline_exit_3(tmp_path, capsys, monkeypatch):
-    monkeypatch.setenv("HF_HUB_OFFLINE", "1")
-    monkeypatch.setattr("huggingface_hub.constants.HF_HUB_OFFLINE", True, raising=False)
+def test_generate_missing_model_offline_exit_3(tmp_path, capsys, offline_hub):
     assert main(_args(Path("nobody/nothing"), tmp_path / "out")) == 3
     err = capsys.readouterr().err
     assert "'nobody/nothing'" in err and "HF_HUB_OFFLINE" in err and "GB" in err
@@ -127,29 +125,18 @@ def test_generate_missing_model_offline_exit_3(tmp_path, capsys, monkeypatch):
     assert not (tmp_path / "out").exists()
 
 
-def test_generate_with_the_hub_closed_fails_fast_naming_the_model(tmp_path, capsys, monkeypatch):
+def test_generate_with_the_hub_closed_fails_fast_naming_the_model(tmp_path, capsys, monkeypatch, closed_hub):
     """A firewall that blocks the hub, without HF_HUB_OFFLINE: a model that is not cached fails before diffusers is
     asked to load it (no retries), with exit 3 and the reason."""
-    import socket
-
-    import huggingface_hub.constants
-
     from chord_pipeline.pipelines.generation import ChordMaterialGenerator
-
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
-        sock.bind(("127.0.0.1", 0))
-        closed = f"http://127.0.0.1:{sock.getsockname()[1]}"
 
     def no_load(*args, **kwargs):
         raise AssertionError("SDXL may not be loaded when the hub does not answer and it is not cached")
 
-    monkeypatch.delenv("HF_HUB_OFFLINE", raising=False)
-    monkeypatch.setattr(huggingface_hub.constants, "ENDPOINT", closed)
-    monkeypatch.setattr(huggingface_hub.constants, "HF_HUB_CACHE", str(tmp_path / "hub-cache"))
     monkeypatch.setattr(ChordMaterialGenerator, "from_pretrained", no_load)
     assert main(_args(Path("nobody/nothing"), tmp_path / "out")) == 3
     err = capsys.readouterr().err
-    assert "the SDXL model 'nobody/nothing'" in err and closed in err and "did not answer" in err
+    assert "the SDXL model 'nobody/nothing'" in err and closed_hub in err and "did not answer" in err
     assert "HF_HUB_OFFLINE=1" in err and "GB" in err and "Traceback" not in err
     assert not (tmp_path / "out").exists()
 

@@ -29,16 +29,9 @@ from chord_pipeline.evaluation.metrics import (
 )
 from chord_pipeline.procedural import generate_material
 
+pytestmark = pytest.mark.usefixtures("one_thread")
+
 SIZE = 32
-
-
-@pytest.fixture(autouse=True)
-def _one_thread():
-    # The test machine's cores are shared: small tensors run many times faster on one thread than contended on two.
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
 
 
 @pytest.fixture(scope="module")

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import os
 import zipfile
+from functools import partial
 
 import cv2
 import numpy as np
@@ -13,7 +14,6 @@ import torch
 from random_materials import random_material
 
 from chord_pipeline.io.images import load_image
-from chord_pipeline.materials import Material
 from chord_pipeline.materials import export as export_module
 from chord_pipeline.materials.export import (
     EXPORT_PROFILES,
@@ -28,8 +28,7 @@ H, W = 16, 20
 TOLERANCE_8BIT = 0.5 / 255 + 1e-6
 
 
-def make_material(seed: int = 0, ambient_occlusion: bool = True, **kwargs) -> Material:
-    return random_material((H, W), seed, ambient_occlusion, **kwargs)
+make_material = partial(random_material, (H, W))
 
 
 def _raw(path) -> np.ndarray:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+from functools import partial
 
 import numpy as np
 import pygltflib
@@ -11,7 +12,7 @@ import torch
 from random_materials import random_material
 
 from chord_pipeline.io.images import load_image
-from chord_pipeline.materials import MAP_NAMES, Material
+from chord_pipeline.materials import MAP_NAMES
 from chord_pipeline.materials import gltf as gltf_module
 from chord_pipeline.materials.gltf import export_glb, load_glb
 
@@ -19,8 +20,7 @@ H, W = 16, 24
 TOLERANCE_8BIT = 0.5 / 255 + 1e-6
 
 
-def make_material(seed: int = 0, ambient_occlusion: bool = True, **kwargs) -> Material:
-    return random_material((H, W), seed, ambient_occlusion, **kwargs)
+make_material = partial(random_material, (H, W))
 
 
 def _embedded(gltf: pygltflib.GLTF2, texture_index: int, channels: int = 3) -> torch.Tensor:

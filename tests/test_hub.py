@@ -5,7 +5,6 @@ do with that. No real network: the hub is a closed local port, or a local HTTP s
 from __future__ import annotations
 
 import http.server
-import socket
 import threading
 from collections.abc import Iterator
 from pathlib import Path
@@ -21,31 +20,6 @@ from chord_pipeline.utils.hub import (
     hub_reachable,
     model_availability,
 )
-
-
-def closed_port_url() -> str:
-    """The URL of a local port nothing listens on (bound, read, closed): connecting to it is refused at once."""
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
-        sock.bind(("127.0.0.1", 0))
-        port = sock.getsockname()[1]
-    return f"http://127.0.0.1:{port}"
-
-
-@pytest.fixture
-def online(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> Path:
-    """No `HF_HUB_OFFLINE`, and an empty hub cache of this test's own (returned)."""
-    cache = tmp_path / "hub-cache"
-    monkeypatch.delenv("HF_HUB_OFFLINE", raising=False)
-    monkeypatch.setattr(huggingface_hub.constants, "HF_HUB_CACHE", str(cache))
-    return cache
-
-
-@pytest.fixture
-def closed_hub(online: Path, monkeypatch: pytest.MonkeyPatch) -> str:
-    """The hub endpoint at a closed local port (a fresh one per test, so no remembered answer carries over)."""
-    url = closed_port_url()
-    monkeypatch.setattr(huggingface_hub.constants, "ENDPOINT", url)
-    return url
 
 
 @pytest.fixture
@@ -79,7 +53,7 @@ def serve(status: int) -> tuple[http.server.ThreadingHTTPServer, str]:
 
 
 @pytest.fixture
-def answering_hub(online: Path, monkeypatch: pytest.MonkeyPatch) -> Iterator[str]:
+def answering_hub(online_hub: Path, monkeypatch: pytest.MonkeyPatch) -> Iterator[str]:
     """The hub endpoint at a local server that answers 404 (as the hub does for an unknown path)."""
     server, url = serve(404)
     monkeypatch.setattr(huggingface_hub.constants, "ENDPOINT", url)
@@ -138,7 +112,7 @@ def test_offline_mode_is_unreachable_without_a_request(closed_hub: str, monkeypa
 
 @pytest.mark.parametrize(("status", "reachable"), [(200, True), (401, True), (404, True), (502, False)])
 def test_an_answer_is_reachable_unless_a_proxy_says_it_could_not_reach(
-    online: Path, monkeypatch: pytest.MonkeyPatch, status: int, reachable: bool
+    online_hub: Path, monkeypatch: pytest.MonkeyPatch, status: int, reachable: bool
 ) -> None:
     """Any answer means the hub is there (a 401 or 404 refuses this request only); a 5xx is a proxy that failed."""
     server, url = serve(status)
@@ -159,8 +133,8 @@ def test_the_timeout_is_checked(closed_hub: str) -> None:
 # ------------------------------------------------------------------------------------------ where a model stands
 
 
-def test_model_availability_states(closed_hub: str, online: Path, tmp_path: Path, monkeypatch) -> None:
-    cache_file(online, "owner/cached", "model_index.json")
+def test_model_availability_states(closed_hub: str, online_hub: Path, tmp_path: Path, monkeypatch) -> None:
+    cache_file(online_hub, "owner/cached", "model_index.json")
     folder = tmp_path / "my_model"
     folder.mkdir()
     assert model_availability("owner/cached", "model_index.json") == Availability("local", "found locally")
@@ -184,8 +158,8 @@ def test_a_model_the_hub_can_send_is_downloadable(answering_hub: str) -> None:
     assert model_availability("owner/elsewhere", "model_index.json", allow_downloads=False).state == "unavailable"
 
 
-def test_hub_load_kwargs(closed_hub: str, online: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    cache_file(online, "owner/cached", "config.json")
+def test_hub_load_kwargs(closed_hub: str, online_hub: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    cache_file(online_hub, "owner/cached", "config.json")
     # Cached while the hub does not answer: read from the cache only, never waiting on the hub.
     assert hub_load_kwargs("the ControlNet", "owner/cached", "config.json", "controlnet") == {"local_files_only": True}
     with pytest.raises(ModelLoadError) as info:
@@ -230,7 +204,7 @@ def test_loaders_fail_fast_naming_the_model(closed_hub: str, monkeypatch: pytest
         load_generator("owner/sdxl", device="cpu", dtype="float32")
 
 
-def test_a_cached_checkpoint_resolves_with_the_hub_closed(closed_hub: str, online: Path, monkeypatch) -> None:
+def test_a_cached_checkpoint_resolves_with_the_hub_closed(closed_hub: str, online_hub: Path, monkeypatch) -> None:
     """The cache keeps working with no network: the cached file comes back without a request to the hub."""
     from huggingface_hub import file_download
 
@@ -241,7 +215,7 @@ def test_a_cached_checkpoint_resolves_with_the_hub_closed(closed_hub: str, onlin
         raise AssertionError("the hub may not be asked for a cached file when it does not answer")
 
     monkeypatch.setattr(file_download, "get_hf_file_metadata", no_request)
-    cached = cache_file(online, CHORD_HUB_REPO, CHORD_CHECKPOINT_FILENAME)
+    cached = cache_file(online_hub, CHORD_HUB_REPO, CHORD_CHECKPOINT_FILENAME)
     assert resolve_checkpoint(None) == cached
     with pytest.raises(ChordWeightsNotFoundError, match="could not be reached.*did not answer.*HF_HUB_OFFLINE=1"):
         resolve_checkpoint("owner/elsewhere")

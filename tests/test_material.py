@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+from functools import partial
 
 import cv2
 import numpy as np
@@ -19,8 +20,7 @@ from chord_pipeline.materials import folder as material_module
 H, W = 16, 24
 
 
-def make_material(seed: int = 0, ambient_occlusion: bool = True, **kwargs) -> Material:
-    return random_material((H, W), seed, ambient_occlusion, **kwargs)
+make_material = partial(random_material, (H, W))
 
 
 def _leftovers(directory) -> list[str]:

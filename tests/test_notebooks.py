@@ -226,22 +226,3 @@ def test_notebook_uses_the_real_weights_when_present(path, runner, tmp_path):
     notebook = _run(runner, path, tmp_path, cell_timeout=REAL_WEIGHTS_CELL_TIMEOUT, local_weights=True)
     assert not _problems(path.name, notebook)
     assert REAL_WEIGHTS_LABEL in _text_outputs(notebook)
-
-
-def test_the_notebooks_are_one_command_away():
-    """`make notebooks` installs the notebook extra and starts Jupyter on `notebooks/`; the quick start shows it."""
-    import subprocess
-
-    makefile = (REPO_ROOT / "Makefile").read_text()
-    assert re.search(r"^\.PHONY:.*\bnotebooks\b", makefile, re.MULTILINE)  # the folder must not satisfy the target
-    recipe = subprocess.run(
-        ["make", "-n", "notebooks", "VENV=/nonexistent-venv"],
-        cwd=REPO_ROOT,
-        capture_output=True,
-        text=True,
-        check=True,
-    ).stdout
-    assert '-e ".[notebooks]"' in recipe and "jupyter lab notebooks/" in recipe
-    readme = (REPO_ROOT / "README.md").read_text()
-    quick_start = readme[readme.index("## Quick start") : readme.index("## Status")]
-    assert "make notebooks" in quick_start

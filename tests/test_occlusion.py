@@ -76,9 +76,9 @@ def test_cavities_are_darker_than_peaks():
     quarter = SIZE // (4 * 2)  # a quarter period of the two-period crate
     peaks = occlusion[quarter, quarter], occlusion[3 * quarter, 3 * quarter]
     pits = occlusion[quarter, 3 * quarter], occlusion[3 * quarter, quarter]
-    print(f"\negg crate: peaks {[round(float(v), 4) for v in peaks]}, pits {[round(float(v), 4) for v in pits]}")
-    assert all(float(value) >= 1.0 - 1e-6 for value in peaks)
-    assert all(float(value) < 0.9 for value in pits)
+    figures = f"egg crate: peaks {[round(float(v), 4) for v in peaks]}, pits {[round(float(v), 4) for v in pits]}"
+    assert all(float(value) >= 1.0 - 1e-6 for value in peaks), figures
+    assert all(float(value) < 0.9 for value in pits), figures
     assert float(occlusion.min()) >= 0.0 and float(occlusion.max()) <= 1.0
 
     rows, cols = torch.meshgrid(torch.arange(SIZE), torch.arange(SIZE), indexing="ij")
@@ -103,8 +103,7 @@ def test_periodic_occlusion_tiles_and_follows_a_circular_shift():
     height = periodic_relief()
     occlusion = ambient_occlusion(height)
     score = seam_score(occlusion).item()
-    print(f"\nocclusion seam score on a periodic height: {score:.3f}")
-    assert score <= 1.5
+    assert score <= 1.5, f"occlusion seam score on a periodic height: {score:.3f}"
     assert occlusion.std().item() > 1e-3  # not trivially flat
     shifted = ambient_occlusion(torch.roll(height, shifts=(11, 23), dims=(-2, -1)))
     assert (shifted - torch.roll(occlusion, shifts=(11, 23), dims=(-2, -1))).abs().max().item() <= 1e-6

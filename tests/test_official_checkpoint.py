@@ -375,13 +375,6 @@ def test_check_keys_reports_every_kind_of_mismatch():
 # Missing weights give instructions, not a traceback
 
 
-@pytest.fixture
-def offline(monkeypatch, tmp_path):
-    monkeypatch.setenv("HF_HUB_OFFLINE", "1")
-    monkeypatch.setattr(huggingface_hub.constants, "HF_HUB_OFFLINE", True)
-    monkeypatch.setattr(huggingface_hub.constants, "HF_HUB_CACHE", str(tmp_path / "hub-cache"))
-
-
 def _assert_instructions(message: str) -> None:
     assert CHORD_HUB_REPO in message
     assert "accept" in message and "terms" in message
@@ -389,7 +382,7 @@ def _assert_instructions(message: str) -> None:
 
 
 @pytest.mark.parametrize("reference", ["does/not/exist.safetensors", None], ids=["hub-path", "default"])
-def test_offline_and_not_cached(offline, reference):
+def test_offline_and_not_cached(offline_hub, reference):
     with pytest.raises(ChordWeightsNotFoundError) as info:
         resolve_checkpoint(reference)
     message = str(info.value)

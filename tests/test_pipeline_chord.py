@@ -21,17 +21,31 @@ the grid search, run on the same bits, picks the same candidates.
 
 from __future__ import annotations
 
-import contextlib
 import inspect
 import math
 from pathlib import Path
 
-import huggingface_hub.constants
 import numpy as np
 import PIL.Image
 import pygltflib
 import pytest
 import torch
+from chord_support import (
+    MAP_NAMES,
+    changed_picks,
+    end_to_end_figures,
+    golden_case,
+    golden_pipeline,
+    max_abs,
+    mean_abs,
+    padding,
+    periodic_noise,
+    roll,
+    run,
+    shift_errors,
+    stage_figures,
+    tiny_chord,
+)
 from concurrency import run_at_once
 from diffusers.models.upsampling import Upsample2D
 
@@ -39,9 +53,6 @@ from chord_pipeline import Material, seam_score
 from chord_pipeline.materials.gltf import export_glb, load_glb
 from chord_pipeline.models.seamless import get_conv_padding
 from chord_pipeline.physics.grid_search import search_roughness_metalness
-from chord_pipeline.physics.irradiance import approximate_irradiance
-from chord_pipeline.physics.lighting import estimate_light_direction
-from chord_pipeline.physics.normals import renormalize_normal
 from chord_pipeline.pipelines.chord import ChordPipeline, ChordPipelineOutput
 from chord_pipeline.training.initialization import random_components
 
@@ -49,7 +60,6 @@ pytestmark = pytest.mark.usefixtures("one_thread")
 
 CASES = (0, 1, 2)
 CASE_PADDING = {0: "zeros", 1: "zeros", 2: "circular"}
-MAP_NAMES = ("basecolor", "normal", "roughness", "metalness", "height")
 MAP_CHANNELS = {"basecolor": 3, "normal": 3, "roughness": 1, "metalness": 1, "height": 1}
 # A fixed light for the equivariance checks (the estimated one depends on where things are in the image).
 FIXED_LIGHT = torch.tensor([0.6, -0.5, math.sqrt(0.5)])
@@ -60,118 +70,55 @@ SHIFT = (12, 20)
 FLOAT64_TOL = 1e-5
 
 
-def _max(a: torch.Tensor, b: torch.Tensor) -> float:
-    return (a - b).abs().max().item()
-
-
-def _mean(a: torch.Tensor, b: torch.Tensor) -> float:
-    return (a - b).abs().mean().item()
-
-
-@contextlib.contextmanager
-def padding(pipe: ChordPipeline, mode: str):
-    """Runs a block with another padding, restoring the previous one after."""
-    previous = pipe.config.padding
-    pipe.set_padding(mode)
-    try:
-        yield pipe
-    finally:
-        pipe.set_padding(previous)
-
-
-def run(pipe: ChordPipeline, image, **kwargs) -> ChordPipelineOutput:
-    kwargs.setdefault("processing_resolution", 0)
-    kwargs.setdefault("output_type", "pt")
-    return pipe(image, **kwargs)
-
-
 # ---------------------------------------------------------------------------------------------------------------------
 # Fidelity to the official implementation (golden/README.md, "How close is close enough")
 
 
 @pytest.fixture(scope="module")
 def pipe(golden_dir: Path) -> ChordPipeline:
-    pipe = ChordPipeline.from_official_checkpoint(
-        golden_dir / "official_tiny_weights.safetensors", base_config=golden_dir / "official_tiny", padding="zeros"
-    )
-    pipe.set_progress_bar_config(disable=True)
+    pipe = golden_pipeline(golden_dir)
     assert pipe.size_multiple == 4
     return pipe
+
+
+# The tolerances of golden/README.md per figure of `stage_figures`: whether a figure is within it, and as words.
+STAGE_TOLERANCES = {
+    "basecolor step max abs": (lambda value: value <= 2e-3, "2e-3"),
+    "approxIrr max abs": (lambda value: value <= 1e-5, "1e-5"),
+    "light angle (degrees)": (lambda value: value <= 2.0, "2 degrees"),
+    "light length - sqrt(1.5)": (lambda value: value <= 1e-6, "1e-6 (not normalised)"),
+    "normal step max abs": (lambda value: value <= 2e-3, "2e-3"),
+    "grid search identical picks": (lambda value: value >= 0.99, ">= 0.99"),
+    "rou_met step max abs": (lambda value: value <= 2e-3, "2e-3"),
+    **{
+        f"post-processing {name} max abs": (lambda value: value <= 1e-5, "1e-5")
+        for name in ("basecolor", "normal", "roughness", "metalness")
+    },
+}
 
 
 @pytest.mark.parametrize("case", CASES)
 def test_stage_fidelity(pipe, golden_cases, case):
     """Each stage fed the stored upstream tensors (float32, native resolution)."""
-    g = {key[len(f"case{case}.") :]: value for key, value in golden_cases.items() if key.startswith(f"case{case}.")}
-    image = g["input"]
-    figures, failures = {}, []
-
-    def check(name: str, value: float, ok: bool, tolerance: str) -> None:
-        figures[name] = value
-        if not ok:
-            failures.append(f"{name} = {value:.3g} (tolerance {tolerance})")
-
-    with padding(pipe, CASE_PADDING[case]), torch.no_grad():
-        render = pipe.encode(image)
-        basecolor = pipe.predict("basecolor", {"render": render})
-        value = _max(basecolor, g["raw.basecolor"])
-        check("basecolor step max abs", value, value <= 2e-3, "2e-3")
-
-        irradiance = approximate_irradiance(image, g["raw.basecolor"])
-        value = _max(irradiance, g["raw.approxIrr"])
-        check("approxIrr max abs", value, value <= 1e-5, "1e-5")
-
-        light = estimate_light_direction(g["raw.approxIrr"])[0]
-        cosine = torch.dot(light, g["light_direction"]) / (light.norm() * g["light_direction"].norm())
-        value = math.degrees(math.acos(cosine.clamp(-1, 1).item()))
-        check("light angle (degrees)", value, value <= 2.0, "2 degrees")
-        value = abs(light.norm().item() - math.sqrt(1.5))
-        check("light length - sqrt(1.5)", value, value <= 1e-6, "1e-6 (not normalised)")
-
-        normal = pipe.predict("normal", {"render": render, "approxIrr": pipe.encode(g["raw.approxIrr"])})
-        value = _max(normal, g["raw.normal"])
-        check("normal step max abs", value, value <= 2e-3, "2e-3")
-
-        rm = search_roughness_metalness(image, g["raw.basecolor"], g["raw.normal"], g["light_direction"])
-        same = ((rm - g["raw.approxRM"][:, :2]).abs() <= 1e-6).all(dim=1).float().mean().item()
-        check("grid search identical picks", same, same >= 0.99, ">= 0.99")
-
-        rou_met = pipe.predict("rou_met", {"render": render, "approxRM": pipe.encode(g["raw.approxRM"])})
-        value = _max(rou_met, g["raw.rou_met"])
-        check("rou_met step max abs", value, value <= 2e-3, "2e-3")
-
-    post = {
-        "basecolor": (g["raw.basecolor"], g["out.basecolor"]),
-        "normal": (renormalize_normal(g["raw.normal"]), g["out.normal"]),
-        "roughness": (g["raw.rou_met"][:, 0], g["out.roughness"]),
-        "metalness": (g["raw.rou_met"][:, 1], g["out.metalness"]),
-    }
-    for name, (ours, reference) in post.items():
-        value = _max(ours, reference)
-        check(f"post-processing {name} max abs", value, value <= 1e-5, "1e-5")
-    print(f"\ncase {case} stages: " + ", ".join(f"{k}: {v:.3g}" for k, v in figures.items()))
+    with padding(pipe, CASE_PADDING[case]):
+        figures = stage_figures(pipe, golden_case(golden_cases, case))
+    failures = [
+        f"{name} = {figures[name]:.3g} (tolerance {tolerance})"
+        for name, (ok, tolerance) in STAGE_TOLERANCES.items()
+        if not ok(figures[name])
+    ]
     assert not failures, f"case {case}: " + "; ".join(failures) + f" | all figures: {figures}"
 
 
 @pytest.mark.parametrize("case", CASES)
 def test_end_to_end_fidelity(pipe, golden_cases, case):
-    image = golden_cases[f"case{case}.input"]
     with padding(pipe, CASE_PADDING[case]):
-        out = run(pipe, image)
-    figures = {
-        "basecolor max abs": _max(out.basecolor, golden_cases[f"case{case}.out.basecolor"]),
-        "normal mean abs": _mean(out.normal, golden_cases[f"case{case}.out.normal"]),
-        "roughness mean abs": _mean(out.roughness[:, 0], golden_cases[f"case{case}.out.roughness"]),
-        "metalness mean abs": _mean(out.metalness[:, 0], golden_cases[f"case{case}.out.metalness"]),
-    }
-    print(f"\ncase {case} end to end: " + ", ".join(f"{k}: {v:.3g}" for k, v in figures.items()))
+        figures = end_to_end_figures(pipe, golden_case(golden_cases, case))
     assert figures["basecolor max abs"] <= 1e-2, figures
     assert figures["normal mean abs"] <= 2e-3, figures
     assert figures["roughness mean abs"] <= 0.03, figures
     assert figures["metalness mean abs"] <= 0.03, figures
-    light = out.light_direction[0]
-    reference = golden_cases[f"case{case}.light_direction"]
-    angle = math.degrees(math.acos((torch.dot(light, reference) / (light.norm() * reference.norm())).clamp(-1, 1)))
+    angle = figures["light angle (degrees)"]
     assert angle <= 2.0, f"end-to-end light off by {angle:.3g} degrees"
 
 
@@ -189,8 +136,7 @@ def get_dummy_components() -> dict:
 
 @pytest.fixture(scope="module")
 def tiny() -> ChordPipeline:
-    pipe = ChordPipeline(**get_dummy_components())
-    pipe.set_progress_bar_config(disable=True)
+    pipe = tiny_chord("zeros")
     assert pipe.size_multiple == 4 and pipe.dtype == torch.float32
     return pipe
 
@@ -198,31 +144,19 @@ def tiny() -> ChordPipeline:
 @pytest.fixture(scope="module")
 def tiny64() -> ChordPipeline:
     """The same pipeline with float64 weights, for runs that must agree (see the module docstring)."""
-    pipe = ChordPipeline(**get_dummy_components()).to(torch.float64)
-    pipe.set_progress_bar_config(disable=True)
-    return pipe
-
-
-def _periodic_noise(size: int, seed: int, cutoff: float = 6.0) -> torch.Tensor:
-    """Smooth random noise that tiles exactly (low-pass filtered in Fourier space), [1,3,size,size] in [0.1, 0.9]."""
-    noise = torch.randn(1, 3, size, size, generator=torch.Generator().manual_seed(seed), dtype=torch.float64)
-    frequency = torch.fft.fftfreq(size, d=1.0 / size, dtype=torch.float64)
-    radius2 = frequency[:, None] ** 2 + frequency[None, :] ** 2
-    smooth = torch.fft.ifft2(torch.fft.fft2(noise) * torch.exp(-radius2 / cutoff**2)).real
-    low, high = smooth.amin(dim=(-2, -1), keepdim=True), smooth.amax(dim=(-2, -1), keepdim=True)
-    return (0.1 + 0.8 * (smooth - low) / (high - low)).float()
+    return tiny_chord("zeros", torch.float64)
 
 
 @pytest.fixture(scope="module")
 def small() -> torch.Tensor:
     """A 32x32 texture, [1,3,32,32]."""
-    return _periodic_noise(32, seed=1, cutoff=8.0)
+    return periodic_noise(32, seed=1, cutoff=8.0)
 
 
 @pytest.fixture(scope="module")
 def texture() -> torch.Tensor:
     """A 64x64 tileable texture, [1,3,64,64]."""
-    return _periodic_noise(64, seed=2, cutoff=12.0)
+    return periodic_noise(64, seed=2, cutoff=12.0)
 
 
 @pytest.fixture(scope="module")
@@ -230,7 +164,7 @@ def pair() -> torch.Tensor:
     """Two different 32x32 textures, [2,3,32,32]: 32x32 planes fill whole vector registers, so the grid search's
     element-wise operations take the same code path for one image as for the batch (see
     `test_grid_search_is_batch_independent`)."""
-    return torch.cat([_periodic_noise(32, seed=3, cutoff=8.0), _periodic_noise(32, seed=4, cutoff=8.0)])
+    return torch.cat([periodic_noise(32, seed=3, cutoff=8.0), periodic_noise(32, seed=4, cutoff=8.0)])
 
 
 # ---------------------------------------------------------------------------------------------------------------------
@@ -287,7 +221,7 @@ def test_output_types(tiny, small):
 
 @pytest.mark.parametrize("processing_resolution", [0, 64])
 def test_outputs_at_input_size_for_a_non_multiple_size(tiny, processing_resolution):
-    image = _periodic_noise(48, seed=5)[..., :30, :45]
+    image = periodic_noise(48, seed=5)[..., :30, :45]
     out = run(tiny, image, processing_resolution=processing_resolution)
     for name in MAP_NAMES:
         assert getattr(out, name).shape == (1, MAP_CHANNELS[name], 30, 45), name
@@ -326,7 +260,7 @@ def test_input_formats(tiny, small):
         ("uint8-grey", "grey-as-rgb"),
     ):
         for map_name in MAP_NAMES:
-            difference = _max(getattr(outputs[name], map_name), getattr(outputs[reference], map_name))
+            difference = max_abs(getattr(outputs[name], map_name), getattr(outputs[reference], map_name))
             assert difference <= 1e-5, f"{name} vs {reference}, {map_name}: {difference:.3g}"
 
 
@@ -345,8 +279,7 @@ def test_batch_equals_single_calls(tiny64, pair):
         batched = run(tiny64, pair, batch_size=batch_size)
         for name in (*MAP_NAMES, "light_direction"):
             expected = torch.cat([getattr(single, name) for single in singles])
-            difference = _max(getattr(batched, name), expected)
-            print(f"\nbatch_size={batch_size} vs single calls (float64 weights), {name}: max abs {difference:.3g}")
+            difference = max_abs(getattr(batched, name), expected)
             assert difference <= FLOAT64_TOL, f"batch_size={batch_size}, {name}: max abs {difference:.3g}"
     # One light per image, estimated from each image (the reference would share one across the batch).
     lights = torch.cat([single.light_direction for single in singles])
@@ -355,7 +288,7 @@ def test_batch_equals_single_calls(tiny64, pair):
     # List input: the same batch.
     listed = run(tiny64, [pair[0], pair[1]], batch_size=2)
     for name in MAP_NAMES:
-        assert _max(getattr(listed, name), getattr(batched, name)) <= FLOAT64_TOL, name
+        assert max_abs(getattr(listed, name), getattr(batched, name)) <= FLOAT64_TOL, name
 
 
 @pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
@@ -387,9 +320,9 @@ def test_given_light_direction_is_used(tiny, small):
     given = run(tiny, small, light_direction=light)
     assert torch.equal(given.light_direction, light[None])
     # The light enters only at the grid search: basecolor and normal are unchanged, roughness/metalness move.
-    assert _max(given.basecolor, estimated.basecolor) == 0
-    assert _max(given.normal, estimated.normal) == 0
-    moved = _mean(given.roughness, estimated.roughness) + _mean(given.metalness, estimated.metalness)
+    assert max_abs(given.basecolor, estimated.basecolor) == 0
+    assert max_abs(given.normal, estimated.normal) == 0
+    moved = mean_abs(given.roughness, estimated.roughness) + mean_abs(given.metalness, estimated.metalness)
     assert moved > 1e-3, f"roughness/metalness did not react to the light ({moved:.3g})"
     # [B, 3] form.
     again = run(tiny, small, light_direction=light[None])
@@ -400,13 +333,11 @@ def test_given_light_direction_is_used(tiny, small):
 # Save / load
 
 
-def test_save_and_load(tiny, tiny64, small, tmp_path, monkeypatch):
+def test_save_and_load(tiny, tiny64, small, tmp_path, offline_hub):
     """`save_pretrained` / `from_pretrained` offline keep the config (the padding is re-applied from it), the
     weights bit for bit, and the outputs. The outputs are compared with float64 weights (module docstring): in
     float32, loaded tensors may sit at other alignments, for which the CPU kernels round differently (measured on
     the golden weights: 3e-6 on basecolor, 4.6e-5 on normal), enough to flip a grid-search pick. Measured: 0."""
-    monkeypatch.setenv("HF_HUB_OFFLINE", "1")
-    monkeypatch.setattr(huggingface_hub.constants, "HF_HUB_OFFLINE", True)
     tiny.save_pretrained(tmp_path / "float32")
     loaded = ChordPipeline.from_pretrained(tmp_path / "float32")
     for name in ("unet", "vae"):
@@ -430,29 +361,12 @@ def test_save_and_load(tiny, tiny64, small, tmp_path, monkeypatch):
     assert get_conv_padding(loaded.unet)["zeros"] == 0
     assert torch.equal(loaded.unet.prompt_embeds, tiny64.unet.prompt_embeds)
     actual = run(loaded, small)
-    differences = {name: _max(getattr(actual, name), getattr(expected, name)) for name in MAP_NAMES}
-    print(f"\nsave/load max abs differences (float64 weights): {differences}")
+    differences = {name: max_abs(getattr(actual, name), getattr(expected, name)) for name in MAP_NAMES}
     assert max(differences.values()) <= FLOAT64_TOL, differences
 
 
 # ---------------------------------------------------------------------------------------------------------------------
 # Seamlessness
-
-
-def _roll(image: torch.Tensor) -> torch.Tensor:
-    return torch.roll(image, shifts=SHIFT, dims=(-2, -1))
-
-
-def _standardise(height: torch.Tensor) -> torch.Tensor:
-    return (height - height.mean()) / height.std()
-
-
-def _shift_errors(pipe, image, grid_search_view="perspective"):
-    out = run(pipe, image, light_direction=FIXED_LIGHT, grid_search_view=grid_search_view)
-    shifted = run(pipe, _roll(image), light_direction=FIXED_LIGHT, grid_search_view=grid_search_view)
-    errors = {name: _max(_roll(getattr(out, name)), getattr(shifted, name)) for name in MAP_NAMES}
-    errors["height (standardised)"] = _max(_roll(_standardise(out.height)), _standardise(shifted.height))
-    return out, shifted, errors
 
 
 def test_seamless_chain_is_shift_equivariant(tiny64, texture):
@@ -470,25 +384,22 @@ def test_seamless_chain_is_shift_equivariant(tiny64, texture):
     """
     assert all(s % tiny64.size_multiple == 0 for s in SHIFT)
     with padding(tiny64, "seamless"):
-        out, shifted, errors = _shift_errors(tiny64, texture)
-        ortho_out, ortho_shifted, ortho_errors = _shift_errors(tiny64, texture, "orthographic")
-
-    def picks(image, result, view):
-        return search_roughness_metalness(image, result.basecolor, result.normal, FIXED_LIGHT, view=view)
-
+        out, shifted, errors = shift_errors(tiny64, texture, SHIFT, FIXED_LIGHT)
+        ortho_out, ortho_shifted, ortho_errors = shift_errors(tiny64, texture, SHIFT, FIXED_LIGHT, "orthographic")
     changed = {
-        view: (_roll(picks(texture, a, view)) != picks(_roll(texture), b, view)).any(dim=1).float().mean().item()
+        view: changed_picks(texture, a, b, SHIFT, FIXED_LIGHT, view)
         for view, (a, b) in (("perspective", (out, shifted)), ("orthographic", (ortho_out, ortho_shifted)))
     }
     perspective = {
-        "roughness mean abs": _mean(_roll(out.roughness), shifted.roughness),
-        "metalness mean abs": _mean(_roll(out.metalness), shifted.metalness),
+        "roughness mean abs": mean_abs(roll(out.roughness, SHIFT), shifted.roughness),
+        "metalness mean abs": mean_abs(roll(out.metalness, SHIFT), shifted.metalness),
         "roughness max abs": errors["roughness"],
         "picks changed (fraction)": changed["perspective"],
     }
-    print(f"\nperspective rough/metal: {perspective}")
-    message = f"seamless shift errors: {errors}; orthographic: {ortho_errors}; perspective rough/metal: {perspective}"
-    print("\n" + message + f"; orthographic picks changed: {changed['orthographic']:.3g}")
+    message = (
+        f"seamless shift errors: {errors}; orthographic: {ortho_errors}; perspective rough/metal: {perspective}; "
+        f"orthographic picks changed: {changed['orthographic']:.3g}"
+    )
     for name in ("basecolor", "normal"):
         assert errors[name] <= 1e-3, message
         assert ortho_errors[name] <= 1e-3, message
@@ -505,8 +416,7 @@ def test_reference_paddings_are_not_shift_equivariant(tiny, texture, mode):
     convolution circularly but keeps the VAE encoder's constant hand pad, which alone breaks the equivariance.
     Measured max abs: basecolor 0.75 and 0.56, normal 0.99 and 0.96 (zeros, circular)."""
     with padding(tiny, mode):
-        _, _, errors = _shift_errors(tiny, texture)
-    print(f"\n{mode} shift errors: {errors}")
+        _, _, errors = shift_errors(tiny, texture, SHIFT, FIXED_LIGHT)
     assert max(errors["basecolor"], errors["normal"]) > 1e-3, errors
 
 
@@ -518,7 +428,7 @@ def test_tiled_mode(tiny):
     """A 128x128 periodic texture in 64x64 tiles (the tiny nets' multiple is 4) with seamless padding: outputs at the
     input's size that tile as well as the whole-image result (measured basecolor seam scores: tiled 0.96, whole
     1.08)."""
-    image = _periodic_noise(128, seed=5)
+    image = periodic_noise(128, seed=5)
     with padding(tiny, "seamless"):
         tiled = run(tiny, image, processing_resolution=64, tiled=True)
         whole = run(tiny, image, processing_resolution=0, light_direction=tiled.light_direction)
@@ -528,7 +438,6 @@ def test_tiled_mode(tiny):
         name: (seam_score(getattr(tiled, name)).item(), seam_score(getattr(whole, name)).item())
         for name in ("basecolor", "normal")
     }
-    print(f"\ntiled vs whole seam scores: {scores}")
     tiled_score, whole_score = scores["basecolor"]
     assert tiled_score <= max(1.5, 1.25 * whole_score), scores
     assert abs(tiled_score - whole_score) <= 0.25 * whole_score + 0.1, scores
@@ -555,8 +464,7 @@ def test_ambient_occlusion_reaches_the_material_orm_and_glb(tiny, small, tmp_pat
     occlusion = out.ambient_occlusion
     assert occlusion.shape == (1, 1, 32, 32) and occlusion.min() >= 0 and occlusion.max() <= 1
     score = seam_score(occlusion).item()
-    print(f"\nambient occlusion seam score (seamless): {score:.3f}")
-    assert score <= 1.5
+    assert score <= 1.5, f"ambient occlusion seam score {score:.3f}"
     material = out.to_materials()[0]
     assert torch.equal(material.ambient_occlusion, occlusion[0]) and torch.equal(material.orm()[0], occlusion[0, 0])
     path = export_glb(material, tmp_path / "chord.glb")
@@ -632,7 +540,7 @@ def test_none_is_the_config_default_and_zero_native(tiny, small):
         tiny.register_to_config(default_processing_resolution=1024)
     assert torch.equal(default.basecolor, upscaled.basecolor)
     assert upscaled.basecolor.shape == native.basecolor.shape
-    assert _max(upscaled.basecolor, native.basecolor) > 1e-3
+    assert max_abs(upscaled.basecolor, native.basecolor) > 1e-3
     with pytest.raises(ValueError, match="default_processing_resolution"):
         ChordPipeline(**get_dummy_components(), default_processing_resolution=-1)
 
@@ -707,7 +615,7 @@ def test_step_callback_sees_each_step_and_can_replace_a_map(tiny, small):
     ]
     assert torch.equal(out.basecolor, torch.full_like(out.basecolor, 0.25))  # the replaced map fed the rest
     plain = tiny(small, processing_resolution=0, output_type="pt")
-    assert _max(out.normal, plain.normal) > 1e-4  # the normal step ran on the replaced basecolor (its irradiance)
+    assert max_abs(out.normal, plain.normal) > 1e-4  # the normal step ran on the replaced basecolor (its irradiance)
     with pytest.raises(ValueError, match="`callback_on_step_end_tensor_inputs`"):
         tiny(small, callback_on_step_end=record, callback_on_step_end_tensor_inputs=["latents"])
 

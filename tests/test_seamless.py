@@ -16,6 +16,7 @@ from types import SimpleNamespace
 import pytest
 import torch
 import torch.nn.functional as F
+from chord_support import tiny_vae
 from diffusers import AutoencoderKL, DDPMScheduler, DiffusionPipeline, UNet2DConditionModel
 from diffusers.models.downsampling import Downsample2D
 from torch import nn
@@ -45,21 +46,6 @@ IMAGE_SHIFT = (LATENT_SHIFT[0] * VAE_STRIDE, LATENT_SHIFT[1] * VAE_STRIDE)
 UNET_SHIFT = (2 * UNET_STRIDE, 3 * UNET_STRIDE)
 
 
-def _tiny_vae() -> AutoencoderKL:
-    torch.manual_seed(0)
-    return AutoencoderKL(
-        in_channels=3,
-        out_channels=3,
-        down_block_types=("DownEncoderBlock2D",) * len(VAE_BLOCKS),
-        up_block_types=("UpDecoderBlock2D",) * len(VAE_BLOCKS),
-        block_out_channels=VAE_BLOCKS,
-        layers_per_block=1,
-        latent_channels=4,
-        norm_num_groups=4,
-        sample_size=IMAGE_SIZE,
-    ).eval()
-
-
 def _tiny_unet() -> UNet2DConditionModel:
     torch.manual_seed(1)
     return UNet2DConditionModel(
@@ -78,7 +64,7 @@ def _tiny_unet() -> UNet2DConditionModel:
 
 @pytest.fixture
 def vae() -> AutoencoderKL:
-    return _tiny_vae()
+    return tiny_vae(VAE_BLOCKS)
 
 
 @pytest.fixture

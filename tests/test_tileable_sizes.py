@@ -20,7 +20,7 @@ import math
 
 import pytest
 import torch
-from chord_support import tiny_chord
+from chord_support import periodic_noise, tiny_chord
 
 from chord_pipeline.pipelines.chord import ChordPipeline
 from chord_pipeline.pipelines.classic import ClassicChordEstimator
@@ -37,17 +37,6 @@ CHORD_PATHS = {
     "processing size": ((30, 50), {"processing_resolution": 24}, (15, 25), (16, 24)),
     "tiled": ((62, 98), {"processing_resolution": 32, "tiled": True, "tile_overlap": 0.5}, (31, 49), (64, 96)),
 }
-
-
-def periodic_noise(height: int, width: int, seed: int) -> torch.Tensor:
-    """Smooth random noise that tiles exactly (low-pass filtered in Fourier space), `[1, 3, H, W]` in [0.1, 0.9]."""
-    noise = torch.randn(1, 3, height, width, generator=torch.Generator().manual_seed(seed), dtype=torch.float64)
-    rows = torch.fft.fftfreq(height, d=1.0 / height, dtype=torch.float64)
-    cols = torch.fft.fftfreq(width, d=1.0 / width, dtype=torch.float64)
-    radius2 = rows[:, None] ** 2 + cols[None, :] ** 2
-    smooth = torch.fft.ifft2(torch.fft.fft2(noise) * torch.exp(-radius2 / 8.0**2)).real
-    low, high = smooth.amin(dim=(-2, -1), keepdim=True), smooth.amax(dim=(-2, -1), keepdim=True)
-    return (0.1 + 0.8 * (smooth - low) / (high - low)).float()
 
 
 @pytest.fixture(scope="module")
@@ -70,7 +59,7 @@ def shift_errors(estimator, image: torch.Tensor, shift: tuple[int, int], **kwarg
 def test_chord_maps_of_a_shifted_input_are_the_shifted_maps(chord64, path):
     (height, width), kwargs, shift, work_size = CHORD_PATHS[path]
     assert height % chord64.size_multiple and width % chord64.size_multiple  # sizes that are not multiples
-    image = periodic_noise(height, width, seed=1)
+    image = periodic_noise((height, width), seed=1, cutoff=8.0)
     errors = shift_errors(chord64, image, shift, grid_search_view="orthographic", **kwargs)
     assert max(errors.values()) <= FLOAT64_TOL, errors
 
@@ -80,7 +69,7 @@ def test_chord_networks_see_the_inputs_own_period(chord64, path, monkeypatch):
     """What the chain runs on is the input resampled periodically to a multiple of the stride (tiles of it in tiled
     mode): the input's own periodic signal, not a torus of another period."""
     (height, width), kwargs, _, work_size = CHORD_PATHS[path]
-    image = periodic_noise(height, width, seed=2)
+    image = periodic_noise((height, width), seed=2, cutoff=8.0)
     seen: list[torch.Tensor] = []
     real_run_chain = ChordPipeline.run_chain
 
@@ -108,7 +97,7 @@ def test_chord_networks_see_the_inputs_own_period(chord64, path, monkeypatch):
 
 def test_non_periodic_inputs_keep_their_padding(chord64, monkeypatch):
     """An input that does not tile is still padded by replication at native size, then cropped back."""
-    image = periodic_noise(30, 50, seed=3)
+    image = periodic_noise((30, 50), seed=3, cutoff=8.0)
     seen: list[torch.Tensor] = []
     real_run_chain = ChordPipeline.run_chain
     monkeypatch.setattr(
@@ -135,7 +124,7 @@ def test_classic_maps_of_a_shifted_input_are_the_shifted_maps(path):
     roughness levels flip at a few near-tied pixels)."""
     (height, width), kwargs, shift = CLASSIC_PATHS[path]
     estimator = ClassicChordEstimator()
-    image = periodic_noise(height, width, seed=4)
+    image = periodic_noise((height, width), seed=4, cutoff=8.0)
     out = estimator(image, output_type="pt", **kwargs)
     shifted = estimator(image.roll(shift, dims=(-2, -1)), output_type="pt", **kwargs)
     for name in ("basecolor", "normal", "height"):
@@ -152,7 +141,7 @@ def test_a_calls_padding_equals_the_in_place_switch_with_the_loaders_fast_paths(
     pipe.set_memory_format(torch.channels_last)
     assert pipe.unet.num_upsamplers and pipe.vae is not None
     pipe.set_fast_upsampling(True)
-    image = periodic_noise(32, 32, seed=5)
+    image = periodic_noise((32, 32), seed=5, cutoff=8.0)
     kwargs = {"processing_resolution": 0, "light_direction": FIXED_LIGHT, "output_type": "pt"}
     per_call = pipe(image, padding="seamless", grid_search_view="orthographic", **kwargs)
     pipe.set_padding("seamless")

@@ -9,24 +9,24 @@
   checkpoints are pipelines, pruned to the limit, and resume bit for bit; two accelerate processes end with identical
   weights; pre-training trains the `noise` input; `chord train` exit codes.
 
-Everything runs on tiny random models at 32 px (about 0.3 s per training step on two CPU cores).
+Everything runs on tiny random models at 32 px, on one intra-op thread (`benchmarks/bench_training.py` times the
+smoke run's steps).
 """
 
 from __future__ import annotations
 
 import json
 import os
-import shutil
-import socket
 import subprocess
 import sys
 import textwrap
 from pathlib import Path
 
-import huggingface_hub.constants
 import pytest
 import torch
+from concurrency import free_port
 from safetensors.torch import load_file, save_file
+from training_support import SIZE, SMOKE_STEPS, TINY_ARGS, smoke_args, straight_and_resumed
 
 from chord_pipeline.cli import main as cli_main
 from chord_pipeline.data import ProceduralMaterialDataset
@@ -66,25 +66,7 @@ from chord_pipeline.training.train_chord import (
     prune_checkpoints,
 )
 
-SIZE = 32
-# The options every script test shares: the tiny model at 32 px, the perceptual terms off (no VGG-16 weights here).
-TINY_ARGS = [
-    "--model_config",
-    "tiny",
-    "--resolution",
-    str(SIZE),
-    "--validation_resolution",
-    str(SIZE),
-    "--perceptual_weight",
-    "0",
-    "--render_perceptual_weight",
-    "0",
-    "--lr_warmup_steps",
-    "0",
-    "--learning_rate",
-    "1e-3",
-]
-SMOKE_STEPS = 200
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 
 def _batch(size: int = SIZE, count: int = 2, seed: int = 0) -> dict[str, torch.Tensor]:
@@ -110,22 +92,9 @@ def _random_vgg_file(path: Path, prefix: str = "", seed: int = 0) -> dict[str, t
     return features
 
 
-@pytest.fixture(autouse=True, scope="module")
-def one_thread():
-    """One intra-op thread for this module: the tiny networks gain nothing from two, and on a shared two-core machine
-    two threads per process are several times slower (measured: 0.7 s vs 2.9 s per step under load)."""
-    previous = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(previous)
-
-
 @pytest.fixture
-def offline_hub(monkeypatch, tmp_path):
-    """No network and an empty hub cache; no VGG-16 file configured."""
-    monkeypatch.setenv("HF_HUB_OFFLINE", "1")
-    monkeypatch.setattr(huggingface_hub.constants, "HF_HUB_OFFLINE", True)
-    monkeypatch.setattr(huggingface_hub.constants, "HF_HUB_CACHE", str(tmp_path / "hub-cache"))
+def no_vgg16(offline_hub, monkeypatch):
+    """No network and an empty hub cache (`offline_hub`); no VGG-16 file configured."""
     monkeypatch.delenv(VGG16_WEIGHTS_ENV, raising=False)
 
 
@@ -260,7 +229,7 @@ def test_vgg16_weights_are_read_from_safetensors_only(tmp_path):
         load_vgg16_features(tmp_path / "missing.safetensors")
 
 
-def test_missing_vgg16_weights_say_how_to_proceed(offline_hub):
+def test_missing_vgg16_weights_say_how_to_proceed(no_vgg16):
     with pytest.raises(PerceptualWeightsUnavailable) as info:
         load_vgg16_features()
     message = str(info.value)
@@ -268,7 +237,7 @@ def test_missing_vgg16_weights_say_how_to_proceed(offline_hub):
     assert "--perceptual_weight 0 --render_perceptual_weight 0" in message and VGG16_WEIGHTS_ENV in message
 
 
-def test_training_stops_without_vgg16_unless_perceptual_terms_are_off(offline_hub, tmp_path, capsys):
+def test_training_stops_without_vgg16_unless_perceptual_terms_are_off(no_vgg16, tmp_path, capsys):
     """With a perceptual term on and no weights, the run says so and stops (exit 3) before training anything."""
     options = ["--model_config", "tiny", "--resolution", str(SIZE), "--max_train_steps", "1"]
     code = cli_main(["train", *options, "--output_dir", str(tmp_path / "run"), "--render_perceptual_weight", "0"])
@@ -309,30 +278,17 @@ def test_stable_diffusion_folder_initialisation(tmp_path):
     """A Stable Diffusion folder (diffusers layout) gives the LEGO UNet, the VAE, Chord's schedule, and the three
     prompt embeddings from its text encoder and tokenizer."""
     from diffusers import AutoencoderKL
-    from transformers import CLIPTextConfig, CLIPTextModel, CLIPTokenizer
 
     from chord_pipeline.models.configs import TARGET_PROMPTS
-    from chord_pipeline.models.tiny_models import write_tiny_tokenizer
+    from chord_pipeline.models.tiny_models import tiny_sdxl
 
     folder = tmp_path / "sd-tiny"
     _tiny_stock_unet().save_pretrained(folder / "unet")
     AutoencoderKL.from_config(TINY_MODEL_CONFIG["vae"]).save_pretrained(folder / "vae")
-    tokenizer_files = write_tiny_tokenizer(tmp_path / "tokenizer-files")
-    tokenizer = CLIPTokenizer(str(tokenizer_files / "vocab.json"), str(tokenizer_files / "merges.txt"))
+    # The library's tiny CLIP pair: a text encoder as wide as the tiny UNet's context (32), and its tokenizer.
+    components = tiny_sdxl()
+    tokenizer, text_encoder = components.tokenizer, components.text_encoder
     tokenizer.save_pretrained(folder / "tokenizer")
-    config = CLIPTextConfig(
-        hidden_size=32,
-        intermediate_size=37,
-        num_attention_heads=4,
-        num_hidden_layers=2,
-        vocab_size=len(tokenizer),
-        max_position_embeddings=77,
-        bos_token_id=tokenizer.bos_token_id,
-        eos_token_id=tokenizer.eos_token_id,
-        pad_token_id=tokenizer.pad_token_id,
-    )
-    torch.manual_seed(0)
-    text_encoder = CLIPTextModel(config).eval()
     text_encoder.save_pretrained(folder / "text_encoder")
 
     unet, vae, scheduler = load_stable_diffusion_components(folder)
@@ -479,31 +435,8 @@ def test_checkpoint_pruning_keeps_the_newest(tmp_path):
 
 @pytest.fixture(scope="module")
 def smoke_run(tmp_path_factory):
-    """The CPU smoke run: SMOKE_STEPS steps of the tiny model on procedural materials, validated on held-out
-    procedural materials before and after, a checkpoint every 100 steps with at most one kept."""
-    output_dir = tmp_path_factory.mktemp("smoke") / "run"
-    args = parse_args(
-        [
-            *TINY_ARGS,
-            "--learning_rate",
-            "2e-3",
-            "--train_batch_size",
-            "2",
-            "--max_train_steps",
-            str(SMOKE_STEPS),
-            "--checkpointing_steps",
-            "100",
-            "--checkpoints_total_limit",
-            "1",
-            "--validation_steps",
-            "0",
-            "--num_validation_materials",
-            "6",
-            "--output_dir",
-            str(output_dir),
-        ]
-    )
-    return main(args)
+    """The CPU smoke run (`smoke_args`)."""
+    return main(parse_args(smoke_args(tmp_path_factory.mktemp("smoke") / "run")))
 
 
 @pytest.mark.slow  # a training run (the smoke run: 200 steps)
@@ -513,10 +446,6 @@ def test_smoke_training_lowers_the_loss_and_raises_held_out_psnr(smoke_run):
     # Per-step losses vary with the batch's materials: compare the first 20 steps with the last 50.
     first, last = sum(losses[:20]) / 20, sum(losses[-50:]) / 50
     (start_step, start), (end_step, end) = smoke_run.validation[0], smoke_run.validation[-1]
-    print(
-        f"loss {first:.3f} -> {last:.3f}; held-out mean map PSNR {start['val/mean_psnr']:.2f} -> "
-        f"{end['val/mean_psnr']:.2f} dB"
-    )
     assert last < 0.9 * first
     assert (start_step, end_step) == (0, SMOKE_STEPS)
     assert end["val/mean_psnr"] > start["val/mean_psnr"] + 2.0
@@ -603,11 +532,7 @@ def test_resume_from_latest_checkpoint_is_exact(tmp_path):
         "--num_validation_materials",
         "1",
     ]
-    straight = main(parse_args([*common, "--output_dir", str(tmp_path / "straight")]))
-    shutil.copytree(tmp_path / "straight" / "checkpoint-3", tmp_path / "resumed" / "checkpoint-3")
-    resumed = main(
-        parse_args([*common, "--output_dir", str(tmp_path / "resumed"), "--resume_from_checkpoint", "latest"])
-    )
+    straight, resumed = straight_and_resumed(main, parse_args, common, tmp_path, "checkpoint-3")
     assert resumed.losses == straight.losses[3:]
     expected = straight.unet.state_dict()
     for key, value in resumed.unet.state_dict().items():
@@ -641,12 +566,6 @@ def test_pretraining_phase_trains_the_noise_input(tmp_path):
     assert set(record) >= {"loss/v_basecolor", "loss/v_normal", "loss/v_rou_met"}
 
 
-def _free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return sock.getsockname()[1]
-
-
 @pytest.mark.slow  # an `accelerate launch` of two processes
 def test_two_accelerate_processes_end_with_identical_weights(tmp_path):
     """`accelerate launch` with 2 CPU processes: each trains on its own batches (different losses) and the
@@ -677,7 +596,7 @@ def test_two_accelerate_processes_end_with_identical_weights(tmp_path):
         "--num_machines",
         "1",
         "--main_process_port",
-        str(_free_port()),
+        str(free_port()),
         "--mixed_precision",
         "no",
         "--dynamo_backend",
@@ -709,7 +628,7 @@ def test_two_accelerate_processes_end_with_identical_weights(tmp_path):
     assert not torch.equal(weights[0]["conv_outs.basecolor.weight"], initial.conv_outs["basecolor"].weight)
 
 
-def test_chord_train_cli(offline_hub, tmp_path, capsys):
+def test_chord_train_cli(no_vgg16, tmp_path, capsys):
     """`chord train` forwards every option to the script: --help (0), bad options (2), a missing model (3)."""
     assert cli_main(["train", "--help"]) == 0
     assert "--pretrained_model_name_or_path" in capsys.readouterr().out

@@ -15,6 +15,7 @@ import pytest
 import torch
 from PIL import Image
 from safetensors.torch import load_file
+from training_support import straight_and_resumed
 
 from chord_pipeline.cli import main as cli_main
 from chord_pipeline.data import ProceduralMaterialDataset, render_training_image
@@ -32,16 +33,9 @@ from chord_pipeline.training.train_text_to_texture_lora_sdxl import (
     sdxl_time_ids,
 )
 
+pytestmark = pytest.mark.usefixtures("one_thread")
+
 SIZE = 32
-
-
-@pytest.fixture(autouse=True, scope="module")
-def one_thread():
-    """One intra-op thread: tiny networks on a shared two-core machine run several times faster so."""
-    previous = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(previous)
 
 
 @pytest.fixture(scope="module")
@@ -224,8 +218,6 @@ def test_chord_train_lora_cli(tiny_model, capsys):
 
 def test_lora_resume_from_latest_checkpoint_is_exact(tiny_model, tmp_path):
     """Resuming from a mid-epoch checkpoint (reusing the rendered library) ends with the same LoRA, bit for bit."""
-    import shutil
-
     common = [
         "--pretrained_model_name_or_path",
         str(tiny_model),
@@ -244,11 +236,8 @@ def test_lora_resume_from_latest_checkpoint_is_exact(tiny_model, tmp_path):
         "--checkpointing_steps",
         "2",
     ]
-    straight = main(parse_args([*common, "--output_dir", str(tmp_path / "straight")]))
-    shutil.copytree(tmp_path / "straight" / "checkpoint-2", tmp_path / "resumed" / "checkpoint-2")
-    shutil.copytree(tmp_path / "straight" / "texture_library", tmp_path / "resumed" / "texture_library")
-    resumed = main(
-        parse_args([*common, "--output_dir", str(tmp_path / "resumed"), "--resume_from_checkpoint", "latest"])
+    straight, resumed = straight_and_resumed(
+        main, parse_args, common, tmp_path, "checkpoint-2", carried=("texture_library",)
     )
     assert resumed.losses == straight.losses[2:]
     expected, got = load_file(straight.lora_file), load_file(resumed.lora_file)

@@ -6,7 +6,7 @@ from __future__ import annotations
 import pytest
 import torch
 import torch.nn.functional as F
-from diffusers import AutoencoderKL
+from chord_support import tiny_vae
 from diffusers.models.upsampling import Upsample2D
 from torch import nn
 
@@ -47,23 +47,9 @@ def test_subpixel_kernels_fold_the_taps_that_read_one_pixel():
         subpixel_kernels(torch.zeros(1, 1, 5, 5))
 
 
-def _tiny_vae() -> AutoencoderKL:
-    torch.manual_seed(0)
-    return AutoencoderKL(
-        in_channels=3,
-        out_channels=3,
-        down_block_types=("DownEncoderBlock2D", "DownEncoderBlock2D"),
-        up_block_types=("UpDecoderBlock2D", "UpDecoderBlock2D"),
-        block_out_channels=(8, 16),
-        latent_channels=4,
-        norm_num_groups=4,
-        layers_per_block=1,
-    ).double()
-
-
 @pytest.mark.parametrize("mode", ["zeros", "circular"])
 def test_a_decoder_with_fast_upsampling_decodes_the_same_and_switches_back(mode):
-    vae = _tiny_vae().eval()
+    vae = tiny_vae().double()
     set_conv_padding(vae, mode)
     latent = torch.randn(1, 4, 6, 5, generator=torch.Generator().manual_seed(1), dtype=torch.float64)
     with torch.no_grad():
