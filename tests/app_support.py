@@ -21,7 +21,9 @@ from chord_pipeline.models.tiny_models import (
     write_tiny_tokenizer,
 )
 from chord_pipeline.pipelines.generation import ChordMaterialGenerator
+from demo import estimate
 from demo.context import AppContext
+from demo.material_view import result_values
 from demo.models import ModelManager
 from demo.settings import Settings
 
@@ -60,6 +62,31 @@ def tiny_context(root: Path, ip_adapter: bool = False, **overrides) -> AppContex
         controlnets={kind: controlnet for kind in settings.controlnets},
     )
     return AppContext.create(settings, manager, extra_roots=(root / "uploads",))
+
+
+# The view's controls as a job passes them: light azimuth, elevation and kind, preview shape, export profile, bits.
+CONTROLS = (135.0, 45.0, "directional", "sphere", "gltf", "8-bit")
+
+
+class StandInView:
+    """Stands in for a tab's material view in `JobRunner.run`: its nine outputs, and `show`, the real one (it only
+    reads the result folder)."""
+
+    outputs = list(range(9))
+    show = staticmethod(result_values)
+
+
+def estimated_result(context: AppContext, image: torch.Tensor, name: str = "t.png") -> str:
+    """The result folder of one Estimate job on `image` (`[3, H, W]`) through the context's job runner."""
+    path = upload(context.settings.workdir.parent, name, image)
+    values = context.jobs.run(
+        "estimate",
+        lambda token, progress: estimate.estimate_material(context, path, 0, token),
+        StandInView(),
+        CONTROLS,
+        None,
+    )
+    return values[0]
 
 
 def upload(root: Path, name: str, image: torch.Tensor) -> str:

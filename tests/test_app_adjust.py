@@ -12,12 +12,11 @@ import torch
 
 gr = pytest.importorskip("gradio")
 
-from app_support import classic_context, editor_value, texture, upload  # noqa: E402
+from app_support import CONTROLS, classic_context, editor_value, estimated_result, texture  # noqa: E402
 
 from chord_pipeline.io.images import load_image  # noqa: E402
 from chord_pipeline.materials import Material  # noqa: E402
 from chord_pipeline.materials.adjust import adjust_material  # noqa: E402
-from demo import estimate  # noqa: E402
 from demo.adjust_panel import (  # noqa: E402
     NEUTRAL,
     NO_PRESET,
@@ -35,28 +34,14 @@ from demo.adjust_panel import (  # noqa: E402
 from demo.files import MATERIAL_DIR, InputError  # noqa: E402
 from demo.material_view import MAP_LABELS, preview_lights, result_values  # noqa: E402
 
-CONTROLS = (135.0, 45.0, "directional", "sphere", "gltf", "8-bit")
 SIZE = 48
-
-
-class _View:
-    outputs = list(range(9))
-    show = staticmethod(result_values)
 
 
 @pytest.fixture
 def result(tmp_path):
     """An app context and the folder of one classic estimate in it."""
     context = classic_context(tmp_path)
-    path = upload(tmp_path, "t.png", texture(SIZE, seed=4))
-    values = context.jobs.run(
-        "estimate",
-        lambda token, progress: estimate.estimate_material(context, path, 0, token),
-        _View(),
-        CONTROLS,
-        None,
-    )
-    return context, values[0]
+    return context, estimated_result(context, texture(SIZE, seed=4))
 
 
 def _sliders(**changes: float) -> list[float]:

@@ -10,7 +10,7 @@ import torch
 
 gr = pytest.importorskip("gradio")
 
-from app_support import classic_context, editor_value, texture, tiny_context, upload  # noqa: E402
+from app_support import CONTROLS, StandInView, classic_context, editor_value, texture, tiny_context, upload  # noqa: E402
 
 from chord_pipeline.io.images import load_image  # noqa: E402
 from chord_pipeline.materials import MAP_NAMES, Material  # noqa: E402
@@ -29,8 +29,6 @@ from demo.material_view import (  # noqa: E402
 from demo.models import ModelUnavailable  # noqa: E402
 from demo.settings import Settings, SettingsError  # noqa: E402
 
-CONTROLS = (135.0, 45.0, "directional", "sphere", "gltf", "8-bit")
-
 
 @pytest.fixture
 def classic(tmp_path):
@@ -44,13 +42,6 @@ def tiny(tmp_path_factory):
 
 def _root(context) -> Path:
     return context.settings.workdir.parent
-
-
-class _View:
-    """Stands in for the view's components; `show` is the real one (it only reads the result folder)."""
-
-    outputs = list(range(9))
-    show = staticmethod(result_values)
 
 
 # --- Estimate --------------------------------------------------------------------------------------------------
@@ -72,7 +63,7 @@ def test_job_publishes_everything_the_view_shows(classic):
     values = classic.jobs.run(
         "estimate",
         lambda token, progress: estimate.estimate_material(classic, path, 0, token),
-        _View(),
+        StandInView(),
         CONTROLS,
         None,
     )
@@ -159,13 +150,13 @@ def test_job_errors_become_ui_messages_and_leave_no_result(classic):
         raise InputError("Texture: nope")
 
     with pytest.raises(gr.Error, match="Texture: nope"):
-        classic.jobs.run("estimate", bad, _View(), CONTROLS, None)
+        classic.jobs.run("estimate", bad, StandInView(), CONTROLS, None)
 
     def broken(token, progress):
         return Material(**_flat_material()), "note", "not a tensor"
 
     with pytest.raises(gr.Error, match="The job failed"):
-        classic.jobs.run("estimate", broken, _View(), CONTROLS, None)
+        classic.jobs.run("estimate", broken, StandInView(), CONTROLS, None)
     assert classic.workspace.result_folders() == []
 
 
@@ -209,7 +200,7 @@ def test_cancel_stops_the_job_and_saves_nothing(classic):
         token.check()
         raise AssertionError("not reached")
 
-    values = classic.jobs.run("estimate", work, _View(), CONTROLS, Request())
+    values = classic.jobs.run("estimate", work, StandInView(), CONTROLS, Request())
     assert values[1].startswith("**Cancelled.**") and classic.workspace.result_folders() == []
     assert classic.jobs.cancel(Request()) == "Nothing is running."
 
@@ -241,11 +232,11 @@ def test_cancel_stops_its_own_tabs_job_only(classic):
 
     thread = threading.Thread(
         target=lambda: pytest.raises(
-            gr.Error, classic.jobs.run, "estimate", estimate_work, _View(), CONTROLS, Request()
+            gr.Error, classic.jobs.run, "estimate", estimate_work, StandInView(), CONTROLS, Request()
         )
     )
     thread.start()
-    values = classic.jobs.run("text", text_work, _View(), CONTROLS, Request())
+    values = classic.jobs.run("text", text_work, StandInView(), CONTROLS, Request())
     thread.join(20)
     assert values[1].startswith("**Cancelled.**") and outcome == {"estimate cancelled": False}
     assert classic.jobs.running(Request()) == []
@@ -257,7 +248,7 @@ def test_cancel_stops_its_own_tabs_job_only(classic):
     ids=lambda error: type(error).__name__,
 )
 def test_a_failed_job_removes_what_it_had_written(classic, failure):
-    class Failing(_View):
+    class Failing(StandInView):
         @staticmethod
         def show(folder, *args, **kwargs):
             assert any(folder.iterdir())  # the maps were written when the failure came

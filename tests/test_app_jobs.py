@@ -7,16 +7,10 @@ import pytest
 
 gr = pytest.importorskip("gradio")
 
-from app_support import classic_context  # noqa: E402
+from app_support import CONTROLS, StandInView, classic_context  # noqa: E402
 
 from demo.context import FAILED_NOTE  # noqa: E402
 from demo.files import InputError  # noqa: E402
-
-CONTROLS = (135.0, 45.0, "directional", "sphere", "gltf", "8-bit")
-
-
-class _View:
-    outputs = list(range(9))
 
 
 class _Browser:
@@ -48,8 +42,8 @@ def _broken(token, progress):
     [(_bad_input, "Please check the input", "1x1 pixels"), (_broken, "Error", "The job failed: KeyError")],
 )
 def test_a_failure_in_the_browser_keeps_the_earlier_result_and_says_why(classic, work, title, words):
-    values = classic.jobs.run("estimate", work, _View(), CONTROLS, _Browser())
-    assert len(values) == len(_View.outputs)
+    values = classic.jobs.run("estimate", work, StandInView(), CONTROLS, _Browser())
+    assert len(values) == len(StandInView.outputs)
     skipped = [value for index, value in enumerate(values) if index != 1]
     assert all(isinstance(value, type(gr.skip())) for value in skipped)  # every output but the note is unchanged
     note = values[1]
@@ -62,7 +56,7 @@ def test_a_failure_in_the_browser_keeps_the_earlier_result_and_says_why(classic,
 
 def test_a_script_gets_the_error(classic):
     with pytest.raises(gr.Error, match="1x1 pixels"):
-        classic.jobs.run("estimate", _bad_input, _View(), CONTROLS, _Script())
+        classic.jobs.run("estimate", _bad_input, StandInView(), CONTROLS, _Script())
 
 
 def test_the_cancel_message_outlives_the_cancelled_run(classic):
@@ -73,7 +67,7 @@ def test_the_cancel_message_outlives_the_cancelled_run(classic):
         said["cancel"] = classic.jobs.cancel(_Browser(), "estimate")  # the Cancel button, mid-job
         token.check()
 
-    values = classic.jobs.run("estimate", work, _View(), CONTROLS, _Browser())
+    values = classic.jobs.run("estimate", work, StandInView(), CONTROLS, _Browser())
     assert values[1].startswith("**Cancelled.**")  # what the run itself returns (Gradio discards it)
     after = classic.jobs.note_after_failure(_Browser(), "estimate")
     assert after == said["cancel"] and after.startswith("**Cancelled** the estimate after")
@@ -83,10 +77,10 @@ def test_the_cancel_message_outlives_the_cancelled_run(classic):
 
 
 def test_a_new_run_forgets_the_last_runs_note(classic):
-    classic.jobs.run("estimate", _bad_input, _View(), CONTROLS, _Browser())
+    classic.jobs.run("estimate", _bad_input, StandInView(), CONTROLS, _Browser())
 
     def bad_again(token, progress):
         raise InputError("Texture: again")
 
-    classic.jobs.run("estimate", bad_again, _View(), CONTROLS, _Browser())
+    classic.jobs.run("estimate", bad_again, StandInView(), CONTROLS, _Browser())
     assert "again" in classic.jobs.note_after_failure(_Browser(), "estimate")
