@@ -30,8 +30,7 @@ from __future__ import annotations
 import dataclasses
 import os
 import re
-from collections.abc import Iterable, Mapping, Sequence
-from pathlib import Path
+from collections.abc import Iterable, Mapping
 from typing import Any
 
 import numpy as np
@@ -43,7 +42,7 @@ from ..physics.normals import convert_normal_convention, scale_normal_slopes
 from ..utils.image_ops import gaussian_blur
 from ..utils.validation import check_bool, check_number
 from .container import Material
-from .folder import MaterialFolderContent, read_sidecar, source_folder, write_material_folder
+from .folder import MaterialFolderContent, read_sidecar, source_folder
 
 __all__ = [
     "DELIGHTING_SIGMA",
@@ -596,34 +595,13 @@ class AdjustedMaterial(Material):
         if self.metal_mask is not None:
             self.metal_mask = _as_metal_mask(self.metal_mask, self.size)
 
-    def save(
-        self,
-        directory: str | os.PathLike,
-        formats: Sequence[str] = ("png",),
-        height_bit_depth: int = 16,
-        normal_bit_depth: int = 16,
-        overwrite: bool = False,
-    ) -> Path:
-        """`Material.save`, with the unadjusted source in `source/` (see the class). Same arguments."""
+    def _saved_source(self) -> tuple[MaterialFolderContent | None, dict[str, torch.Tensor] | None]:
+        """The unadjusted source (and the painted mask) that `save` keeps in `source/`."""
         source = self.source
-        content = None
-        images = None
-        if source is not None:
-            content = MaterialFolderContent(source.maps, source.normal_convention, source.metadata, source.tileable)
-            images = {METAL_MASK_FILE: self.metal_mask} if self.metal_mask is not None else None
-        return write_material_folder(
-            directory,
-            self.maps,
-            normal_convention=self.normal_convention,
-            tileable=self.tileable,
-            metadata=self.metadata,
-            formats=formats,
-            height_bit_depth=height_bit_depth,
-            normal_bit_depth=normal_bit_depth,
-            overwrite=overwrite,
-            source=content,
-            source_images=images,
-        )
+        if source is None:
+            return None, None
+        content = MaterialFolderContent(source.maps, source.normal_convention, source.metadata, source.tileable)
+        return content, ({METAL_MASK_FILE: self.metal_mask} if self.metal_mask is not None else None)
 
 
 def _as_metal_mask(mask: object, size: tuple[int, int]) -> torch.Tensor:

@@ -18,7 +18,7 @@ from ..maps import MAP_CHANNELS, MAP_NAMES, REQUIRED_MAPS
 from ..materials.preview import seam_score, tile_preview
 from ..physics.normals import NORMAL_CONVENTIONS, convert_normal_convention
 from ..utils.validation import check_image_tensor, check_int, check_same_size
-from .folder import read_material_folder, write_material_folder
+from .folder import MaterialFolderContent, read_material_folder, write_material_folder
 
 __all__ = ["Material"]
 
@@ -233,6 +233,7 @@ class Material:
         Raises:
             FileExistsError: If `directory` exists and `overwrite` is False.
         """
+        source, source_images = self._saved_source()
         return write_material_folder(
             directory,
             self.maps,
@@ -243,7 +244,14 @@ class Material:
             height_bit_depth=height_bit_depth,
             normal_bit_depth=normal_bit_depth,
             overwrite=overwrite,
+            source=source,
+            source_images=source_images,
         )
+
+    def _saved_source(self) -> tuple[MaterialFolderContent | None, dict[str, torch.Tensor] | None]:
+        """What `save` keeps in the folder's `source/` besides the maps (`write_material_folder`'s `source` and
+        `source_images`): nothing for a material that was not adjusted (`materials.adjust.AdjustedMaterial`)."""
+        return None, None
 
     @classmethod
     def load(
