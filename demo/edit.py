@@ -60,11 +60,11 @@ def edit_region(
     prompt = check_prompt(prompt)
     if backend not in BACKENDS:
         raise InputError(f"Backend must be one of {BACKENDS}, got {backend!r}.")
+    match = offline_match(prompt) if backend == BACKENDS[1] else None  # says first what offline cannot paint
     texture = editor_texture(context, value)
     height, width = texture.shape[-2:]
     mask = mask_from_editor(value, (height, width))
     seed_value = check_seed(seed)
-    match = offline_match(prompt) if backend == BACKENDS[1] else None  # says at once what offline cannot paint
     if backend == BACKENDS[0] and (height % SIZE_MULTIPLE or width % SIZE_MULTIPLE):
         raise InputError(f"Texture: SDXL needs sides that are multiples of 8, got {width}x{height}; crop it first.")
     progress_step(progress, 0.05, "Estimating the texture's material")
@@ -129,7 +129,9 @@ def build(context: AppContext) -> None:
                 transforms=(),
                 layers=False,
             )
-            prompt = gr.Textbox(label="What to paint there", placeholder="e.g. mossy cobblestones")
+            prompt = gr.Textbox(
+                label="What to paint there", placeholder="e.g. mossy cobblestones", elem_id=f"{NAME}-prompt"
+            )
             backend = gr.Radio(
                 list(BACKENDS), value=BACKENDS[0] if sdxl else BACKENDS[1], label="Backend", visible=sdxl
             )

@@ -137,7 +137,9 @@ def build(context: AppContext) -> None:
     gr.Markdown(f"Generation: {context.models.generation_label()}", elem_id="text-backend")
     with gr.Row():
         with gr.Column(scale=1):
-            prompt = gr.Textbox(label="Prompt", placeholder="e.g. mossy cobblestones", lines=2)
+            prompt = gr.Textbox(
+                label="Prompt", placeholder="e.g. mossy cobblestones", lines=2, elem_id=f"{NAME}-prompt"
+            )
             backend = gr.Radio(
                 list(BACKENDS),
                 value=BACKENDS[0] if sdxl else BACKENDS[1],

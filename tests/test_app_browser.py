@@ -172,6 +172,105 @@ def test_estimate_tab_in_a_browser(app, tmp_path):
             page.get_by_text("Estimating the material").first.wait_for(timeout=60_000)
             page.locator("#estimate-cancel").click()
             page.get_by_text("Cancelled the estimate after").first.wait_for(timeout=60_000)
+            # The message stays once the stopped run has ended (the failure handler of a cancelled event shows what
+            # Cancel said, not "the last run failed"), and the earlier result stays on screen.
+            page.wait_for_function(
+                "() => !document.querySelector('#estimate-cancel')?.closest('.gradio-container')"
+                "?.querySelector('.progress-text')",
+                timeout=120_000,
+            )
+            page.wait_for_timeout(3_000)  # time for a late handler to overwrite it (none may)
+            body = page.locator("body").inner_text()
+            assert "Cancelled the estimate after" in body and "The last run failed" not in body
+            assert page.locator("#estimate-maps img").count() >= 5
         finally:
             browser.close()
     assert Path(tmp_path / "estimate.png").is_file()
+
+
+def _zip_entries(path: Path) -> dict[str, int]:
+    import zipfile
+
+    with zipfile.ZipFile(path) as bundle:
+        return {info.filename: info.CRC for info in bundle.infolist()}
+
+
+def _download(page, element: str, target: Path) -> Path:
+    link = page.locator(f"{element} a[href*='.zip']").first
+    link.wait_for(timeout=60_000)
+    with page.expect_download() as event:
+        link.click()
+    event.value.save_as(target)
+    return target
+
+
+def test_steering_a_material_and_honest_runs_in_a_browser(app, tmp_path):
+    """Issue 22 in the page: the adjust panel changes the relit preview and the downloaded zip; a failed run keeps
+    the earlier result with its message and no error on the outputs; Text and Edit offline say what they cannot
+    paint; Edit refuses a text file, a 1x1 image and a file over the upload limit at once, with a message."""
+    import torch
+
+    executable = _chromium()
+    texture = rendered_texture(tmp_path / "planks.png", "wood_planks", 256)
+    one_pixel = save_image(tmp_path / "dot.png", torch.rand(3, 1, 1))
+    text_file = tmp_path / "notes.png"
+    text_file.write_text("these are notes, not an image")
+    oversized = tmp_path / "huge.png"
+    with oversized.open("wb") as file:  # over the 64 MB default limit: the page refuses it before any upload
+        file.truncate(65 * 1024 * 1024)
+    with sync_api.sync_playwright() as playwright:
+        browser = playwright.chromium.launch(executable_path=executable, headless=True, args=CHROMIUM_ARGS)
+        try:
+            page = browser.new_page(viewport={"width": 1400, "height": 1000}, accept_downloads=True)
+            page.goto(app.url, wait_until="domcontentloaded", timeout=120_000)
+            page.get_by_role("tab", name="Estimate").click()
+            page.locator("#estimate-input input[type=file]").set_input_files(str(texture))
+            page.locator("#estimate-input img").first.wait_for(timeout=60_000)
+            page.locator("#estimate-run").click()
+            page.locator("#estimate-maps img").nth(4).wait_for(timeout=180_000)
+            before_zip = _zip_entries(_download(page, "#estimate-zip", tmp_path / "before.zip"))
+            relit_before = page.locator("#estimate-relit img").get_attribute("src")
+            # Adjust: all metal. The previews change first, then the downloads.
+            page.locator("#estimate-adjust-metalness").get_by_text("all metal").click()
+            wait_for_new_src(page, "#estimate-relit", relit_before)
+            page.get_by_text("the maps and the downloads are up to date").first.wait_for(timeout=120_000)
+            page.locator("#estimate-adjust-compare img").first.wait_for(timeout=60_000)  # the before/after
+            page.screenshot(path=str(tmp_path / "adjusted.png"), full_page=True)
+            after_zip = _zip_entries(_download(page, "#estimate-zip", tmp_path / "after.zip"))
+            assert set(after_zip) == set(before_zip)
+            changed = [name for name, crc in after_zip.items() if before_zip[name] != crc]
+            assert changed and all("BaseColor" not in name for name in changed)  # metal and roughness, not colour
+
+            # Text to Material offline: a result, then a prompt no family matches.
+            page.get_by_role("tab", name="Text to Material").click()
+            prompt = page.locator("#text-prompt textarea")
+            prompt.fill("mossy cobblestones")
+            page.locator("#text-run").click()
+            page.locator("#text-maps img").nth(4).wait_for(timeout=180_000)
+            prompt.fill("moss")
+            page.locator("#text-run").click()
+            page.get_by_text("cannot paint 'moss'").first.wait_for(timeout=60_000)
+            body = page.locator("body").inner_text()
+            assert "It can paint" in body and "cobblestones (mossy" in body
+            assert page.locator("#text-maps img").count() >= 5  # the earlier result is still shown
+            for output in ("#text-maps", "#text-tiled", "#text-relit", "#text-zip"):
+                assert "Error" not in page.locator(output).inner_text(), output  # no error pill on the outputs
+
+            # Edit: uploads checked at once.
+            page.get_by_role("tab", name="Edit").click()
+            editor_upload = page.locator("#edit-editor input[type=file]").first
+            editor_upload.set_input_files(str(oversized))
+            page.locator("#chord-upload-limit").get_by_text("uploads here are limited to 64 MB").wait_for(
+                timeout=30_000
+            )
+            editor_upload.set_input_files(str(one_pixel))
+            page.get_by_text("is 1x1 pixels; it must be at least 8 px on each side").first.wait_for(timeout=60_000)
+            editor_upload.set_input_files(str(text_file))
+            page.get_by_text("this file is not an image the app can read").first.wait_for(timeout=60_000)
+            # Offline, "moss" alone is refused before anything runs, with what can be painted.
+            page.locator("#edit-prompt textarea").fill("moss")
+            page.locator("#edit-run").click()
+            page.get_by_text("cannot paint 'moss'").first.wait_for(timeout=60_000)
+            page.screenshot(path=str(tmp_path / "edit.png"), full_page=True)
+        finally:
+            browser.close()

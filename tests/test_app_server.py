@@ -51,7 +51,11 @@ def test_estimate_endpoint(served, tmp_path):
     image = texture(64, seed=3)
     path = upload(tmp_path, "brick.png", image)
     note, shown, gallery, tiled, relit, model3d, archive, files = client.predict(
-        gradio_client.handle_file(path), 0, *CONTROLS, api_name="/estimate"
+        gradio_client.handle_file(path),
+        0,
+        False,
+        *CONTROLS,
+        api_name="/estimate",  # resolution, make tileable
     )
     assert "Classic estimator, the offline default" in note
     assert len(gallery) == 6 and all(Path(item["image"]).is_file() for item in gallery)  # five maps and the AO
@@ -68,10 +72,11 @@ def test_bad_input_gets_a_clear_message_and_the_app_keeps_serving(served, tmp_pa
     fake = tmp_path / "holiday.png"
     fake.write_text("this is not an image")
     with pytest.raises(gradio_client.exceptions.AppError, match="Texture: this file is not an image"):
-        client.predict(gradio_client.handle_file(str(fake)), 0, *CONTROLS, api_name="/estimate")
-    big = upload(tmp_path, "big.png", torch.rand(3, 64, 300))
-    with pytest.raises(gradio_client.exceptions.AppError, match="largest side allowed here is 256 px"):
-        client.predict(gradio_client.handle_file(big), 0, *CONTROLS, api_name="/estimate")
+        client.predict(gradio_client.handle_file(str(fake)), 0, False, *CONTROLS, api_name="/estimate")
+    # Estimate downscales an image over the largest side shown (256 here), up to 4x as large; above, it refuses.
+    big = upload(tmp_path, "big.png", torch.rand(3, 64, 1100))
+    with pytest.raises(gradio_client.exceptions.AppError, match="largest side allowed here is 1024 px"):
+        client.predict(gradio_client.handle_file(big), 0, False, *CONTROLS, api_name="/estimate")
     with pytest.raises(gradio_client.exceptions.AppError, match="CHORD_SDXL_MODEL"):
         client.predict("oak", "SDXL + Chord", "", -1, 2, 5.0, *CONTROLS, api_name="/text_to_material")
     note = client.predict("oak", "Procedural (offline)", "", 3, 2, 5.0, *CONTROLS, api_name="/text_to_material")[0]
