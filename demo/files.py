@@ -153,7 +153,8 @@ def editor_upload(settings: Settings, label: str, argument: str, **kwargs) -> gr
 
 def upload_limit_script(settings: Settings) -> str:
     """A `<script>` for the page's head that refuses, in the browser, a file over the server's upload limit with a
-    message naming the file and the limit (the server would answer 413, which the page shows nowhere)."""
+    message naming the file and the limit (the server would answer 413, which the page shows nowhere), and a file
+    chosen for an image input that is not an image (the image editor would show it as a blank canvas)."""
     return UPLOAD_LIMIT_SCRIPT.replace("LIMIT_BYTES", str(settings.max_file_size)).replace(
         "LIMIT_MB", str(settings.max_file_mb)
     )
@@ -162,6 +163,9 @@ def upload_limit_script(settings: Settings) -> str:
 UPLOAD_LIMIT_SCRIPT = """<script>
 (() => {
   const limit = LIMIT_BYTES;
+  // What the browser can decode itself, checked before the upload; TIFF and EXR go to the server's check.
+  const decodable = /\\.(png|jpe?g|webp|bmp|gif)$/i;
+  const serverChecked = /\\.(tiff?|exr)$/i;
   function show(text) {
     let box = document.getElementById("chord-upload-limit");
     if (!box) {
@@ -188,9 +192,30 @@ UPLOAD_LIMIT_SCRIPT = """<script>
       "Use a smaller file (a PNG or JPEG of the texture), or the chord command line, which has no limit.");
     return true;
   }
+  function notAnImage(file) {
+    if (serverChecked.test(file.name)) return Promise.resolve(false);
+    if (!decodable.test(file.name)) return Promise.resolve(true);
+    return createImageBitmap(file).then((bitmap) => { bitmap.close(); return false; }, () => true);
+  }
   document.addEventListener("change", (event) => {
     const input = event.target;
-    if (input instanceof HTMLInputElement && input.type === "file" && refuse(event, input.files)) input.value = "";
+    if (!(input instanceof HTMLInputElement) || input.type !== "file" || input.chordChecked) return;
+    if (refuse(event, input.files)) { input.value = ""; return; }
+    if (!(input.accept || "").includes("image") || !input.files || !input.files.length) return;
+    // An image input: the files are decoded first (a text file would otherwise become a blank canvas).
+    event.stopImmediatePropagation();
+    const files = Array.from(input.files);
+    Promise.all(files.map(notAnImage)).then((verdicts) => {
+      const bad = files.find((file, index) => verdicts[index]);
+      if (bad) {
+        input.value = "";
+        show(`${bad.name}: this file is not an image the app can read (PNG, JPEG, WebP, TIFF, BMP or EXR).`);
+        return;
+      }
+      input.chordChecked = true;
+      input.dispatchEvent(new Event("change", { bubbles: true }));
+      input.chordChecked = false;
+    });
   }, true);
   document.addEventListener("drop", (event) => refuse(event, event.dataTransfer && event.dataTransfer.files), true);
 })();

@@ -270,7 +270,8 @@ def test_steering_a_material_and_honest_runs_in_a_browser(app, tmp_path):
             # Offline, "moss" alone is refused before anything runs, with what can be painted.
             page.locator("#edit-prompt textarea").fill("moss")
             page.locator("#edit-run").click()
-            page.get_by_text("cannot paint 'moss'").first.wait_for(timeout=60_000)
+            # (The Text tab, hidden now, says it too: only a visible message counts.)
+            page.get_by_text("cannot paint 'moss'").locator("visible=true").first.wait_for(timeout=60_000)
             page.screenshot(path=str(tmp_path / "edit.png"), full_page=True)
         finally:
             browser.close()
