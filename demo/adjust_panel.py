@@ -184,6 +184,7 @@ class AdjustPanel:
     flip_green: gr.Checkbox
     metalness: gr.Radio
     brush: gr.ImageEditor
+    apply_brush: gr.Button
     reset: gr.Button
     before_after: gr.ImageSlider
     status: gr.Markdown
@@ -245,8 +246,10 @@ def create_adjust_panel(name: str) -> AdjustPanel:
             before_after = gr.ImageSlider(
                 label="Relit: before | after", type="filepath", interactive=False, elem_id=f"{name}-adjust-compare"
             )
-        reset = gr.Button("Reset the adjustments", size="sm", elem_id=f"{name}-adjust-reset")
-    return AdjustPanel(preset, sliders, flip_green, metalness, brush, reset, before_after, status)
+        with gr.Row():
+            apply_brush = gr.Button("Apply the metal brush", size="sm", elem_id=f"{name}-adjust-brush-apply")
+            reset = gr.Button("Reset the adjustments", size="sm", elem_id=f"{name}-adjust-reset")
+    return AdjustPanel(preset, sliders, flip_green, metalness, brush, apply_brush, reset, before_after, status)
 
 
 def adjust_result(

@@ -131,8 +131,8 @@ class JobRunner:
         """Stops the session's running job of tab `kind` (every one of the session's jobs when `kind` is None), and
         says which job it was."""
         jobs = self.running(request, kind)
-        if not jobs:
-            return "Nothing is running."
+        if not jobs:  # the job had ended: Cancel stopped only the page's update of its result
+            return "The job had already finished; Cancel stopped showing its result (it is not lost: run again)."
         for job in jobs:
             job.token.cancel()
         job = jobs[-1]

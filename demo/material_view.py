@@ -315,7 +315,8 @@ class MaterialView:
             then_save(event.then(preview, inputs, shown, **options))
 
         triggers = [slider.release for slider in panel.sliders.values()]
-        triggers += [panel.flip_green.input, panel.metalness.input, panel.brush.input]
+        # The brush applies on its button: a new result sets the brush's background, and that must not adjust.
+        triggers += [panel.flip_green.input, panel.metalness.input, panel.apply_brush.click]
         then_save(gr.on(triggers, preview, inputs, shown, **options))
         chain(
             panel.preset.input(

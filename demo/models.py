@@ -116,9 +116,9 @@ class ModelManager:
         """Why results of the generation tabs have the size they have, for their notes."""
         size = self.generation_size
         if self.settings.generation_size:
-            return f"{size}x{size} (CHORD_GENERATION_SIZE)"
+            return f"{size}x{size} (this server's setting)"
         if size == 512:
-            return "512x512 (the size on a CPU: a quarter of SDXL's 1024; set CHORD_GENERATION_SIZE to change it)"
+            return "512x512 (the size on a CPU: a quarter of SDXL's 1024 px, the work)"
         return f"{size}x{size}"
 
     # --- availability -------------------------------------------------------------------------------------------
@@ -369,7 +369,8 @@ def estimator_details(estimator: LoadedEstimator) -> str:
     if model.get("name") == "classic":
         return (
             f"Chose the classic estimator: {model.get('why', '')}. It is an analytic estimate (no network): its maps "
-            "are a usable start, not Chord's quality; see the Estimate tab for what each map is good for. Chord needs "
-            "its weights: " + unavailable_help("The Chord checkpoint", CHORD_HUB_REPO, None, "CHORD_CHECKPOINT")
+            "are a usable start, not Chord's quality (the Estimate tab says what each map is good for; the adjust "
+            "panel below corrects them). Chord needs its weights: *Models on this server*, at the top, says how to "
+            "add them."
         )
     return f"Chord's chain of single-step predictions, settings {estimator.settings}."

@@ -202,7 +202,7 @@ def test_cancel_stops_the_job_and_saves_nothing(classic):
 
     values = classic.jobs.run("estimate", work, StandInView(), CONTROLS, Request())
     assert values[1].startswith("**Cancelled.**") and classic.workspace.result_folders() == []
-    assert classic.jobs.cancel(Request()) == "Nothing is running."
+    assert classic.jobs.cancel(Request()).startswith("The job had already finished")
 
 
 def test_cancel_stops_its_own_tabs_job_only(classic):
@@ -538,6 +538,7 @@ def test_model_manager_with_the_hub_unreachable(tmp_path, monkeypatch, closed_hu
     assert manager.estimator_label().startswith("Classic estimator, the offline default")
 
 
+@pytest.mark.slow  # builds the whole app twice
 def test_zerogpu_wraps_the_gpu_jobs_only_where_spaces_is_there(tmp_path, monkeypatch):
     import sys
     import types

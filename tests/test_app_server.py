@@ -19,6 +19,8 @@ from chord_pipeline.io.images import load_image  # noqa: E402
 from demo.app_shell import launch_kwargs  # noqa: E402
 
 CONTROLS = (135.0, 45.0, "directional", "sphere", "gltf", "8-bit")
+# A served app and its clients (a server on a port, as the load and browser tests have): `make test`, not test-fast.
+pytestmark = pytest.mark.slow
 REPO_ROOT = Path(__file__).resolve().parents[1]
 
 

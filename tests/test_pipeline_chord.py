@@ -563,6 +563,7 @@ def test_every_pipeline_is_channels_last_and_switchable(tmp_path):
         pipe.set_memory_format(torch.preserve_format)
 
 
+@pytest.mark.slow  # traces three networks with TorchDynamo
 def test_compiled_networks_give_the_same_results(small):
     """`compile_networks` compiles in place (names and state dicts unchanged) and the chain's building blocks run
     through the compiled modules with the same results. The counting backend traces with TorchDynamo and runs the
