@@ -278,7 +278,7 @@ class ModelManager:
         models = ["sdxl"] + ([f"controlnet:{controlnet}"] if controlnet else [])
         missing = [model for model in models if not self.availability(model).usable]
         if missing:
-            what = "SDXL" if missing == ["sdxl"] else f"SDXL or its {controlnet} ControlNet"
+            what = "SDXL" if missing == ["sdxl"] else "SDXL or its ControlNets"
             return (
                 f"{what} is not available on this server, so this tab runs its offline path (no weights); "
                 "*Models on this server*, above, says how to add it."

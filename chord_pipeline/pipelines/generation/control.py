@@ -255,7 +255,8 @@ CONTROL_SIGNALS: dict[str, ControlSignal] = {
             lineart,
             3,
             "xinsir/controlnet-scribble-sdxl-1.0",
-            "line art drawn from the upload (or upload a drawing: dark lines on white)",
+            "line art drawn from the upload (or upload a drawing, dark lines on white; the control map shows it as "
+            "the ControlNet reads it, white lines on black)",
         ),
         ControlSignal(
             "depth",
