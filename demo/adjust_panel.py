@@ -96,9 +96,8 @@ def settings_from_controls(
         "metalness": metalness,
         "metal_threshold": threshold if threshold > 0 and metalness in ("estimate", "rust_free") else None,
     }
-    for name in ("delighting", "brightness", "saturation", "normal_strength", "height_contrast", "height_scale"):
-        settings[name] = float(values[name])
-    for name in ("roughness_level", "roughness_contrast", "ambient_occlusion_strength"):
+    # The sliders that are settings as they are (the roughness range and the threshold are made above).
+    for name in NEUTRAL.keys() - {"roughness_low", "roughness_high", "metal_threshold"}:
         settings[name] = float(values[name])
     try:
         MaterialAdjustments(**settings)
