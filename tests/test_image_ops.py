@@ -1,4 +1,4 @@
-"""utils.image_ops: the one periodic resize, tensor <-> PIL, luminance tables and the Fourier blur."""
+"""utils.image_ops: the periodic resize, tensor <-> PIL, luminance tables, the Fourier blur and the median filter."""
 
 from __future__ import annotations
 
@@ -13,6 +13,7 @@ from chord_pipeline.utils.image_ops import (
     REC709,
     gaussian_blur,
     luminance,
+    median_filter,
     quantize,
     resize,
     resize_periodic,
@@ -108,3 +109,23 @@ def test_the_procedural_blur_is_the_image_blur():
     from chord_pipeline.procedural.noise import blur
 
     assert blur is gaussian_blur
+
+
+@pytest.mark.parametrize("dtype", [torch.float64, torch.float32, torch.bfloat16])
+def test_median_filter_is_the_median_of_each_reflected_window(dtype):
+    image = torch.rand(2, 1, 9, 13, generator=torch.Generator().manual_seed(3)).to(dtype)
+    size, pad = 5, 2
+    padded = np.pad(image.double().numpy(), ((0, 0), (0, 0), (pad, pad), (pad, pad)), mode="reflect")
+    expected = np.empty(image.shape)
+    for b in range(2):
+        for row in range(9):
+            for col in range(13):
+                expected[b, 0, row, col] = np.median(padded[b, 0, row : row + size, col : col + size])
+    filtered = median_filter(image, size)
+    assert filtered.dtype == dtype and filtered.shape == image.shape
+    assert torch.equal(filtered.double(), torch.from_numpy(expected))  # a selection: exact in every dtype
+
+
+def test_median_filter_names_a_bad_size():
+    with pytest.raises(ValueError, match="`size` must be an odd positive integer, got 4"):
+        median_filter(torch.rand(1, 1, 8, 8), 4)

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import torch
 import torch.nn.functional as F
 
-from ..utils.image_ops import REC601, luminance
+from ..utils.image_ops import REC601, luminance, median_filter
 from ..utils.validation import check_image_tensor
 from .geometry import CAMERA_POSITION, pixel_positions
 
@@ -249,9 +249,7 @@ def smoothed_radiance(irradiance: torch.Tensor) -> torch.Tensor:
     pad = BOX_SIZE // 2
     grey = F.avg_pool2d(F.pad(grey, (pad, pad, pad, pad), mode="reflect"), BOX_SIZE, stride=1)
     grey = (grey * 255.0).clamp(0.0, 255.0)
-    pad = MEDIAN_SIZE // 2
-    windows = F.unfold(F.pad(grey, (pad, pad, pad, pad), mode="reflect"), MEDIAN_SIZE)  # [B,625,h*w]
-    grey = windows.median(dim=1).values.view_as(grey)  # odd window: the median is exact
+    grey = median_filter(grey, MEDIAN_SIZE)
     low = grey.amin(dim=(2, 3), keepdim=True)
     high = grey.amax(dim=(2, 3), keepdim=True)
     return (grey - low) / (high - low).clamp(min=1e-12)

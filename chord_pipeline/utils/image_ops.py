@@ -1,5 +1,5 @@
 """Image operations shared by the whole package: inputs to tensors, tensors to PIL, resizing that respects tiling,
-luminance and a Gaussian blur that respects tiling.
+luminance, a Gaussian blur that respects tiling and a small median filter.
 
 Every image here is a float `[B, C, H, W]` tensor in [0, 1] unless a function says otherwise.
 
@@ -26,7 +26,7 @@ import PIL.Image
 import torch
 import torch.nn.functional as F
 
-from .validation import check_int_pair, check_number, size_problem
+from .validation import check_int, check_int_pair, check_number, size_problem
 
 __all__ = [
     "REC601",
@@ -36,6 +36,7 @@ __all__ = [
     "ResampleFilter",
     "gaussian_blur",
     "luminance",
+    "median_filter",
     "quantize",
     "resize",
     "resize_periodic",
@@ -309,6 +310,28 @@ def _resize_axis_periodic(image: torch.Tensor, out_size: int, dim: int, resample
 
 
 # -------------------------------------------------------------------------------------------------- filters
+
+
+def median_filter(image: torch.Tensor, size: int) -> torch.Tensor:
+    """The median of each pixel's `size` x `size` window (odd `size`, reflected borders) of `[B, 1, h, w]` images.
+
+    For small images (the light search's 64 px): the windows are selected on the CPU with numpy's introselect,
+    several times faster than `torch.median` over unfolded windows, with the same values (the middle element of an
+    odd window is exact in any dtype).
+    """
+    size = check_int("size", size, minimum=1, expected="an odd positive integer")
+    if size % 2 == 0:
+        raise ValueError(f"`size` must be an odd positive integer, got {size}.")
+    pad = size // 2
+    work = image.detach().cpu()
+    if work.dtype not in (torch.float32, torch.float64):
+        work = work.float()  # (numpy has no bfloat16; half precision widens exactly)
+    padded = np.pad(work.numpy(), [(0, 0)] * (work.ndim - 2) + [(pad, pad), (pad, pad)], mode="reflect")
+    windows = np.lib.stride_tricks.sliding_window_view(padded, (size, size), axis=(-2, -1))  # [..., h, w, size, size]
+    windows = windows.reshape(*work.shape, size * size)
+    middle = size * size // 2
+    median = np.partition(windows, middle, axis=-1)[..., middle]
+    return torch.from_numpy(median).view(image.shape).to(image.device, image.dtype)
 
 
 def luminance(rgb: torch.Tensor, weights: Sequence[float] = REC709) -> torch.Tensor:
