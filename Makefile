@@ -14,6 +14,10 @@ LOCK_PYTHON ?= 3.10
 LOCK_EXTRAS_default := dev app notebooks
 LOCK_EXTRAS_transformers4 := dev
 PYTEST_ARGS ?=
+# pytest-xdist workers for the suites (`auto`: one per core; whole files per worker, so a module's app or training
+# run is built once; each worker's torch gets its share of the cores, see tests/conftest.py). 0 runs in one process.
+PYTEST_WORKERS ?= auto
+XDIST = -n $(PYTEST_WORKERS) --dist loadfile
 LINT_PATHS := $(wildcard chord_pipeline tests benchmarks demo notebooks app.py)
 
 .PHONY: run notebooks test test-fast test-slow test-weights test-compat test-latest lock lint bench browser-deps clean
@@ -38,15 +42,15 @@ notebooks: $(VENV)/.installed-notebooks
 # Every test (CI runs this). The browser test needs `make browser-deps` once.
 test: $(VENV)/.installed-dev,app,notebooks
 	$(BIN)/ruff check $(LINT_PATHS)
-	CHORD_LOCK=$(LOCK) $(BIN)/python -m pytest -m "not weights" $(PYTEST_ARGS)
+	CHORD_LOCK=$(LOCK) $(BIN)/python -m pytest $(XDIST) -m "not weights" $(PYTEST_ARGS)
 
 # The edit-test loop: everything but the tests marked slow (subprocesses, the browser, notebooks, the load test,
 # training runs, the app session).
 test-fast: $(VENV)/.installed-dev,app,notebooks
-	CHORD_LOCK=$(LOCK) $(BIN)/python -m pytest -m "not slow and not weights" $(PYTEST_ARGS)
+	CHORD_LOCK=$(LOCK) $(BIN)/python -m pytest $(XDIST) -m "not slow and not weights" $(PYTEST_ARGS)
 
 test-slow: $(VENV)/.installed-dev,app,notebooks
-	$(BIN)/python -m pytest -m "slow and not weights" $(PYTEST_ARGS)
+	$(BIN)/python -m pytest $(XDIST) -m "slow and not weights" $(PYTEST_ARGS)
 
 # Checks with the published weights (CHORD_CHECKPOINT=path/to/chord_v1.safetensors, or the hub cache).
 test-weights: $(VENV)/.installed-dev,app,notebooks
@@ -56,14 +60,14 @@ test-weights: $(VENV)/.installed-dev,app,notebooks
 # notebook extras (gradio and jupyter follow the default set).
 test-compat:
 	$(MAKE) .venv-tf4/.installed-dev VENV=.venv-tf4 LOCK=constraints/transformers4.txt
-	CHORD_LOCK=constraints/transformers4.txt .venv-tf4/bin/python -m pytest -m "not weights" $(PYTEST_ARGS)
+	CHORD_LOCK=constraints/transformers4.txt .venv-tf4/bin/python -m pytest $(XDIST) -m "not weights" $(PYTEST_ARGS)
 
 # The suite on the newest releases the pyproject admits, in its own venv: the check before moving the locks
 # (`make lock`). Its torch is the newest too unless TORCH_SPEC says otherwise.
 test-latest:
 	rm -rf .venv-latest
 	$(MAKE) .venv-latest/.installed-dev,app,notebooks VENV=.venv-latest LOCK=
-	.venv-latest/bin/python -m pytest -m "not weights" $(PYTEST_ARGS)
+	.venv-latest/bin/python -m pytest $(XDIST) -m "not weights" $(PYTEST_ARGS)
 
 # Re-resolve every lock from the pyproject and constraints/<set>.in: the newest releases that fit, for Linux, macOS
 # and Windows from Python $(LOCK_PYTHON) on (uv comes with the dev extra). Then run `make test test-compat`.

@@ -6,7 +6,7 @@ procedural materials before and after). Reports the mean training loss of the fi
 the held-out mean map PSNR and normal angular error before and after, and the training loop's seconds per step
 (the loop alone: not the set-up, the validations or the saving of the final pipeline).
 
-    python benchmarks/bench_training.py                    # 200 steps, as the test
+    python benchmarks/bench_training.py                    # 100 steps, as the test
     python benchmarks/bench_training.py --steps 50 --threads 2
 """
 

@@ -1,4 +1,4 @@
-"""Shared fixtures: the reference vectors of the official Chord v1 implementation, read in place; one intra-op thread.
+"""Shared fixtures: the reference vectors of the official Chord v1 implementation, read in place; threads per worker.
 
 The vectors ship with the project's shared folder (`<repo>/../shared/golden`), not with the package, so a user's
 clone skips the tests that need them. On CI (`CI` set) a missing folder is a failure, never a silent skip.
@@ -17,6 +17,25 @@ from concurrency import closed_port_url
 REPO_ROOT = Path(__file__).resolve().parents[1]
 GOLDEN_ENV = "CHORD_GOLDEN_DIR"
 GOLDEN_CASES_FILE = "official_tiny_cases.safetensors"
+
+
+def pytest_configure(config):
+    """Under pytest-xdist (`make test` runs on every core), each worker gets its share of the cores, and so do the
+    processes it starts (the app, the CLI, notebook kernels) unless `OMP_NUM_THREADS` is set: more threads than
+    cores make every call of the contending processes many times slower."""
+    workers = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))
+    if workers > 1:
+        threads = max(1, (os.cpu_count() or 1) // workers)
+        torch.set_num_threads(threads)
+        os.environ.setdefault("OMP_NUM_THREADS", str(threads))
+
+
+def pytest_collection_modifyitems(config, items):
+    """The files with tests marked slow run first (each file keeps its order): with whole files per xdist worker,
+    the long ones then overlap each other and the quick ones fill in at the end, instead of one long file starting
+    last on one worker while the other waits."""
+    slow_files = {item.path for item in items if item.get_closest_marker("slow")}
+    items.sort(key=lambda item: item.path not in slow_files)
 
 
 def _on_ci() -> bool:

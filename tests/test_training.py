@@ -439,7 +439,7 @@ def smoke_run(tmp_path_factory):
     return main(parse_args(smoke_args(tmp_path_factory.mktemp("smoke") / "run")))
 
 
-@pytest.mark.slow  # a training run (the smoke run: 200 steps)
+@pytest.mark.slow  # a training run (the smoke run: 100 steps)
 def test_smoke_training_lowers_the_loss_and_raises_held_out_psnr(smoke_run):
     losses = [loss for _, loss in smoke_run.losses]
     assert len(losses) == SMOKE_STEPS and smoke_run.global_step == SMOKE_STEPS

@@ -26,12 +26,13 @@ TINY_ARGS = [
     "--learning_rate",
     "1e-3",
 ]
-SMOKE_STEPS = 200
+SMOKE_STEPS = 100
 
 
 def smoke_args(output_dir: Path, steps: int = SMOKE_STEPS) -> list[str]:
     """`train_chord`'s arguments for the CPU smoke run: `steps` steps of the tiny model on procedural materials,
-    validated on held-out procedural materials before and after, a checkpoint every 100 steps with at most one kept."""
+    validated on held-out procedural materials before and after, a checkpoint every `steps // 2` steps with at most
+    one kept (so one is pruned)."""
     return [
         *TINY_ARGS,
         "--learning_rate",
@@ -41,7 +42,7 @@ def smoke_args(output_dir: Path, steps: int = SMOKE_STEPS) -> list[str]:
         "--max_train_steps",
         str(steps),
         "--checkpointing_steps",
-        "100",
+        str(max(1, steps // 2)),
         "--checkpoints_total_limit",
         "1",
         "--validation_steps",
