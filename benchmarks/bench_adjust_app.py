@@ -1,7 +1,7 @@
 """Time of one move of the app's adjust panel on a 1024x1024 result, on the CPU, by step: the preview step
 (re-adjusting the source maps in memory, the 3x3 tiled and relit previews, the before/after and the gallery's
 thumbnails: what the page shows first) and the save step that follows (the adjusted maps saved over the result, the
-`.glb`, the zip and the single files made from them).
+`.glb`, the zip and the single files made from them: `demo.material_view.download_values`).
 
 A result folder is made as a job makes it (`publish_material` of a procedural material and its rendering); each
 repeat then applies a different roughness level, as a slider would. Best and median wall-clock seconds per stage
@@ -42,9 +42,9 @@ from demo.context import AppContext  # noqa: E402
 from demo.material_view import (  # noqa: E402
     ADJUST_PREVIEW_SIDE,
     MAP_LABELS,
+    download_values,
     preview_lights,
     publish_material,
-    result_values,
 )
 from demo.settings import Settings  # noqa: E402
 
@@ -75,8 +75,8 @@ def main() -> None:
             adjustment_previews(path, source, adjusted, lights, ADJUST_PREVIEW_SIDE)
             map_thumbnails(path, adjusted, MAP_LABELS)
             shown_at = time.perf_counter()
-            save_adjustment(context.workspace, cache, str(folder))
-            result_values(path, *CONTROLS)
+            _, saved = save_adjustment(context.workspace, cache, str(folder))
+            download_values(path, *CONTROLS[3:], material=saved)
             end = time.perf_counter()
             if repeat:
                 stages["preview step"].append(shown_at - start)

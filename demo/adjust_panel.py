@@ -276,17 +276,17 @@ def adjust_result(
     return path, source, adjusted
 
 
-def save_adjustment(workspace: Workspace, cache: AdjustCache, folder: str | None) -> Path | None:
+def save_adjustment(workspace: Workspace, cache: AdjustCache, folder: str | None) -> tuple[Path, Material] | None:
     """Saves the latest adjustment of the result in `folder` over its maps (the unadjusted ones in `source/`) and
-    forgets the files made from the old maps (exports, `.glb`, previews). None when there is nothing new to save
-    (a later move already saved it)."""
+    forgets the files made from the old maps (exports, `.glb`, previews). Returns the result folder and the saved
+    material; None when there is nothing new to save (a later move already saved it)."""
     path = workspace.check_result(folder)
     adjusted = cache.take(path)
     if adjusted is None:
         return None
     adjusted.save(path / MATERIAL_DIR, overwrite=True)
     _forget_derived_files(path)
-    return path
+    return path, adjusted
 
 
 def map_thumbnails(

@@ -9,6 +9,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import shutil
+from concurrent.futures import ThreadPoolExecutor
 from functools import partial
 from pathlib import Path
 from typing import Any
@@ -162,9 +163,8 @@ def result_values(
     texture, the maps with captions, the tiled and relit previews, the glb of `shape`, the zip, the single files.
     `material` is the folder's material when the caller has it in memory already."""
     material = Material.load(folder / MATERIAL_DIR) if material is None else material
-    gallery = [(str(path), MAP_LABELS[name]) for name, path in saved_maps(folder).items()]
     tiled, relit = relit_files(folder, material, azimuth, elevation, kind)
-    glb = glb_file(folder, material, shape)
+    gallery, glb, archive, files = download_values(folder, shape, profile, bits, material)
     return [
         str(folder),
         (folder / "note.md").read_text(encoding="utf-8"),
@@ -173,9 +173,21 @@ def result_values(
         tiled,
         relit,
         glb,
-        export_zip(folder, material, profile, bits),
-        map_files(folder, glb),
+        archive,
+        files,
     ]
+
+
+def download_values(folder: Path, shape: str, profile: str, bits: str, material: Material) -> list[Any]:
+    """The saved maps with captions, the `.glb` of `shape`, the zip and the single files of the result in `folder`
+    (what follows a change of its maps), from its `material` in memory. The `.glb` and the zip are made side by
+    side: their PNG encoders release the GIL."""
+    with ThreadPoolExecutor(max_workers=2) as pool:
+        glb = pool.submit(glb_file, folder, material, shape)
+        archive = pool.submit(export_zip, folder, material, profile, bits)
+        glb_path, archive_path = glb.result(), archive.result()
+    gallery = [(str(path), MAP_LABELS[name]) for name, path in saved_maps(folder).items()]
+    return [gallery, glb_path, archive_path, map_files(folder, glb_path)]
 
 
 # --- the UI ---------------------------------------------------------------------------------------------------------
@@ -293,15 +305,17 @@ class MaterialView:
 
         def save(folder, *controls):
             try:
-                path = save_adjustment(self.workspace, self.sources, folder)
-                if path is None:  # a later move saves its own
+                saved = save_adjustment(self.workspace, self.sources, folder)
+                if saved is None:  # a later move saves its own
                     return [gr.skip()] * 5
-                shown = result_values(path, *controls)
+                path, adjusted = saved
+                # The full-size maps, the glb, the zip and the single files, all of the adjusted maps (the previews
+                # came with the preview step).
+                downloads = download_values(path, *controls[3:], material=adjusted)
             except InputError as err:
                 gr.Warning(str(err), title="Please check the adjustment", duration=15)
                 return [gr.skip()] * 5
-            # The full-size maps, the glb, the zip and the single files, all of the adjusted maps.
-            return [shown[3], shown[6], shown[7], shown[8], "Adjusted: the maps and the downloads are up to date."]
+            return [*downloads, "Adjusted: the maps and the downloads are up to date."]
 
         inputs = [self.result, *panel.controls, *self.controls()]
         shown = [self.maps, self.tiled, self.relit, panel.before_after, panel.status]
