@@ -37,7 +37,7 @@ from chord_pipeline.utils.image_ops import resize_periodic
 from .files import MATERIAL_DIR, TEXTURE_FILE, InputError, Workspace, mask_from_editor
 
 NO_PRESET = "none"
-PRESET_CHOICES = [("None (the estimate's roughness and metalness)", NO_PRESET)] + [
+PRESET_CHOICES = [("None (as estimated)", NO_PRESET)] + [
     (preset.label, name) for name, preset in SURFACE_PRESETS.items()
 ]
 METALNESS_LABELS = {
@@ -233,7 +233,7 @@ def create_adjust_panel(name: str) -> AdjustPanel:
                     )
         with gr.Row():
             brush = gr.ImageEditor(
-                label="Metal brush: paint where the material is metal (over the texture)",
+                label="Metal brush (paint metal areas)",
                 type="numpy",
                 image_mode="RGBA",
                 sources=(),

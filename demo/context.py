@@ -103,7 +103,12 @@ class _Job:
 
 
 ERROR_TOAST_SECONDS = 15  # error messages close by themselves after this long
-FAILED_NOTE = "**The last run failed** (the message said why). What is shown below, if anything, is an earlier result."
+# A Cancel this soon after a tab's job returned its result came too late for it: the result is on its way or shown.
+RECENT_RESULT_SECONDS = 30.0
+FAILED_NOTE = (
+    "**The last run failed** (the message said why). Nothing was saved; this tab's earlier result, if any, "
+    "stays below."
+)
 
 
 class JobRunner:
@@ -116,6 +121,7 @@ class JobRunner:
         self._ids = itertools.count(1)
         self._lock = threading.Lock()
         self._last_notes: dict[tuple[str, str], str] = {}  # (session, kind) -> what its last cancel or failure said
+        self._finished: dict[tuple[str, str], float] = {}  # (session, kind) -> when its last result was returned
 
     @staticmethod
     def _session(request: gr.Request | None) -> str:
@@ -131,8 +137,15 @@ class JobRunner:
         """Stops the session's running job of tab `kind` (every one of the session's jobs when `kind` is None), and
         says which job it was."""
         jobs = self.running(request, kind)
-        if not jobs:  # the job had ended: Cancel stopped only the page's update of its result
-            return "The job had already finished; Cancel stopped showing its result (it is not lost: run again)."
+        if not jobs:
+            with self._lock:
+                finished = self._finished.get((self._session(request), kind))
+            if finished is not None and time.monotonic() - finished < RECENT_RESULT_SECONDS:
+                return "The job had already finished when Cancel was pressed: its result is shown, nothing stopped."
+            return (
+                "The job had already finished, or had not started: nothing was running in this tab (a run still "
+                "waiting for its turn is taken off the queue)."
+            )
         for job in jobs:
             job.token.cancel()
         job = jobs[-1]
@@ -182,6 +195,8 @@ class JobRunner:
             values = view.show(folder, *controls, material=material)
             token.check()
             folder = None  # published: kept
+            with self._lock:
+                self._finished[(job.session, kind)] = time.monotonic()
             return values
         except Cancelled:
             message = "**Cancelled.** The job was stopped; nothing was saved."
@@ -192,7 +207,7 @@ class JobRunner:
                 raise gr.Error(message, title=title, duration=ERROR_TOAST_SECONDS, print_exception=False) from None
             # A browser keeps the earlier result on screen, the message beside it (no error on every output).
             gr.Warning(message, title=title, duration=ERROR_TOAST_SECONDS)
-            note = f"**{title}.** {message} What is shown below, if anything, is an earlier result."
+            note = f"**{title}.** {message} Nothing was saved; this tab's earlier result, if any, stays below."
             self._record(job, note)
             return _note_only(view, note)
         finally:

@@ -119,7 +119,7 @@ def build(context: AppContext) -> None:
         with gr.Column(scale=1):
             editor = editor_upload(
                 context.settings,
-                "Texture and mask (paint the region to regenerate)",
+                "Texture and mask",
                 "Texture",
                 elem_id=f"{NAME}-editor",
                 type="numpy",

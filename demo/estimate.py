@@ -10,7 +10,7 @@ import torch
 
 from chord_pipeline.io.images import probe_image
 from chord_pipeline.materials import Material
-from chord_pipeline.materials.tiling import TILEABLE_THRESHOLD, tileability
+from chord_pipeline.materials.tiling import TILEABLE_THRESHOLD, decide_tiling, tileability
 from chord_pipeline.pipelines.classic import MAP_NOTES
 
 from .context import AppContext, CancelToken, connect_job, progress_step
@@ -37,7 +37,8 @@ def estimate_material(
     make_tileable: bool | None = None,
 ) -> tuple[Material, str, torch.Tensor]:
     """The tab's work: load the upload (a larger one downscaled to the largest side shown), make it tileable when
-    asked (`None`: as the input's seam score says), run the estimator, describe what ran."""
+    asked (`None`: as the estimator's options say), run the estimator, describe what ran. The texture returned is the
+    image estimated (made tileable or not)."""
     original = probe_size(context, image)
     tensor = context.workspace.load_image(image, "Texture", downscale=True)
     resolution = int(resolution or 0)
@@ -50,11 +51,18 @@ def estimate_material(
         )
     estimator = dataclasses.replace(estimator, settings={**estimator.settings, "processing_resolution": resolution})
     progress_step(progress, 0.1, "Estimating the material")
+    # Decided here, so that the texture shown is the image estimated (the tileable one when it was made tileable).
+    decision = decide_tiling(
+        tensor,
+        estimator.options["tileable"],
+        estimator.options["make_tileable"] if make_tileable is None else bool(make_tileable),
+    )
     material = estimator.estimate(
         tensor,
         {"source": Path(image).name, "name": Path(image).stem[:48] or "material"},
+        make_tileable=None if make_tileable is None else bool(make_tileable),  # (recorded in the options)
+        decision=decision,
         callback_on_step_end=token.chain_callback(),
-        make_tileable=None if make_tileable is None else bool(make_tileable),
     )
     height, width = material.size
     details = {"size": f"{width}x{height}", "processing resolution": processing_note(estimator, resolution, tensor)}
@@ -68,7 +76,7 @@ def estimate_material(
             verdict = "tiles" if material.tileable else "does not tile (estimated without wrap-around)"
         details["input"] = f"{verdict}, seam score {tiling['input_seam_score']:.2f}"
     note = result_note("Estimated material", describe_estimator(estimator), details, estimator_details(estimator))
-    return material, note, tensor
+    return material, note, decision.image
 
 
 def processing_note(estimator: Any, resolution: int, image: torch.Tensor) -> str:

@@ -42,8 +42,13 @@ NOT_AN_IMAGE = "this file is not an image the app can read (PNG, JPEG, WebP, TIF
 _EXTENSIONS = "PNG, JPEG, WebP, TIFF, BMP or EXR"
 
 
+def limits_line(limits: str) -> gr.Markdown:
+    """The upload limits in a line under the input (placed where it is called, in the current Blocks)."""
+    return gr.Markdown(f"<small>Accepted: {limits}.</small>", elem_classes="upload-limits")
+
+
 def upload_limits(settings: Settings, downscaled: bool = False) -> str:
-    """The limits of an upload, as a label states them before anyone uploads."""
+    """The limits of an upload, as the line under the input states them before anyone uploads."""
     if downscaled:
         return (
             f"{_EXTENSIONS}; larger than {settings.max_resolution} px a side is downscaled to it; "
@@ -91,11 +96,12 @@ def _has_transparency(path: Path) -> bool:
 
 
 def image_upload(settings: Settings, label: str, downscaled: bool = False, **kwargs) -> gr.Image:
-    """A `gr.Image` input whose label states the limits, that checks an upload as soon as it arrives (a file that
+    """A `gr.Image` input with its limits in a line under it, that checks an upload as soon as it arrives (a file that
     is not an image, too small or too large is cleared with a message; dropped transparency is said), and whose
     failure to decode at run time reads as a clear message naming the input instead of Gradio's generic error.
     `downscaled`: the tab works on larger images downscaled (`Workspace.load_image(..., downscale=True)`)."""
-    component = gr.Image(label=f"{label} ({upload_limits(settings, downscaled)})", **kwargs)
+    component = gr.Image(label=label, **kwargs)  # short: the box's toolbar covers the end of a long label
+    limits_line(upload_limits(settings, downscaled))
     preprocess = component.preprocess
 
     def checked_preprocess(payload):
@@ -118,7 +124,10 @@ def image_upload(settings: Settings, label: str, downscaled: bool = False, **kwa
 
     component.preprocess = checked_preprocess
     # Queued: Gradio shows `gr.Warning` and `gr.Info` only for queued events.
-    component.upload(on_upload, component, component, preprocess=False, api_visibility="private")
+    # No progress overlay: the box stays as uploaded (and paintable) while the check runs.
+    component.upload(
+        on_upload, component, component, preprocess=False, api_visibility="private", show_progress="hidden"
+    )
     return component
 
 
@@ -137,17 +146,20 @@ def upload_arrived(path: str | None, label: str, settings: Settings, downscaled:
 
 
 def editor_upload(settings: Settings, label: str, argument: str, **kwargs) -> gr.ImageEditor:
-    """A `gr.ImageEditor` whose label states the limits and whose uploaded background is checked as soon as it
+    """A `gr.ImageEditor` with its limits in a line under it, whose uploaded background is checked as soon as it
     arrives, as `image_upload` checks its image: a file that is not an image, too small or too large is cleared
     with a message naming `argument` (before anyone paints on it, not after a run)."""
-    component = gr.ImageEditor(label=f"{label} ({upload_limits(settings)})", **kwargs)
+    component = gr.ImageEditor(label=label, **kwargs)
+    limits_line(upload_limits(settings))
 
     def on_upload(payload):
         background = payload.get("background") if isinstance(payload, dict) else None
         path = background.get("path") if isinstance(background, dict) else None
         return gr.skip() if upload_arrived(path, argument, settings) else None
 
-    component.upload(on_upload, component, component, preprocess=False, api_visibility="private")
+    component.upload(
+        on_upload, component, component, preprocess=False, api_visibility="private", show_progress="hidden"
+    )
     return component
 
 

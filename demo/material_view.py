@@ -377,7 +377,7 @@ def create_material_view(workspace: Workspace, name: str) -> MaterialView:
             )
             with gr.Row():
                 tiled = gr.Image(
-                    label="3x3 tiled preview (relit; the fullscreen button enlarges it)",
+                    label="3x3 tiled preview (relit)",  # its fullscreen button enlarges it
                     type="filepath",
                     interactive=False,
                     elem_id=f"{name}-tiled",

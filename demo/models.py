@@ -118,7 +118,7 @@ class ModelManager:
         if self.settings.generation_size:
             return f"{size}x{size} (this server's setting)"
         if size == 512:
-            return "512x512 (the size on a CPU: a quarter of SDXL's 1024 px, the work)"
+            return "512x512 (on a CPU: SDXL's 1024 px would take four times the work)"
         return f"{size}x{size}"
 
     # --- availability -------------------------------------------------------------------------------------------
@@ -186,10 +186,11 @@ class ModelManager:
         lines = []
         for model, label in models:
             found = self.availability(model)
-            lines.append(f"- **{label}**: {found.state} ({found.reason})")
-            if not found.usable:  # how to add it: said here only, not in every tab
+            lines.append(f"- **{label}**: {found.state} ({found.reason}).")
+            if not found.usable:  # how to add it (for the reason it is missing here): said here only
                 source = self._source(model)
-                lines.append(f"  {unavailable_help(source.what, source.reference, source.size_key, source.setting)}")
+                what = (source.what, source.reference, source.size_key, source.setting)
+                lines.append(f"  {unavailable_help(*what, found.hint)}")
         return "\n".join(lines)
 
     def preload(self) -> None:
@@ -278,9 +279,12 @@ class ModelManager:
         models = ["sdxl"] + ([f"controlnet:{controlnet}"] if controlnet else [])
         missing = [model for model in models if not self.availability(model).usable]
         if missing:
-            what = "SDXL" if missing == ["sdxl"] else "SDXL or its ControlNets"
+            if "sdxl" not in missing:
+                what = f"The {controlnet} ControlNet is"
+            else:
+                what = "SDXL is" if len(missing) == 1 else f"SDXL and its {controlnet} ControlNet are"
             return (
-                f"{what} is not available on this server, so this tab runs its offline path (no weights); "
+                f"{what} not available on this server, so this tab runs its offline path (no weights); "
                 "*Models on this server*, above, says how to add it."
             )
         if any(self.availability(model).state == "downloadable" for model in models):

@@ -9,8 +9,10 @@ line art as height, normal from height, colours and roughness from the palette t
 import gradio as gr
 import torch
 
+from chord_pipeline.data.rendering import render_training_image
 from chord_pipeline.io.images import load_image, save_image
 from chord_pipeline.materials import Material
+from chord_pipeline.physics.render import Lights
 from chord_pipeline.pipelines.generation.control import CONTROL_KINDS, CONTROL_SIGNALS, control_image
 from chord_pipeline.procedural.structure import material_from_control
 
@@ -68,9 +70,10 @@ def structure_to_material(
             material.metadata.get("prompt_match", "procedural palette"),
             {"size": context.models.size_note()},
             f"No generation: the {kind} map is the height (normal from its slopes), and the colours and roughness "
-            "come from the procedural palette the prompt's words name. The texture shown is the control map.",
+            "come from the procedural palette the prompt's words name. The texture shows the material under Chord's "
+            "light (the control map is in the control preview).",
         )
-        return material, note, control[0]
+        return material, note, render_training_image(material, Lights.directional())[0][0]
     progress_step(progress, 0.02, f"Loading SDXL and the {kind} ControlNet")
     generator = context.models.generator(controlnet=kind)
     token.check()
@@ -115,7 +118,7 @@ def build(context: AppContext) -> None:
             source = image_upload(context.settings, "Structure image", type="filepath", format="png")
             kind = gr.Radio(list(CONTROL_KINDS), value=CONTROL_KINDS[0], label="Control type")
             preview_button = gr.Button("Preview control map")
-            control = gr.Image(label="Control map (what the ControlNet sees)", type="filepath", interactive=False)
+            control = gr.Image(label="Control map", type="filepath", interactive=False)
             prompt = gr.Textbox(label="Prompt", placeholder="e.g. ornate stone carving")
             backend = gr.Radio(
                 list(BACKENDS), value=BACKENDS[0] if ready else BACKENDS[1], label="Backend", visible=ready

@@ -52,7 +52,8 @@ def offline_match(prompt: str) -> PromptMatch:
         words = ", ".join(repr(word) for word in match.ignored) or repr(prompt)
         raise InputError(
             f"Prompt: offline, the procedural painter cannot paint {words}: no procedural material matches. "
-            f"It can paint (with the words that change each): {repertoire()}."
+            f"It can paint: {repertoire()}. A word in brackets changes the material before it and paints nothing "
+            "alone: 'mossy cobblestones' works, 'moss' does not."
         )
     return match
 

@@ -12,9 +12,11 @@ gr = pytest.importorskip("gradio")
 
 from app_support import CONTROLS, StandInView, classic_context, editor_value, texture, tiny_context, upload  # noqa: E402
 
+from chord_pipeline.data.rendering import render_training_image  # noqa: E402
 from chord_pipeline.io.images import load_image  # noqa: E402
 from chord_pipeline.materials import MAP_NAMES, Material  # noqa: E402
 from chord_pipeline.models.tiny_models import SIZE  # noqa: E402
+from chord_pipeline.physics.render import Lights  # noqa: E402
 from demo import edit, estimate, image_to_material, structure, text_to_material  # noqa: E402
 from demo.context import Cancelled, CancelToken  # noqa: E402
 from demo.files import InputError, mask_from_editor  # noqa: E402
@@ -205,6 +207,27 @@ def test_cancel_stops_the_job_and_saves_nothing(classic):
     assert classic.jobs.cancel(Request()).startswith("The job had already finished")
 
 
+def test_cancel_after_the_result_says_it_is_shown(classic, monkeypatch):
+    """Cancel pressed as a job returns its result comes too late to stop it: the note says the result is shown (not
+    that Cancel hid it); long after, or for a tab whose last job returned nothing, it says nothing was running."""
+    import demo.context
+
+    class Request:
+        session_hash = "late"
+
+    path = upload(_root(classic), "t.png", texture(32))
+
+    def work(token, progress):
+        return estimate.estimate_material(classic, path, 0, token)
+
+    classic.jobs.run("estimate", work, StandInView(), CONTROLS, Request())
+    monkeypatch.setattr(demo.context, "RECENT_RESULT_SECONDS", float("inf"))
+    assert "its result is shown, nothing stopped" in classic.jobs.cancel(Request(), "estimate")
+    assert "nothing was running in this tab" in classic.jobs.cancel(Request(), "text")  # no result in that tab
+    monkeypatch.setattr(demo.context, "RECENT_RESULT_SECONDS", 0.0)
+    assert "nothing was running in this tab" in classic.jobs.cancel(Request(), "estimate")
+
+
 def test_cancel_stops_its_own_tabs_job_only(classic):
     """Jobs are tracked by their own id: with an estimate and a text job of one session running at once, the Text
     tab's Cancel stops the text job and leaves the estimate running."""
@@ -330,6 +353,22 @@ def test_image_style_needs_the_ip_adapter(tiny):
         )
 
 
+def test_estimate_shows_the_image_it_estimated(classic):
+    """With "make tileable" ticked, an input that does not tile is made tileable once and the texture shown is that
+    image (what the maps come from), not the upload; unticked, the upload itself."""
+    from chord_pipeline.materials.preview import seam_score
+
+    ramp = torch.linspace(0, 1, 64)
+    photo = torch.stack([ramp[None, :].expand(64, 64), ramp[:, None].expand(64, 64), texture(64, seed=8)[2]])
+    path = upload(_root(classic), "wall.png", photo)  # a gradient: its wrap-around edges step hard
+    material, note, shown = estimate.estimate_job(classic, path, 0, True, CancelToken())
+    assert material.metadata["tiling"]["made_tileable"] and material.metadata["options"]["make_tileable"]
+    assert seam_score(photo[None]).item() > 2 and seam_score(shown.reshape(1, 3, 64, 64)).item() < 1.5
+    material, note, shown = estimate.estimate_job(classic, path, 0, False, CancelToken())
+    assert not material.metadata["tiling"]["made_tileable"] and not material.tileable
+    torch.testing.assert_close(shown.reshape(3, 64, 64), photo, atol=1 / 255, rtol=0)  # the upload (8-bit PNG)
+
+
 def test_image_offline_makes_the_reference_tileable_and_estimates_it(classic, monkeypatch):
     from chord_pipeline.materials import tiling
     from chord_pipeline.materials.preview import seam_score
@@ -372,7 +411,9 @@ def test_structure_offline_builds_the_material_from_the_control_map(classic):
         classic, source, "depth", "clean steel", structure.BACKENDS[1], 0.8, 1, 2, CancelToken()
     )
     control = structure.make_control(classic, source, "depth", SIZE)
-    assert material.size == (SIZE, SIZE) and torch.equal(shown, control[0])
+    # The texture is the material under Chord's light, as Text to Material's offline one (not the control map).
+    assert material.size == (SIZE, SIZE) and not torch.equal(shown, control[0])
+    assert torch.equal(shown, render_training_image(material, Lights.directional())[0][0])
     correlation = torch.corrcoef(torch.stack([material.height.flatten(), control[0, 0].flatten()]))[0, 1]
     assert correlation > 0.5 and material.metalness.mean() > 0.5  # the depth is the height; steel is metal
     assert "depth map" in note and "metal_plates" in note

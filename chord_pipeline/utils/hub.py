@@ -220,7 +220,7 @@ def model_availability(
         hint = f"Allow downloads (CHORD_ALLOW_DOWNLOADS=1) to fetch it, {local_copy}"
         return Availability("unavailable", "not in the local cache, and downloads are off", hint)
     if not hub_reachable(timeout, refresh):
-        why = f"not in the local cache, and the hub ({hub_endpoint()}) did not answer within {timeout:g} s"
+        why = f"not in the local cache, and the hub (`{hub_endpoint()}`) did not answer within {timeout:g} s"
         hint = (
             "Check the network or the proxy (HF_ENDPOINT, HTTPS_PROXY); behind a firewall that blocks the hub, set "
             f"HF_HUB_OFFLINE=1 so that it is not tried, {local_copy}"
@@ -310,9 +310,16 @@ def missing_weights_message(what: str, reference: str, size_key: str, error: Bas
     return "\n".join(lines)
 
 
-def unavailable_help(what: str, reference: str, size_key: str | None, setting: str) -> str:
-    """One paragraph for a server (the app): `what` is not available, how big it is, and how to enable it."""
+def unavailable_help(what: str, reference: str, size_key: str | None, setting: str, hint: str | None = None) -> str:
+    """One paragraph for a server (the app): `what` is not available, how big it is, and how to enable it: `hint`
+    (an `Availability.hint`: what to do about the reason it is unavailable here) when given, else every way."""
     size = f" ({DOWNLOAD_SIZES[size_key]})" if size_key else ""
+    if hint:
+        return (
+            f"{what} `{reference}` is not available on this server{size}. {hint} A local copy goes in `{setting}`; "
+            "gated models also need their licence accepted on the Hugging Face hub and `HF_TOKEN` set. Then restart "
+            "the app."
+        )
     return (
         f"{what} `{reference}` is not available on this server{size}. To enable it: run once with downloads allowed "
         f"(unset `HF_HUB_OFFLINE`, `CHORD_ALLOW_DOWNLOADS=1`; gated models also need their licence accepted on the "
