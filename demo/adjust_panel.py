@@ -204,10 +204,13 @@ class AdjustPanel:
         return [*self.settings_controls, self.brush, self.before_after, self.status]
 
 
+NOTHING_TO_ADJUST = "*Nothing to adjust yet: the panel adjusts this tab's result once there is one.*"
+
+
 def create_adjust_panel(name: str) -> AdjustPanel:
     """Lays out the panel in the current Blocks context; `name` prefixes its element ids."""
     with gr.Accordion("Adjust the maps (applied live; exports use the adjusted maps)", open=True):
-        status = gr.Markdown(elem_id=f"{name}-adjust-status")
+        status = gr.Markdown(NOTHING_TO_ADJUST, elem_id=f"{name}-adjust-status")  # a result's values replace it
         with gr.Row():
             preset = gr.Dropdown(
                 PRESET_CHOICES, value=NO_PRESET, label="Surface preset", elem_id=f"{name}-adjust-preset"
