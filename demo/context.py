@@ -151,8 +151,8 @@ class JobRunner:
         job = jobs[-1]
         seconds = time.monotonic() - job.started
         message = (
-            f"**Cancelled** the {JOB_NAMES.get(job.kind, job.kind)} after {seconds:.0f} s; nothing was saved. "
-            "Change the settings and run again."
+            f"**Cancelled** the {JOB_NAMES.get(job.kind, job.kind)} after {seconds:.0f} s; nothing was saved "
+            "(this tab's earlier result, if any, stays below). Change the settings and run again."
         )
         for stopped in jobs:
             self._record(stopped, message)

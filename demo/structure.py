@@ -71,7 +71,7 @@ def structure_to_material(
             {"size": context.models.size_note()},
             f"No generation: the {kind} map is the height (normal from its slopes), and the colours and roughness "
             "come from the procedural palette the prompt's words name. The texture shows the material under Chord's "
-            "light (the control map is in the control preview).",
+            "light (*Preview control map* shows the map it was built from).",
         )
         return material, note, render_training_image(material, Lights.directional())[0][0]
     progress_step(progress, 0.02, f"Loading SDXL and the {kind} ControlNet")
