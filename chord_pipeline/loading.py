@@ -132,6 +132,18 @@ class LoadedEstimator:
             kwargs["grid_search_view"] = self.settings["grid_search_view"]
         return {**kwargs, "tiled": True} if self.settings["tiled"] else kwargs
 
+    def tiling_decision(
+        self, image: torch.Tensor, tileable: bool | str | None = None, make_tileable: bool | None = None
+    ) -> TilingDecision:
+        """What `estimate` decides about the tiling of `image` (`decide_tiling` with the `options`, overridden by
+        `tileable` and `make_tileable` when given): for a caller that shows the image estimated, to pass back to
+        `estimate` as its `decision`."""
+        return decide_tiling(
+            image,
+            self.options["tileable"] if tileable is None else tileable,
+            self.options["make_tileable"] if make_tileable is None else make_tileable,
+        )
+
     def estimate(
         self,
         image: torch.Tensor,
@@ -153,8 +165,8 @@ class LoadedEstimator:
 
         Args:
             tileable, make_tileable: Override the `options` of the same names for this call (`None`: keep them).
-            decision: `decide_tiling(image, tileable, make_tileable)` when the caller has made it already (to show
-                the image that was estimated, say), so that it is not made twice; used as it is.
+            decision: `tiling_decision(image, tileable, make_tileable)` when the caller has made it already (to
+                show the image that was estimated, say), so that it is not made twice; used as it is.
             callback_on_step_end: Called after each of Chord's chain steps (`ChordPipeline.__call__`; the app's
                 Cancel raises from it); the classic estimator has no steps and never calls it.
         """
@@ -164,7 +176,7 @@ class LoadedEstimator:
             self.options["ambient_occlusion_strength"],
         )
         if decision is None:
-            decision = decide_tiling(image, options["tileable"], options["make_tileable"])
+            decision = self.tiling_decision(image, options["tileable"], options["make_tileable"])
         elif not isinstance(decision, TilingDecision):
             raise ValueError(f"`decision` must be a TilingDecision or None, got {type(decision).__name__}.")
         periodic = self.tileable and decision.tiles

@@ -196,7 +196,10 @@ class JobRunner:
             token.check()
             folder = None  # published: kept
             with self._lock:
-                self._finished[(job.session, kind)] = time.monotonic()
+                now = time.monotonic()
+                # Only a recent result changes what Cancel says: older ones are dropped, so the table stays small.
+                self._finished = {key: t for key, t in self._finished.items() if now - t < RECENT_RESULT_SECONDS}
+                self._finished[(job.session, kind)] = now
             return values
         except Cancelled:
             message = "**Cancelled.** The job was stopped; nothing was saved."

@@ -10,7 +10,7 @@ import torch
 
 from chord_pipeline.io.images import probe_image
 from chord_pipeline.materials import Material
-from chord_pipeline.materials.tiling import TILEABLE_THRESHOLD, decide_tiling, tileability
+from chord_pipeline.materials.tiling import TILEABLE_THRESHOLD, tileability
 from chord_pipeline.pipelines.classic import MAP_NOTES
 
 from .context import AppContext, CancelToken, connect_job, progress_step
@@ -51,16 +51,13 @@ def estimate_material(
         )
     estimator = dataclasses.replace(estimator, settings={**estimator.settings, "processing_resolution": resolution})
     progress_step(progress, 0.1, "Estimating the material")
+    make_tileable = None if make_tileable is None else bool(make_tileable)
     # Decided here, so that the texture shown is the image estimated (the tileable one when it was made tileable).
-    decision = decide_tiling(
-        tensor,
-        estimator.options["tileable"],
-        estimator.options["make_tileable"] if make_tileable is None else bool(make_tileable),
-    )
+    decision = estimator.tiling_decision(tensor, make_tileable=make_tileable)
     material = estimator.estimate(
         tensor,
         {"source": Path(image).name, "name": Path(image).stem[:48] or "material"},
-        make_tileable=None if make_tileable is None else bool(make_tileable),  # (recorded in the options)
+        make_tileable=make_tileable,  # (recorded in the options)
         decision=decision,
         callback_on_step_end=token.chain_callback(),
     )

@@ -10,7 +10,6 @@ import torch
 
 from chord_pipeline.io.images import load_image
 from chord_pipeline.materials import Material
-from chord_pipeline.materials.tiling import decide_tiling
 
 from .context import AppContext, CancelToken, connect_job, progress_step
 from .files import InputError, image_upload
@@ -31,7 +30,7 @@ def reference_material(
     progress_step(progress, 0.05, "Loading the estimator")
     estimator = context.models.estimator()
     progress_step(progress, 0.1, "Making the reference tileable and estimating it")
-    decision = decide_tiling(image, estimator.options["tileable"], make_tileable=True)
+    decision = estimator.tiling_decision(image, make_tileable=True)
     material = estimator.estimate(
         image, {"name": "from_reference", "source": "reference"}, make_tileable=True, decision=decision
     )
