@@ -6,14 +6,16 @@
   bounded hub probe and the estimator's loading included), then the first call of each generating endpoint on its
   offline path.
 - `burst`: offline on the classic estimator at `--size`: one request after another (`--repeats`, after three
-  warm-up requests), then `--burst` concurrent requests, and the server's resident memory before and after them.
+  warm-up requests), then `--rounds` bursts of `--burst` concurrent requests, and the server's resident memory
+  before them and after each (`tests/test_app_load.py` checks, in the server's heap, that no request keeps a tensor;
+  the resident size also moves with the allocator's arenas and fragmentation, which this shows across rounds).
 
 The app is started by the tests' own builder (`tests/app_support.py`); `tests/test_app_browser.py` and
 `tests/test_app_load.py` check what the same requests return. `benchmarks/bench_app_request.py` splits one request's
 work in process, without Gradio.
 
     python benchmarks/bench_app_server.py                          # both, 20 concurrent 512x512 requests
-    python benchmarks/bench_app_server.py --only burst --burst 8 --size 256
+    python benchmarks/bench_app_server.py --only burst --burst 8 --size 256 --rounds 1
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO_ROOT))
@@ -56,8 +59,9 @@ def firewalled(root: Path, size: int) -> dict[str, float]:
     return seconds
 
 
-def burst(root: Path, size: int, count: int, repeats: int) -> dict[str, float]:
-    """Seconds of single requests and of `count` at once, and the server's resident memory (MiB) around them."""
+def burst(root: Path, size: int, count: int, repeats: int, rounds: int) -> dict[str, Any]:
+    """Seconds of single requests and of each of `rounds` bursts of `count` at once, and the server's resident memory
+    (MiB) before the first burst and after each."""
     import gradio_client
     import psutil
     from app_support import AppProcess, at_once, estimate_call, rendered_texture
@@ -88,9 +92,11 @@ def burst(root: Path, size: int, count: int, repeats: int) -> dict[str, float]:
         single = [estimate(index) for index in range(repeats)]
         time.sleep(1)
         before = server.memory_info().rss / 2**20
-        _, seconds = at_once(estimate, count)
-        time.sleep(1)
-        after = server.memory_info().rss / 2**20
+        seconds, after = [], []
+        for _ in range(rounds):
+            seconds.append(at_once(estimate, count)[1])
+            time.sleep(1)
+            after.append(server.memory_info().rss / 2**20)
     finally:
         app.stop()
     return {
@@ -99,7 +105,7 @@ def burst(root: Path, size: int, count: int, repeats: int) -> dict[str, float]:
         "single_max_s": max(single),
         "burst_s": seconds,
         "rss_before_mib": before,
-        "rss_after_mib": after,
+        "rss_after_mib": after,  # after each round
     }
 
 
@@ -109,6 +115,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--size", type=int, default=512, help="texture (and, in the burst, processing) size")
     parser.add_argument("--burst", type=int, default=20, help="concurrent requests")
     parser.add_argument("--repeats", type=int, default=3, help="single requests timed before the burst")
+    parser.add_argument("--rounds", type=int, default=3, help="bursts, one after another")
     parser.add_argument("--json", type=Path, help="also write the figures here")
     args = parser.parse_args(argv)
 
@@ -120,16 +127,15 @@ def main(argv: list[str] | None = None) -> None:
         for name, seconds in figures["firewalled"].items():
             print(f"  {name}: {seconds:.1f} s")
     if args.only in (None, "burst"):
-        row = figures["burst"] = burst(root, args.size, args.burst, args.repeats)
+        row = figures["burst"] = burst(root, args.size, args.burst, args.repeats, args.rounds)
         print(f"Estimate, classic estimator, {args.size}x{args.size}, offline")
         print(
             f"  one after another: median {row['single_median_s']:.1f} s "
             f"({row['single_min_s']:.1f}-{row['single_max_s']:.1f} s, {args.repeats} requests)"
         )
-        print(
-            f"  {args.burst} at once: {row['burst_s']:.1f} s; server RSS {row['rss_before_mib']:.0f} -> "
-            f"{row['rss_after_mib']:.0f} MiB"
-        )
+        rounds = ", ".join(f"{seconds:.1f} s" for seconds in row["burst_s"])
+        resident = " -> ".join(f"{mib:.0f}" for mib in [row["rss_before_mib"], *row["rss_after_mib"]])
+        print(f"  {args.burst} at once, {args.rounds} rounds: {rounds}; server RSS {resident} MiB")
     if args.json:
         args.json.write_text(json.dumps({"size": args.size, "burst": args.burst, **figures}, indent=2))
 

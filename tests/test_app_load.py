@@ -1,11 +1,13 @@
 """The app as a user starts it (`python app.py`, what `make run` runs), then a burst of 20 concurrent Estimate requests
-at 512x512 against that one app: every response the estimate of its own input, and the server's memory back where it
-was. How long the burst takes is a figure of `benchmarks/bench_app_server.py`."""
+at 512x512 against that one app: every response the estimate of its own input, and at most the configured number of
+result folders kept. A burst against an app served in this process then checks that no request leaves a tensor
+behind, counted in the server's own heap: the resident size of a process does not show that (after a burst it moves
+by tens of MiB, either way, with the allocator's arenas and the machine's load). How long the burst takes and the
+resident size around it are figures of `benchmarks/bench_app_server.py`."""
 
 from __future__ import annotations
 
 import gc
-import time
 from pathlib import Path
 
 import pytest
@@ -13,13 +15,14 @@ import torch
 
 gr = pytest.importorskip("gradio")
 gradio_client = pytest.importorskip("gradio_client")
-psutil = pytest.importorskip("psutil")
 httpx = pytest.importorskip("httpx")
 
-from app_support import AppProcess, at_once, estimate_call, rendered_texture  # noqa: E402
+from app_support import AppProcess, at_once, classic_context, estimate_call, rendered_texture  # noqa: E402
 
+import app as chord_app  # noqa: E402
 from chord_pipeline.io.images import load_image  # noqa: E402
 from chord_pipeline.loading import classic_estimator  # noqa: E402
+from demo.app_shell import launch_kwargs  # noqa: E402
 from demo.examples import EXAMPLE_MATERIALS  # noqa: E402
 
 # A subprocess, a browser, a notebook kernel, a load or a whole session: `make test` and CI run it, `make test-fast`
@@ -62,16 +65,9 @@ def test_burst_of_concurrent_estimates(app, tmp_path):
         expected.append(estimator.estimate(load_image(path), {}).basecolor)
 
     client = gradio_client.Client(app.url, verbose=False)
-    server = psutil.Process(app.process.pid)
 
     def estimate(index: int):
         return estimate_call(client, inputs[index % len(inputs)], SIZE)
-
-    for index in range(3):  # warm-up: first use loads the estimator and fills the allocator's pools
-        estimate(index)
-    gc.collect()
-    time.sleep(1)
-    memory_before = server.memory_info().rss
 
     results, _ = at_once(estimate, BURST)
 
@@ -83,13 +79,47 @@ def test_burst_of_concurrent_estimates(app, tmp_path):
         torch.testing.assert_close(basecolor, expected[index % len(inputs)], atol=1.01 / 255, rtol=0)
         assert Path(archive).is_file()
 
-    # Still answering, and memory back to where it was (no tensors kept per request).
-    assert estimate(0)[0].startswith("**Estimated material**")
-    time.sleep(1)
-    memory_after = server.memory_info().rss
-    grown = (memory_after - memory_before) / 2**20
-    assert grown < 100, f"server memory grew by {grown:.0f} MiB over the burst"
+    assert estimate(0)[0].startswith("**Estimated material**")  # still answering
 
     # Temporary files: the app keeps at most MAX_RESULTS result folders (Gradio's copies expire with them after the
     # TTL: see test_app_server.py::test_expired_results_leave_no_files).
     assert len(list((app.workdir / "results").iterdir())) == MAX_RESULTS
+
+
+def live_tensor_bytes() -> int:
+    """The bytes of every tensor storage alive in this process (after a collection), each storage counted once."""
+    gc.collect()
+    storages = {}
+    for item in gc.get_objects():
+        if isinstance(item, torch.Tensor) and item.device.type != "meta":
+            storage = item.untyped_storage()
+            storages[storage.data_ptr()] = storage.nbytes()
+    return sum(storages.values())
+
+
+def test_a_burst_leaves_no_tensor_behind(tmp_path):
+    size, burst = 128, 6
+    context = classic_context(tmp_path, processing_resolution=size, max_results=MAX_RESULTS, queue_size=32)
+    demo = chord_app.create_app(context)
+    demo.launch(prevent_thread_lock=True, quiet=True, **launch_kwargs(context))
+    try:
+        inputs = [
+            rendered_texture(tmp_path / f"{family}.png", family, size, seed=seed) for family, seed in EXAMPLE_MATERIALS
+        ]
+        client = gradio_client.Client(demo.local_url, verbose=False)
+
+        def estimate(index: int):
+            return estimate_call(client, inputs[index % len(inputs)], size)
+
+        for index in range(2):  # first use loads the estimator and builds what the app keeps for every request
+            estimate(index)
+        before = live_tensor_bytes()
+        results, _ = at_once(estimate, burst)
+        assert all(note.startswith("**Estimated material**") for note, *_ in results)
+        grown = live_tensor_bytes() - before
+    finally:
+        demo.close()
+    # One material's five maps at this size are 9 x 128 x 128 float32 values (576 KiB); a request that kept its
+    # material, its texture or its previews would leave at least that much, six times over.
+    one_material = 9 * size * size * 4
+    assert grown < one_material, f"{grown / 2**10:.0f} KiB of tensors stayed alive after {burst} requests"
