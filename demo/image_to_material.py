@@ -104,13 +104,20 @@ def image_to_material(
     return result.material, note, load_image(result.texture)[0]
 
 
+INTRO = (
+    "Give a reference photo or texture: **Variation** starts SDXL from it (strength = how much changes), "
+    "**Style** keeps its look through an IP-Adapter (strength = adapter scale). The result tiles."
+)
+# SDXL's controls are hidden while it is absent: the intro names only what the tab does then.
+INTRO_OFFLINE = (
+    "Give a reference photo or texture: it is made tileable and estimated into a material. With SDXL loaded, "
+    "this tab also makes variations of it and new textures in its style."
+)
+
+
 def build(context: AppContext) -> None:
-    gr.Markdown(
-        "Give a reference photo or texture: **Variation** starts SDXL from it (strength = how much changes), "
-        "**Style** keeps its look through an IP-Adapter (strength = adapter scale). **Offline**, the reference "
-        "itself is made tileable and estimated. The result tiles."
-    )
     ready = context.models.generation_ready()
+    gr.Markdown(INTRO if ready else INTRO_OFFLINE)
     gr.Markdown(f"Generation: {context.models.generation_label()}")
     with gr.Row():
         with gr.Column(scale=1):

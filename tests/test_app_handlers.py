@@ -389,6 +389,19 @@ def test_image_offline_makes_the_reference_tileable_and_estimates_it(classic, mo
     assert len(made) == 1  # made tileable once, and the image shown is the one estimated
 
 
+def test_image_tab_describes_only_what_it_offers(classic, tiny):
+    for context, intro, absent in (
+        (classic, image_to_material.INTRO_OFFLINE, "Variation"),  # SDXL's controls are hidden: not described
+        (tiny, image_to_material.INTRO, "made tileable and estimated"),
+    ):
+        with gr.Blocks() as tab:
+            image_to_material.build(context)
+        texts = [block.value or "" for block in tab.blocks.values() if isinstance(block, gr.Markdown)]
+        assert intro in texts and not any(absent in text for text in texts)
+        strength = [block for block in tab.blocks.values() if getattr(block, "label", None) == "Strength"]
+        assert [block.visible for block in strength] == [context is tiny]
+
+
 def test_structure_preview_works_offline_and_generation_uses_the_controlnet(classic, tiny):
     source = upload(_root(classic), "layout.png", texture(64, seed=4))
     control = load_image(structure.preview_control(classic, source, "edges"))
