@@ -47,6 +47,7 @@ from chord_pipeline.utils.hub import (
 from .settings import Settings
 
 logger = logging.getLogger(__name__)
+CLASSIC_CHOSEN = "CHORD_ESTIMATOR=classic"  # why the classic estimator runs when the settings chose it
 
 
 class ModelUnavailable(RuntimeError):
@@ -160,7 +161,7 @@ class ModelManager:
         if loaded:
             return Availability("local", "loaded")
         if model == "chord" and self.settings.estimator == "classic":
-            return Availability("unavailable", "CHORD_ESTIMATOR=classic")
+            return Availability("unavailable", CLASSIC_CHOSEN)
         source = self._source(model)
         return model_availability(source.reference, source.filename, allow_downloads=self.settings.allow_downloads)
 
@@ -227,7 +228,7 @@ class ModelManager:
             return classic_estimator(why, processing_resolution=settings.processing_resolution)
 
         if choice == "classic":
-            return classic("CHORD_ESTIMATOR=classic")
+            return classic(CLASSIC_CHOSEN)
         found = self.availability("chord")
         if not found.usable:
             if choice == "chord":
@@ -240,7 +241,7 @@ class ModelManager:
                 device=self.device,
                 dtype=self.dtype,
                 processing_resolution=settings.processing_resolution,
-                choice_label="CHORD_ESTIMATOR=classic",
+                choice_label=CLASSIC_CHOSEN,
             )
         except (ChordWeightsNotFoundError, ChordCheckpointError) as err:
             if choice == "chord":
@@ -252,16 +253,17 @@ class ModelManager:
 
     def estimator_label(self) -> str:
         """One short line for the UI: which estimator runs (or will run) and why."""
-        if self._estimator is not None:
-            return describe_estimator(self._estimator)
+        loaded = self._estimator
+        if loaded is not None:  # the same line once loaded: the reason stays
+            return _classic_label(loaded.why) if loaded.name == "classic" else describe_estimator(loaded)
         if self.settings.estimator == "classic":
-            return "Classic estimator (CHORD_ESTIMATOR=classic)."
+            return _classic_label(CLASSIC_CHOSEN)
         found = self.availability("chord")
         if found.state == "local":
             return "Chord (weights found; loaded on first use)."
         if found.usable:
             return "Chord, its weights downloaded on first use (else the classic estimator)."
-        return f"Classic estimator, the offline default (no weights): no Chord weights, {found.reason}."
+        return _classic_label(f"no Chord weights: {found.reason}")
 
     # --- SDXL -------------------------------------------------------------------------------------------------------
 
@@ -356,6 +358,13 @@ class ModelManager:
             cause = f" (cause: {err.__cause__ or err})"
             raise ModelUnavailable(self.unavailable_message("ip_adapter") + cause) from err
         self._ip_adapter_loaded = True
+
+
+def _classic_label(why: str | None) -> str:
+    """The estimator line of the classic estimator, chosen by the settings or for want of Chord (`why`)."""
+    if why == CLASSIC_CHOSEN:
+        return f"Classic estimator ({CLASSIC_CHOSEN})."
+    return f"Classic estimator, the offline default (no weights): {why}."
 
 
 def describe_estimator(estimator: LoadedEstimator) -> str:

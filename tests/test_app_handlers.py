@@ -502,6 +502,8 @@ def test_model_manager_offline(tmp_path):
     manager = ModelManager(settings)
     assert not manager.chord_weights_available() and not manager.sdxl_available()
     assert "offline default" in manager.estimator_label() and "not available" in manager.generation_label()
+    manager.estimator()
+    assert "offline default" in manager.estimator_label() and "no Chord weights" in manager.estimator_label()
     # How to add SDXL is said in the Models panel, not in every tab.
     assert "CHORD_SDXL_MODEL" in manager.status_markdown() and "CHORD_SDXL_MODEL" not in manager.generation_label()
     estimator = manager.estimator()
@@ -587,9 +589,12 @@ def test_model_manager_with_the_hub_unreachable(tmp_path, monkeypatch, closed_hu
     assert "did not answer" in manager.availability("sdxl").reason and "**SDXL**: unavailable" in status
     assert not manager.generation_ready() and not manager.generation_ready(controlnet="depth")
     assert "CHORD_SDXL_MODEL" in manager.status_markdown() and "not available" in manager.generation_label()
+    before = manager.estimator_label()
     estimator = manager.estimator()
     assert estimator.name == "classic" and "did not answer" in estimator.why
-    assert manager.estimator_label().startswith("Classic estimator, the offline default")
+    # Loading changes nothing in the line: the reason is still given.
+    assert manager.estimator_label() == before
+    assert before.startswith("Classic estimator, the offline default") and "did not answer" in before
 
 
 @pytest.mark.slow  # builds the whole app twice
