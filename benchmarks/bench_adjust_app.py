@@ -1,7 +1,8 @@
 """Time of one move of the app's adjust panel on a 1024x1024 result, on the CPU, by step: the preview step
-(re-adjusting the source maps in memory, the 3x3 tiled and relit previews, the before/after and the gallery's
-thumbnails: what the page shows first) and the save step that follows (the adjusted maps saved over the result, the
-`.glb`, the zip and the single files made from them: `demo.material_view.download_values`).
+(re-adjusting the source maps in memory, the 3x3 tiled and relit previews, the before/after, the gallery's
+thumbnails and the 3D preview's `.glb` at the thumbnails' size: what the page shows first) and the save step that
+follows (the adjusted maps saved over the result, the full-size `.glb`, the zip and the single files made from them:
+`demo.material_view.download_values`).
 
 A result folder is made as a job makes it (`publish_material` of a procedural material and its rendering); each
 repeat then applies a different roughness level, as a slider would. Best and median wall-clock seconds per stage
@@ -35,7 +36,6 @@ from demo.adjust_panel import (  # noqa: E402
     AdjustCache,
     adjust_result,
     adjustment_previews,
-    map_thumbnails,
     save_adjustment,
 )
 from demo.context import AppContext  # noqa: E402
@@ -72,8 +72,7 @@ def main() -> None:
             path, source, adjusted = adjust_result(
                 context.workspace, cache, str(folder), NO_PRESET, False, "rust_free", *sliders, None
             )
-            adjustment_previews(path, source, adjusted, lights, ADJUST_PREVIEW_SIDE)
-            map_thumbnails(path, adjusted, MAP_LABELS)
+            adjustment_previews(path, source, adjusted, lights, ADJUST_PREVIEW_SIDE, CONTROLS[3], MAP_LABELS)
             shown_at = time.perf_counter()
             _, saved = save_adjustment(context.workspace, cache, str(folder))
             download_values(path, *CONTROLS[3:], material=saved)

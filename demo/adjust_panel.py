@@ -30,9 +30,9 @@ from chord_pipeline.materials.adjust import (
     load_source_material,
     recorded_adjustments,
 )
+from chord_pipeline.materials.gltf import export_glb
 from chord_pipeline.materials.preview import relit_tiling
 from chord_pipeline.physics.render import Lights
-from chord_pipeline.utils.image_ops import resize_periodic
 
 from .files import MATERIAL_DIR, TEXTURE_FILE, InputError, Workspace, mask_from_editor
 
@@ -298,14 +298,8 @@ def map_thumbnails(
     """The gallery of an adjustment being previewed: each map at most `side` pixels (8-bit), captioned by `labels`,
     written under the result's `previews/` (the full maps follow with `save_adjustment`)."""
     folder = path / "previews" / f"maps_{time.monotonic_ns()}"
-    gallery = []
-    for name, tensor in material.maps.items():
-        height, width = tensor.shape[-2:]
-        scale = min(1.0, side / max(height, width))
-        size = (max(1, round(height * scale)), max(1, round(width * scale)))
-        small = resize_periodic(tensor, size, "bilinear").clamp(0, 1) if scale < 1 else tensor
-        gallery.append((str(save_image(folder / f"{name}.png", small)), labels[name]))
-    return gallery
+    small = material.downscaled(side)
+    return [(str(save_image(folder / f"{name}.png", tensor)), labels[name]) for name, tensor in small.maps.items()]
 
 
 def relit_small(material: Material, lights: Lights, side: int = THUMBNAIL_SIDE) -> torch.Tensor:
@@ -314,20 +308,32 @@ def relit_small(material: Material, lights: Lights, side: int = THUMBNAIL_SIDE) 
 
 
 def adjustment_previews(
-    path: Path, source: Material, adjusted: Material, lights: Lights, tiled_side: int
-) -> tuple[str, str, tuple[str, str]]:
-    """The previews of an adjustment, quick to make: the 3x3 tiled preview (at most `tiled_side`), the relit
-    preview and the before/after of it (at most `THUMBNAIL_SIDE`), written under the result's `previews/`."""
+    path: Path,
+    source: Material,
+    adjusted: Material,
+    lights: Lights,
+    tiled_side: int,
+    shape: str,
+    labels: dict[str, str],
+) -> tuple[str, str, tuple[str, str], list[tuple[str, str]], str]:
+    """The previews of an adjustment, quick to make: the 3x3 tiled preview (at most `tiled_side`), then, of the
+    adjusted material at most `THUMBNAIL_SIDE`, the relit preview and the before/after of it, the maps' thumbnails
+    (captioned by `labels`) and the 3D preview on `shape` (a `.glb`; the full-size one comes with the downloads),
+    all written under the result's `previews/`. Returns the tiled and relit files, the before/after, the gallery
+    and the `.glb`."""
     stamp = time.monotonic_ns()
+    small = adjusted.downscaled(THUMBNAIL_SIDE)
     tiled = relit_tiling(adjusted, lights, repeats=3, max_side=tiled_side)[0].clamp(0, 1)
-    after = relit_small(adjusted, lights)
+    after = relit_small(small, lights)
     tag = "_".join(f"{value:.3f}" for value in lights.vectors.flatten().tolist())
     before_file = path / "previews" / f"before_{tag}.png"
     if not before_file.is_file():
         save_image(before_file, relit_small(source, lights))
     tiled_file = save_image(path / "previews" / f"tiled_adjusted_{stamp}.png", tiled)
     after_file = save_image(path / "previews" / f"relit_adjusted_{stamp}.png", after)
-    return str(tiled_file), str(after_file), (str(before_file), str(after_file))
+    gallery = map_thumbnails(path, small, labels)
+    glb = export_glb(small, path / "previews" / f"{shape}_adjusted_{stamp}.glb", mesh=shape)
+    return str(tiled_file), str(after_file), (str(before_file), str(after_file)), gallery, str(glb)
 
 
 def values_for_result(workspace: Workspace, folder: str | None) -> list[Any]:

@@ -32,7 +32,6 @@ from .adjust_panel import (
     adjust_result,
     adjustment_previews,
     create_adjust_panel,
-    map_thumbnails,
     preset_controls,
     reset_values,
     save_adjustment,
@@ -93,11 +92,16 @@ def publish_material(material: Material, folder: Path, note: str, texture: torch
     (folder / "note.md").write_text(note, encoding="utf-8")
 
 
-def glb_file(folder: Path, material: Material, shape: str) -> str:
-    """The result's `.glb` on `shape` (`"plane"` or `"sphere"`), written on first request."""
+def check_shape(shape: str) -> str:
+    """`shape` if it is one of the 3D preview's `SHAPES`."""
     if shape not in SHAPES:
         raise InputError(f"Preview shape must be one of {SHAPES}, got {shape!r}.")
-    path = folder / f"{shape}.glb"
+    return shape
+
+
+def glb_file(folder: Path, material: Material, shape: str) -> str:
+    """The result's `.glb` on `shape` (`"plane"` or `"sphere"`), written on first request."""
+    path = folder / f"{check_shape(shape)}.glb"
     if not path.is_file():
         export_glb(material, path, mesh=shape)
     return str(path)
@@ -296,12 +300,13 @@ class MaterialView:
             try:
                 path, source, adjusted = adjust_result(self.workspace, self.sources, folder, *own)
                 lights = preview_lights(*controls[:3])
-                tiled, relit, before_after = adjustment_previews(path, source, adjusted, lights, ADJUST_PREVIEW_SIDE)
-                gallery = map_thumbnails(path, adjusted, MAP_LABELS)
+                tiled, relit, before_after, gallery, model = adjustment_previews(
+                    path, source, adjusted, lights, ADJUST_PREVIEW_SIDE, check_shape(controls[3]), MAP_LABELS
+                )
             except InputError as err:
                 gr.Warning(str(err), title="Please check the adjustment", duration=15)
-                return [gr.skip()] * 5
-            return [gallery, tiled, relit, before_after, "Adjusted; saving the maps and the downloads..."]
+                return [gr.skip()] * 6
+            return [gallery, tiled, relit, before_after, model, "Adjusted; saving the maps and the downloads..."]
 
         def save(folder, *controls):
             try:
@@ -309,17 +314,17 @@ class MaterialView:
                 if saved is None:  # a later move saves its own
                     return [gr.skip()] * 5
                 path, adjusted = saved
-                # The full-size maps, the glb, the zip and the single files, all of the adjusted maps (the previews
-                # came with the preview step).
-                downloads = download_values(path, *controls[3:], material=adjusted)
+                # The full-size maps, the zip and the single files (the full-size glb among them), all of the
+                # adjusted maps; the previews, the 3D one included, came with the preview step.
+                gallery, _, archive, files = download_values(path, *controls[3:], material=adjusted)
             except InputError as err:
                 gr.Warning(str(err), title="Please check the adjustment", duration=15)
-                return [gr.skip()] * 5
-            return [*downloads, "Adjusted: the maps and the downloads are up to date."]
+                return [gr.skip()] * 4
+            return [gallery, archive, files, "Adjusted: the maps and the downloads are up to date."]
 
         inputs = [self.result, *panel.controls, *self.controls()]
-        shown = [self.maps, self.tiled, self.relit, panel.before_after, panel.status]
-        saved = [self.maps, self.model3d, self.archive, self.files, panel.status]
+        shown = [self.maps, self.tiled, self.relit, panel.before_after, self.model3d, panel.status]
+        saved = [self.maps, self.archive, self.files, panel.status]
         options = {"api_visibility": "private", "trigger_mode": "always_last"}
 
         def then_save(event: Any) -> None:

@@ -17,6 +17,7 @@ from app_support import CONTROLS, classic_context, editor_value, estimated_resul
 from chord_pipeline.io.images import load_image  # noqa: E402
 from chord_pipeline.materials import Material  # noqa: E402
 from chord_pipeline.materials.adjust import adjust_material  # noqa: E402
+from chord_pipeline.materials.gltf import load_glb  # noqa: E402
 from demo.adjust_panel import (  # noqa: E402
     NEUTRAL,
     NO_PRESET,
@@ -141,9 +142,15 @@ def test_the_preview_step_shows_the_adjustment_before_it_is_saved(result):
         context.workspace, cache, folder, NO_PRESET, False, "estimate", *_sliders(roughness_level=0.4), None
     )
     assert (path / MATERIAL_DIR / "roughness.png").read_bytes() == before_maps  # nothing saved yet
-    tiled, relit, (before, after) = adjustment_previews(path, source, adjusted, preview_lights(135, 45, "point"), 96)
+    lights = preview_lights(135, 45, "point")
+    tiled, relit, (before, after), gallery, glb = adjustment_previews(
+        path, source, adjusted, lights, 96, "sphere", MAP_LABELS
+    )
     assert load_image(tiled).shape[-2:] == (96, 96) and load_image(after).shape[-2:] == (SIZE, SIZE)
     assert not torch.equal(load_image(before), load_image(after))  # rougher: the relit picture changed
-    gallery = map_thumbnails(path, adjusted, MAP_LABELS, side=16)
     assert [caption for _, caption in gallery][:2] == ["Base colour", "Normal (DirectX)"]
-    assert load_image(gallery[3][0]).shape[-2:] == (16, 16)
+    # The 3D preview is of the adjusted maps, beside the previews (the result's own .glb follows with the save).
+    torch.testing.assert_close(load_glb(glb).roughness, adjusted.roughness, atol=1 / 255, rtol=0)
+    assert Path(glb).parent == path / "previews"
+    thumbnails = map_thumbnails(path, adjusted, MAP_LABELS, side=16)
+    assert load_image(thumbnails[3][0]).shape[-2:] == (16, 16)

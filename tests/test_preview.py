@@ -6,6 +6,7 @@ import torch
 from chord_pipeline import seam_score, tile_preview
 from chord_pipeline.examples import example_maps
 from chord_pipeline.materials.preview import inner_seam_score, relit_tiling
+from chord_pipeline.physics.color import srgb_to_linear
 from chord_pipeline.physics.lighting import Lights
 from chord_pipeline.physics.render import relight
 from chord_pipeline.procedural import generate_material
@@ -118,3 +119,22 @@ def test_relit_tiling_downscales_each_map_and_keeps_the_aspect_ratio() -> None:
 def test_relit_tiling_arguments_name_themselves(call, argument: str) -> None:
     with pytest.raises(ValueError, match=f"`{argument}`"):
         call()
+
+
+def test_a_downscaled_material_averages_each_map_as_its_values_combine() -> None:
+    material = generate_material("tiles", 64, seed=3).with_normal_convention("opengl")
+    assert material.downscaled(24).size == (24, 24)  # not a whole factor: the size still holds
+    small = material.downscaled(16)  # a whole factor: every pixel averages 4 x 4, means are kept
+    assert small.size == (16, 16) and small.normal_convention == "opengl" and small.tileable == material.tileable
+    assert small.metadata == material.metadata and small.metadata is not material.metadata
+    # The normal is unit length; the base colour's mean is kept in linear light, the roughness's as values.
+    assert torch.allclose((small.normal * 2 - 1).norm(dim=0), torch.ones(16, 16), atol=1e-4)
+    linear = srgb_to_linear(small.basecolor).mean(dim=(-2, -1))
+    torch.testing.assert_close(linear, srgb_to_linear(material.basecolor).mean(dim=(-2, -1)), atol=1e-4, rtol=0)
+    torch.testing.assert_close(small.roughness.mean(), material.roughness.mean(), atol=1e-5, rtol=0)
+    # A tiling material still tiles (no pixel read across the border).
+    for name, tensor in small.maps.items():
+        assert seam_score(tensor[None]).item() < 1.6, name
+    assert material.downscaled(64) is material  # small enough already
+    with pytest.raises(ValueError, match="max_side"):
+        material.downscaled(0)

@@ -13,10 +13,12 @@ from pathlib import Path
 from typing import Any
 
 import torch
+import torch.nn.functional as F
 
 from ..maps import MAP_CHANNELS, MAP_NAMES, REQUIRED_MAPS
 from ..materials.preview import seam_score, tile_preview
-from ..physics.normals import NORMAL_CONVENTIONS, convert_normal_convention
+from ..physics.color import linear_to_srgb, srgb_to_linear
+from ..physics.normals import NORMAL_CONVENTIONS, convert_normal_convention, encode_normal
 from ..utils.validation import check_image_tensor, check_int, check_same_size
 from .folder import MaterialFolderContent, read_material_folder, write_material_folder
 
@@ -117,6 +119,38 @@ class Material:
         """
         occlusion = self.ambient_occlusion if self.ambient_occlusion is not None else torch.ones_like(self.roughness)
         return torch.cat([occlusion, self.roughness, self.metalness], dim=0)
+
+    def downscaled(self, max_side: int) -> Material:
+        """A plain `Material` with the maps area-averaged down so that the longer side is at most `max_side` pixels
+        (the same aspect ratio), for previews; this material itself when it is that small already.
+
+        The base colour is averaged in linear light, the normal as vectors and renormalised (in this material's
+        convention), the other maps as values. No pixel is read across the border, so a tiling material keeps
+        tiling. (An adjusted material's unadjusted source is not carried over.)
+
+        Args:
+            max_side: Largest side of the result in pixels, at least 1.
+
+        Returns:
+            A `Material` of `(floor(H * s), floor(W * s))` pixels (each at least 1), `s = max_side / max(H, W)`,
+            with this material's convention, metadata (a copy) and tiling flag.
+        """
+        check_int("max_side", max_side, 1)
+        height, width = self.size
+        scale = max_side / max(height, width)
+        if scale >= 1.0:
+            return self
+        size = (max(1, int(height * scale)), max(1, int(width * scale)))
+
+        def down(image: torch.Tensor) -> torch.Tensor:
+            return F.interpolate(image[None], size=size, mode="area")[0]
+
+        maps = {name: down(tensor) for name, tensor in self.maps.items() if name not in ("basecolor", "normal")}
+        maps["basecolor"] = linear_to_srgb(down(srgb_to_linear(self.basecolor)))
+        maps["normal"] = encode_normal(down(self.normal * 2.0 - 1.0)[None])[0]
+        return Material(
+            **maps, normal_convention=self.normal_convention, metadata=dict(self.metadata), tileable=self.tileable
+        )
 
     def to_batch(self) -> dict[str, torch.Tensor]:
         """The present maps as batched tensors, the layout the pipeline works in.

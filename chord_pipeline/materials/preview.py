@@ -3,14 +3,11 @@ tiled image, and a relit tiled preview of a material that shows seams only where
 
 from __future__ import annotations
 
-import math
-
 import torch
-import torch.nn.functional as F
 
-from ..physics.color import linear_to_srgb, srgb_to_linear
+from ..physics.color import linear_to_srgb
 from ..physics.lighting import Lights
-from ..physics.normals import convert_normal_convention, encode_normal
+from ..physics.normals import convert_normal_convention
 from ..physics.render import RenderMode, render
 from ..utils.validation import check_image_tensor, check_int
 
@@ -73,13 +70,6 @@ def inner_seam_score(image: torch.Tensor, repeats: int = 3, neighbours: int = 2)
     return torch.stack(scores).amax(dim=0)
 
 
-def _downscale(image: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
-    """Area-averaged `[B, C, H, W]` at `size` (no pixel is read across the border, so a tiling map keeps tiling)."""
-    if tuple(image.shape[-2:]) == size:
-        return image
-    return F.interpolate(image, size=size, mode="area")
-
-
 def relit_tiling(
     material,
     lights: Lights | None = None,
@@ -95,8 +85,8 @@ def relit_tiling(
     rendered once, so light and view vary continuously over the tiles and a border shows only where the maps
     themselves have a seam (`inner_seam_score` measures it on the result).
 
-    Each map is first area-averaged down to a tile of at most `max_side // repeats` pixels on its longer side (the
-    base colour averaged in linear light, the normal averaged as vectors and renormalised), then repeated; the whole
+    Each map is first area-averaged down to a tile of at most `max_side // repeats` pixels on its longer side
+    (`Material.downscaled`: the base colour averaged in linear light, the normal as vectors), then repeated; the whole
     image spans the renderer's plane (`chord_pipeline.physics.geometry`), so each tile covers `1 / repeats` of it.
 
     Args:
@@ -115,18 +105,13 @@ def relit_tiling(
     repeats = _check_repeats(repeats)
     check_int("max_side", max_side, repeats, expected=f"an integer of at least `repeats` ({repeats})")
     lights = Lights.directional() if lights is None else lights
-    height, width = material.basecolor.shape[-2:]
-    scale = min(1.0, (max_side // repeats) / max(height, width))
-    tile = (max(1, math.floor(height * scale)), max(1, math.floor(width * scale)))
-
-    normal = convert_normal_convention(material.normal[None], material.normal_convention, "directx")
+    tile = material.downscaled(max_side // repeats)
     maps = {
-        "basecolor": linear_to_srgb(_downscale(srgb_to_linear(material.basecolor[None]), tile)),
-        # Averaged as vectors (the stored ones are unit length), renormalised by the encoding.
-        "normal": encode_normal(_downscale(normal * 2.0 - 1.0, tile)),
-        "roughness": _downscale(material.roughness[None], tile),
-        "metalness": _downscale(material.metalness[None], tile),
+        "basecolor": tile.basecolor,
+        "normal": convert_normal_convention(tile.normal[None], tile.normal_convention, "directx")[0],
+        "roughness": tile.roughness,
+        "metalness": tile.metalness,
     }
-    tiled = {name: tensor.repeat(1, 1, repeats, repeats) for name, tensor in maps.items()}  # [1,C,rh,rw]
+    tiled = {name: tensor.repeat(1, repeats, repeats)[None] for name, tensor in maps.items()}  # [1,C,rh,rw]
     radiance = render(**tiled, lights=lights, mode=mode)  # [1,L,3,rh,rw]
     return linear_to_srgb(radiance[0])
