@@ -335,6 +335,8 @@ def connect_job(
         api_name=api_name,
         concurrency_id=ACCELERATOR,
         concurrency_limit=context.settings.concurrency,
+        # The progress shows over the pictures; the note keeps the last run's words readable until the new ones.
+        show_progress_on=[view.texture, view.maps, view.tiled, view.relit],
     )
 
     def after_failure(request: gr.Request) -> str:
