@@ -87,13 +87,21 @@ def test_burst_of_concurrent_estimates(app, tmp_path):
 
 
 def live_tensor_bytes() -> int:
-    """The bytes of every tensor storage alive in this process (after a collection), each storage counted once."""
+    """The bytes of every tensor storage alive in this process (after a collection), each storage counted once.
+
+    Only plain tensors and parameters with memory: what a request's maps are. Tensors that other tests in this
+    worker may leave behind without memory of their own (a compile test's fake or functional tensors, a transform's
+    wrappers) have no data pointer to read, and are skipped."""
     gc.collect()
     storages = {}
     for item in gc.get_objects():
-        if isinstance(item, torch.Tensor) and item.device.type != "meta":
+        if type(item) not in (torch.Tensor, torch.nn.Parameter) or item.layout != torch.strided or item.is_meta:
+            continue
+        try:
             storage = item.untyped_storage()
             storages[storage.data_ptr()] = storage.nbytes()
+        except (RuntimeError, NotImplementedError):
+            continue
     return sum(storages.values())
 
 
