@@ -1,8 +1,8 @@
 """Time of one move of the app's adjust panel on a 1024x1024 result, on the CPU, by step: the preview step
 (re-adjusting the source maps in memory, the 3x3 tiled and relit previews, the before/after, the gallery's
 thumbnails and the 3D preview's `.glb` at the thumbnails' size: what the page shows first) and the save step that
-follows (the adjusted maps saved over the result, the full-size `.glb`, the zip and the single files made from them:
-`demo.material_view.download_values`).
+follows (the adjusted maps saved over the result side by side with the full-size `.glb` and the zip made from them,
+then the single files: what `demo.material_view.MaterialView.wire_adjust` runs).
 
 A result folder is made as a job makes it (`publish_material` of a procedural material and its rendering); each
 repeat then applies a different roughness level, as a slider would. Best and median wall-clock seconds per stage
@@ -18,6 +18,7 @@ import statistics
 import sys
 import tempfile
 import time
+from functools import partial
 from pathlib import Path
 
 import torch
@@ -42,9 +43,11 @@ from demo.context import AppContext  # noqa: E402
 from demo.material_view import (  # noqa: E402
     ADJUST_PREVIEW_SIDE,
     MAP_LABELS,
-    download_values,
+    made_downloads,
+    map_files,
     preview_lights,
     publish_material,
+    saved_gallery,
 )
 from demo.settings import Settings  # noqa: E402
 
@@ -74,8 +77,9 @@ def main() -> None:
             )
             adjustment_previews(path, source, adjusted, lights, ADJUST_PREVIEW_SIDE, CONTROLS[3], MAP_LABELS)
             shown_at = time.perf_counter()
-            _, saved = save_adjustment(context.workspace, cache, str(folder))
-            download_values(path, *CONTROLS[3:], material=saved)
+            downloads = partial(made_downloads, shape=CONTROLS[3], profile=CONTROLS[4], bits=CONTROLS[5])
+            _, _, (glb, _) = save_adjustment(context.workspace, cache, str(folder), alongside=downloads)
+            saved_gallery(path), map_files(path, glb)
             end = time.perf_counter()
             if repeat:
                 stages["preview step"].append(shown_at - start)

@@ -13,8 +13,10 @@ import shutil
 import threading
 import time
 from collections import OrderedDict
+from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import gradio as gr
 import torch
@@ -35,6 +37,8 @@ from chord_pipeline.materials.preview import relit_tiling
 from chord_pipeline.physics.render import Lights
 
 from .files import MATERIAL_DIR, TEXTURE_FILE, InputError, Workspace, mask_from_editor
+
+T = TypeVar("T")
 
 NO_PRESET = "none"
 PRESET_CHOICES = [("None (as estimated)", NO_PRESET)] + [
@@ -279,17 +283,27 @@ def adjust_result(
     return path, source, adjusted
 
 
-def save_adjustment(workspace: Workspace, cache: AdjustCache, folder: str | None) -> tuple[Path, Material] | None:
-    """Saves the latest adjustment of the result in `folder` over its maps (the unadjusted ones in `source/`) and
-    forgets the files made from the old maps (exports, `.glb`, previews). Returns the result folder and the saved
-    material; None when there is nothing new to save (a later move already saved it)."""
+def save_adjustment(
+    workspace: Workspace,
+    cache: AdjustCache,
+    folder: str | None,
+    alongside: Callable[[Path, Material], T] | None = None,
+) -> tuple[Path, Material, T | None] | None:
+    """Saves the latest adjustment of the result in `folder` over its maps (the unadjusted ones in `source/`), once
+    the files made from the old maps (exports, `.glb`, renamed downloads) are forgotten; `alongside(folder,
+    adjusted)` (the downloads of the adjusted material, say) runs side by side with the save, in this thread.
+    Returns the result folder, the saved material and what `alongside` returned; None when there is nothing new to
+    save (a later move already saved it)."""
     path = workspace.check_result(folder)
     adjusted = cache.take(path)
     if adjusted is None:
         return None
-    adjusted.save(path / MATERIAL_DIR, overwrite=True)
     _forget_derived_files(path)
-    return path, adjusted
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        saving = pool.submit(adjusted.save, path / MATERIAL_DIR, overwrite=True)
+        made = alongside(path, adjusted) if alongside is not None else None
+        saving.result()
+    return path, adjusted, made
 
 
 def map_thumbnails(

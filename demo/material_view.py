@@ -182,16 +182,25 @@ def result_values(
     ]
 
 
-def download_values(folder: Path, shape: str, profile: str, bits: str, material: Material) -> list[Any]:
-    """The saved maps with captions, the `.glb` of `shape`, the zip and the single files of the result in `folder`
-    (what follows a change of its maps), from its `material` in memory. The `.glb` and the zip are made side by
-    side: their PNG encoders release the GIL."""
+def made_downloads(folder: Path, material: Material, shape: str, profile: str, bits: str) -> tuple[str, str]:
+    """The `.glb` of `shape` and the zip of the result in `folder`, made from its `material` side by side (their PNG
+    encoders release the GIL)."""
     with ThreadPoolExecutor(max_workers=2) as pool:
         glb = pool.submit(glb_file, folder, material, shape)
         archive = pool.submit(export_zip, folder, material, profile, bits)
-        glb_path, archive_path = glb.result(), archive.result()
-    gallery = [(str(path), MAP_LABELS[name]) for name, path in saved_maps(folder).items()]
-    return [gallery, glb_path, archive_path, map_files(folder, glb_path)]
+        return glb.result(), archive.result()
+
+
+def saved_gallery(folder: Path) -> list[tuple[str, str]]:
+    """The saved maps of the result in `folder`, with their captions."""
+    return [(str(path), MAP_LABELS[name]) for name, path in saved_maps(folder).items()]
+
+
+def download_values(folder: Path, shape: str, profile: str, bits: str, material: Material) -> list[Any]:
+    """The saved maps with captions, the `.glb` of `shape`, the zip and the single files of the result in `folder`
+    (what follows a change of its maps), from its `material` in memory."""
+    glb, archive = made_downloads(folder, material, shape, profile, bits)
+    return [saved_gallery(folder), glb, archive, map_files(folder, glb)]
 
 
 # --- the UI ---------------------------------------------------------------------------------------------------------
@@ -310,13 +319,14 @@ class MaterialView:
 
         def save(folder, *controls):
             try:
-                saved = save_adjustment(self.workspace, self.sources, folder)
-                if saved is None:  # a later move saves its own
-                    return [gr.skip()] * 5
-                path, adjusted = saved
                 # The full-size maps, the zip and the single files (the full-size glb among them), all of the
-                # adjusted maps; the previews, the 3D one included, came with the preview step.
-                gallery, _, archive, files = download_values(path, *controls[3:], material=adjusted)
+                # adjusted maps, made side by side; the previews, the 3D one included, came with the preview step.
+                downloads = partial(made_downloads, shape=controls[3], profile=controls[4], bits=controls[5])
+                saved = save_adjustment(self.workspace, self.sources, folder, alongside=downloads)
+                if saved is None:  # a later move saves its own
+                    return [gr.skip()] * 4
+                path, _, (glb, archive) = saved
+                gallery, files = saved_gallery(path), map_files(path, glb)
             except InputError as err:
                 gr.Warning(str(err), title="Please check the adjustment", duration=15)
                 return [gr.skip()] * 4

@@ -25,6 +25,7 @@ from chord_pipeline.materials.adjust import (
     adjust_material,
     height_contrast_curve,
     height_curve_slope,
+    load_metal_mask,
     load_source_material,
     parse_adjustment_strings,
     preset_for_prompt,
@@ -646,6 +647,45 @@ def test_a_metal_mask_is_saved_with_the_source_and_reapplied(tmp_path: Path) -> 
     reapplied = reapply_adjustments(folder)
     assert_saved_equal(Material.load(folder).maps, reapplied.maps)
     assert reapplied.metalness[..., :3].min() == 1.0 and reapplied.metalness[..., 3:].max() == pytest.approx(0.2)
+
+
+def test_saving_over_itself_with_the_same_source_copies_the_source_files(
+    tmp_path: Path, tileable: Material, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """What each move of the app's adjust panel does: the source is unchanged, so its files are not encoded again;
+    a new source or a new mask is."""
+    import chord_pipeline.materials.folder as folder_module
+
+    source = quantized(tileable)
+    paint = torch.zeros(1, SIZE, SIZE)
+    paint[..., : SIZE // 2] = 1.0
+    folder = adjust_material(source, metal_mask=paint, roughness_level=0.1).save(tmp_path / "mat")
+    written = {path.name: path.read_bytes() for path in (folder / "source").iterdir()}
+    encoded: list[Path] = []
+    real_save_image = folder_module.save_image
+
+    def recording_save_image(path, *args, **kwargs):
+        encoded.append(Path(path))
+        return real_save_image(path, *args, **kwargs)
+
+    monkeypatch.setattr(folder_module, "save_image", recording_save_image)
+    adjusted = adjust_material(load_source_material(folder), metal_mask=paint, roughness_level=0.9)
+    adjusted.save(folder, overwrite=True)
+    assert all(path.parent.name != "source" for path in encoded) and len(encoded) == len(adjusted.maps)
+    assert {path.name: path.read_bytes() for path in (folder / "source").iterdir()} == written
+    assert_saved_equal(Material.load(folder).maps, adjusted.maps)  # the folder's own maps are the new ones
+    assert_saved_equal(Material.load(folder).maps, reapply_adjustments(folder).maps)
+
+    # A source with other values, or another mask, is written anew.
+    for changed_source, changed_paint in (
+        (quantized(adjust_material(source, brightness=0.5)), paint),
+        (source, 1 - paint),
+    ):
+        encoded.clear()
+        adjust_material(changed_source, metal_mask=changed_paint, roughness_level=0.9).save(folder, overwrite=True)
+        assert sum(path.parent.name == "source" for path in encoded) == len(changed_source.maps) + 1
+        assert torch.equal(load_source_material(folder).basecolor, changed_source.basecolor)
+        assert torch.equal(load_metal_mask(folder), changed_paint)
 
 
 def test_an_opengl_save_of_an_adjusted_material_reapplies_in_opengl(tmp_path: Path, tileable: Material) -> None:

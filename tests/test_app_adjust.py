@@ -52,7 +52,7 @@ def _sliders(**changes: float) -> list[float]:
 def _move(context, cache, folder, *controls):
     """One move of the panel as the page makes it: the preview step, then the save step."""
     path, source, adjusted = adjust_result(context.workspace, cache, folder, *controls)
-    assert save_adjustment(context.workspace, cache, folder) == (path, adjusted)
+    assert save_adjustment(context.workspace, cache, folder) == (path, adjusted, None)
     assert save_adjustment(context.workspace, cache, folder) is None  # saved once
     return path, source, adjusted
 

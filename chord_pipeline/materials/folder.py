@@ -11,7 +11,9 @@ matches each map's usual names (`albedo`, `normal_gl`, `Bricks_1K_Roughness`, ..
 An adjusted material (`chord_pipeline.materials.adjust`) also keeps the maps it was made from, unadjusted, in a
 `source/` sub-folder (`SOURCE_FOLDER`) written by this same writer, so that its adjustments can be re-edited; the
 folder's own maps, the ones every reader loads, are the adjusted ones. A material without a source is written
-exactly as before.
+exactly as before. The source's sidecar records a digest of its images' values (`content_digest`), so that saving
+the folder again over itself with the same source (each move of the app's adjust panel) copies the source's files
+instead of encoding them again.
 
 This module works on plain tensors; `chord_pipeline.materials.Material.save` and `Material.load` are its front end.
 """
@@ -19,8 +21,10 @@ This module works on plain tensors; `chord_pipeline.materials.Material.save` and
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import json
 import os
+import shutil
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -44,6 +48,7 @@ __all__ = [
     "SOURCE_FOLDER",
     "MaterialFolderContent",
     "check_bit_depth",
+    "content_digest",
     "find_map_files",
     "read_material_folder",
     "read_sidecar",
@@ -274,17 +279,52 @@ def write_material_folder(
     planned = _planned_folder(maps, normal_convention, tileable, metadata, *depths, name="metadata")
     if source is not None:
         planned_source = _planned_folder(
-            source.maps, source.normal_convention, source.tileable, source.metadata, *depths, name="source.metadata"
+            source.maps,
+            source.normal_convention,
+            source.tileable,
+            source.metadata,
+            *depths,
+            name="source.metadata",
+            digest=content_digest({**source.maps, **source_images}),
         )
 
     with staged_folder(directory) as staging:
         if source is not None:
             (staging / SOURCE_FOLDER).mkdir()
-            _write_planned(staging / SOURCE_FOLDER, source.maps, *planned_source)
-            for file_name, image in source_images.items():
-                save_image(staging / SOURCE_FOLDER / file_name, image, bit_depth=8)
+            names = [file_name for _, file_name, *_ in planned_source[1]] + list(source_images)
+            if not _copy_unchanged(directory / SOURCE_FOLDER, staging / SOURCE_FOLDER, planned_source[0], names):
+                _write_planned(staging / SOURCE_FOLDER, source.maps, *planned_source, source_images)
         _write_planned(staging, maps, *planned)
     return directory
+
+
+def content_digest(images: Mapping[str, torch.Tensor]) -> str:
+    """A digest of images' values: their names, shapes and float32 values, in order (`"sha256:<hex>"`). Equal
+    digests mean equal tensors, and so equal files when written the same way."""
+    digest = hashlib.sha256()
+    for name, tensor in images.items():
+        array = tensor.detach().to(device="cpu", dtype=torch.float32).contiguous().numpy()
+        digest.update(f"{name}{tuple(array.shape)};".encode())
+        digest.update(memoryview(array).cast("B"))
+    return f"sha256:{digest.hexdigest()}"
+
+
+def _copy_unchanged(old: Path, new: Path, sidecar_bytes: bytes, file_names: Sequence[str]) -> bool:
+    """Copies the files of the material folder `old` into the empty folder `new` when `old` was written with the
+    same material.json (the same digest of the same values, the same files) and holds every one of `file_names`;
+    returns whether it did (else `new` is left empty, to be written)."""
+    try:
+        same = (old / SIDECAR_NAME).read_bytes() == sidecar_bytes
+        if not same or not all((old / name).is_file() for name in file_names):
+            return False
+        for name in file_names:
+            shutil.copyfile(old / name, new / name)
+    except OSError:
+        for name in file_names:
+            (new / name).unlink(missing_ok=True)
+        return False
+    atomic_write_bytes(new / SIDECAR_NAME, sidecar_bytes)
+    return True
 
 
 def _planned_folder(
@@ -296,10 +336,13 @@ def _planned_folder(
     height_bit_depth: int,
     normal_bit_depth: int,
     name: str,
+    digest: str | None = None,
 ) -> tuple[bytes, list[tuple[str, str, str, int]]]:
-    """The encoded material.json of a folder and its files to write; a `ValueError` naming `name` when the metadata
-    is not JSON-serialisable."""
+    """The encoded material.json of a folder (with the `content_digest` of its images when given) and its files to
+    write; a `ValueError` naming `name` when the metadata is not JSON-serialisable."""
     sidecar, files = _sidecar(maps, normal_convention, tileable, metadata, formats, height_bit_depth, normal_bit_depth)
+    if digest is not None:
+        sidecar["content_digest"] = digest
     try:
         sidecar_bytes = json.dumps(sidecar, indent=2, ensure_ascii=False, allow_nan=False).encode("utf-8")
     except (TypeError, ValueError) as err:
@@ -308,14 +351,21 @@ def _planned_folder(
 
 
 def _write_planned(
-    folder: Path, maps: Mapping[str, torch.Tensor], sidecar_bytes: bytes, files: list[tuple[str, str, str, int]]
+    folder: Path,
+    maps: Mapping[str, torch.Tensor],
+    sidecar_bytes: bytes,
+    files: list[tuple[str, str, str, int]],
+    images: Mapping[str, torch.Tensor] | None = None,
 ) -> None:
-    """Writes the map files, then the material.json, of a planned folder into the existing `folder`."""
+    """Writes the map files, further `images` as 8-bit PNGs by file name, then the material.json, of a planned
+    folder into the existing `folder`."""
     for name, file_name, fmt, bit_depth in files:
         tensor = maps[name]
         if fmt == "exr" and MAP_COLOR_SPACES[name] == "srgb":
             tensor = srgb_to_linear(tensor)
         save_image(folder / file_name, tensor, bit_depth=bit_depth)
+    for file_name, image in (images or {}).items():
+        save_image(folder / file_name, image, bit_depth=8)
     atomic_write_bytes(folder / SIDECAR_NAME, sidecar_bytes)
 
 
