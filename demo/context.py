@@ -105,6 +105,8 @@ class _Job:
 ERROR_TOAST_SECONDS = 15  # error messages close by themselves after this long
 # A Cancel this soon after a tab's job returned its result came too late for it: the result is on its way or shown.
 RECENT_RESULT_SECONDS = 30.0
+# Replaces a cancel or failure message when Run is pressed again (a result's own note stays until the new one).
+RUNNING_NOTE = "*Running... this tab's earlier result, if any, stays below until this run's result replaces it.*"
 FAILED_NOTE = (
     "**The last run failed** (the message said why). Nothing was saved; this tab's earlier result, if any, "
     "stays below."
@@ -122,6 +124,7 @@ class JobRunner:
         self._lock = threading.Lock()
         self._last_notes: dict[tuple[str, str], str] = {}  # (session, kind) -> what its last cancel or failure said
         self._finished: dict[tuple[str, str], float] = {}  # (session, kind) -> when its last result was returned
+        self._unanswered: set[tuple[str, str]] = set()  # (session, kind) whose last run ended without a result
 
     @staticmethod
     def _session(request: gr.Request | None) -> str:
@@ -161,6 +164,14 @@ class JobRunner:
     def _record(self, job: _Job, note: str) -> None:
         with self._lock:
             self._last_notes[(job.session, job.kind)] = note
+            self._unanswered.add((job.session, job.kind))
+
+    def note_while_running(self, request: gr.Request | None, kind: str) -> str | None:
+        """What the note of tab `kind` says once Run is pressed: None (it stays) when it describes the session's last
+        result, else `RUNNING_NOTE` in place of the last run's cancel or failure message, which would read as this
+        run's."""
+        with self._lock:
+            return RUNNING_NOTE if (self._session(request), kind) in self._unanswered else None
 
     def note_after_failure(self, request: gr.Request | None, kind: str) -> str:
         """The note a tab shows when its event ends without a result (Gradio reports a cancelled event as failed):
@@ -200,6 +211,7 @@ class JobRunner:
                 # Only a recent result changes what Cancel says: older ones are dropped, so the table stays small.
                 self._finished = {key: t for key, t in self._finished.items() if now - t < RECENT_RESULT_SECONDS}
                 self._finished[(job.session, kind)] = now
+                self._unanswered.discard((job.session, kind))
             return values
         except Cancelled:
             message = "**Cancelled.** The job was stopped; nothing was saved."
@@ -343,6 +355,12 @@ def connect_job(
         return context.jobs.note_after_failure(request, kind)
 
     event.failure(after_failure, None, view.note, api_visibility="private", queue=False)
+
+    def while_running(request: gr.Request) -> Any:
+        note = context.jobs.note_while_running(request, kind)
+        return gr.skip() if note is None else note
+
+    run.click(while_running, None, view.note, api_visibility="private", queue=False)
 
     def cancel_job(request: gr.Request) -> str:
         return context.jobs.cancel(request, kind)

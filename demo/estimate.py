@@ -82,7 +82,7 @@ def processing_note(estimator: Any, resolution: int, image: torch.Tensor) -> str
     side = max(image.shape[-2:])
     if not resolution:
         return f"native ({side} px)"
-    if estimator.model.get("name") == "classic" and resolution >= side:
+    if estimator.model.get("name") == "classic" and resolution > side:
         return f"native ({side} px; the setting {resolution} is above the image's size, which is not upsampled)"
     return f"{resolution} px (longer side)"
 

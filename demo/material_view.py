@@ -335,7 +335,8 @@ class MaterialView:
         inputs = [self.result, *panel.controls, *self.controls()]
         shown = [self.maps, self.tiled, self.relit, panel.before_after, self.model3d, panel.status]
         saved = [self.maps, self.archive, self.files, panel.status]
-        options = {"api_visibility": "private", "trigger_mode": "always_last"}
+        # The views keep the last adjustment visible while the next is made (a runtime display, no spinner over them).
+        options = {"api_visibility": "private", "trigger_mode": "always_last", "show_progress": "minimal"}
 
         def then_save(event: Any) -> None:
             event.then(save, [self.result, *self.controls()], saved, **options)

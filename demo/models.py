@@ -113,12 +113,15 @@ class ModelManager:
             return self.settings.generation_size
         return 1024 if self.device.type != "cpu" else 512
 
-    def size_note(self) -> str:
-        """Why results of the generation tabs have the size they have, for their notes."""
+    def size_note(self, sdxl: bool = True) -> str:
+        """Why results of the generation tabs have the size they have, for their notes; `sdxl=False` for an offline
+        result (made at the same size, without SDXL's reason for it)."""
         size = self.generation_size
         if self.settings.generation_size:
             return f"{size}x{size} (this server's setting)"
         if size == 512:
+            if not sdxl:
+                return "512x512 (the generation tabs' size on a CPU)"
             return "512x512 (on a CPU: SDXL's 1024 px would take four times the work)"
         return f"{size}x{size}"
 
@@ -382,8 +385,8 @@ def estimator_details(estimator: LoadedEstimator) -> str:
     if model.get("name") == "classic":
         return (
             f"Chose the classic estimator: {model.get('why', '')}. It is an analytic estimate (no network): its maps "
-            "are a usable start, not Chord's quality (the Estimate tab says what each map is good for; the adjust "
-            "panel below corrects them). Chord needs its weights: *Models on this server*, at the top, says how to "
-            "add them."
+            "are a usable start, not Chord's quality (*What the classic estimator's maps are good for*, in the "
+            "Estimate tab, says more; the adjust panel below corrects them). Chord needs its weights: *Models on this "
+            "server*, at the top, says how to add them."
         )
     return f"Chord's chain of single-step predictions, settings {estimator.settings}."

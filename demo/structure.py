@@ -68,7 +68,7 @@ def structure_to_material(
         note = result_note(
             f"Offline: a material from the {kind} map",
             material.metadata.get("prompt_match", "procedural palette"),
-            {"size": context.models.size_note()},
+            {"size": context.models.size_note(sdxl=False)},
             f"No generation: the {kind} map is the height (normal from its slopes), and the colours and roughness "
             "come from the procedural palette the prompt's words name. The texture shows the material under Chord's "
             "light (*Preview control map* shows the map it was built from).",

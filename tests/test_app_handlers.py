@@ -60,6 +60,15 @@ def test_estimate_with_the_classic_backend(classic):
     assert material.metadata["source"] == "t.png"
 
 
+def test_the_processing_note_says_not_upsampled_only_above_the_images_size(classic):
+    estimator = classic.models.estimator()
+    image = torch.zeros(3, 64, 48)
+    assert estimate.processing_note(estimator, 0, image) == "native (64 px)"
+    assert estimate.processing_note(estimator, 64, image) == "64 px (longer side)"
+    assert "above the image's size" in estimate.processing_note(estimator, 128, image)
+    assert estimate.processing_note(estimator, 32, image) == "32 px (longer side)"
+
+
 def test_job_publishes_everything_the_view_shows(classic):
     path = upload(_root(classic), "t.png", texture(32))
     values = classic.jobs.run(
@@ -430,6 +439,13 @@ def test_structure_offline_builds_the_material_from_the_control_map(classic):
     correlation = torch.corrcoef(torch.stack([material.height.flatten(), control[0, 0].flatten()]))[0, 1]
     assert correlation > 0.5 and material.metalness.mean() > 0.5  # the depth is the height; steel is metal
     assert "depth map" in note and "metal_plates" in note
+
+
+def test_offline_notes_give_the_size_without_sdxls_reason(tmp_path):
+    models = classic_context(tmp_path, generation_size=None).models  # a CPU's default: 512
+    assert models.generation_size == 512
+    assert "SDXL" in models.size_note() and "SDXL" not in models.size_note(sdxl=False)
+    assert models.size_note(sdxl=False).startswith("512x512")
 
 
 # --- Edit ----------------------------------------------------------------------------------------------------------

@@ -7,9 +7,10 @@ import pytest
 
 gr = pytest.importorskip("gradio")
 
-from app_support import CONTROLS, StandInView, classic_context  # noqa: E402
+from app_support import CONTROLS, StandInView, classic_context, texture, upload  # noqa: E402
 
-from demo.context import FAILED_NOTE  # noqa: E402
+from demo import estimate  # noqa: E402
+from demo.context import FAILED_NOTE, RUNNING_NOTE  # noqa: E402
 from demo.files import InputError  # noqa: E402
 
 
@@ -84,3 +85,30 @@ def test_a_new_run_forgets_the_last_runs_note(classic):
 
     classic.jobs.run("estimate", bad_again, StandInView(), CONTROLS, _Browser())
     assert "again" in classic.jobs.note_after_failure(_Browser(), "estimate")
+
+
+def test_run_replaces_a_failure_or_cancel_note_and_keeps_a_results_note(classic):
+    """Pressing Run again must not leave the last run's "Please check the input" up, where it reads as this run's;
+    after a result, its note stays until the new one."""
+    assert classic.jobs.note_while_running(_Browser(), "estimate") is None  # nothing shown yet
+    classic.jobs.run("estimate", _bad_input, StandInView(), CONTROLS, _Browser())
+    assert classic.jobs.note_while_running(_Browser(), "estimate") == RUNNING_NOTE
+    assert classic.jobs.note_while_running(_Browser(), "text") is None  # another tab's note is its own
+
+    path = upload(classic.settings.workdir.parent, "t.png", texture(48, seed=1))
+    values = classic.jobs.run(
+        "estimate",
+        lambda token, progress: estimate.estimate_material(classic, path, 0, token),
+        StandInView(),
+        CONTROLS,
+        _Browser(),
+    )
+    assert values[1].startswith("**Estimated material**")
+    assert classic.jobs.note_while_running(_Browser(), "estimate") is None  # the result's note stays
+
+    def cancelled(token, progress):
+        classic.jobs.cancel(_Browser(), "estimate")
+        token.check()
+
+    classic.jobs.run("estimate", cancelled, StandInView(), CONTROLS, _Browser())
+    assert classic.jobs.note_while_running(_Browser(), "estimate") == RUNNING_NOTE
