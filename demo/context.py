@@ -14,6 +14,7 @@ import dataclasses
 import gc
 import inspect
 import itertools
+import json
 import logging
 import shutil
 import threading
@@ -105,8 +106,29 @@ class _Job:
 ERROR_TOAST_SECONDS = 15  # error messages close by themselves after this long
 # A Cancel this soon after a tab's job returned its result came too late for it: the result is on its way or shown.
 RECENT_RESULT_SECONDS = 30.0
-# Replaces a cancel or failure message when Run is pressed again (a result's own note stays until the new one).
+# The titles of a failed run's message (`_failure_message`).
+FAILURE_TITLES = ("Please check the input", "Model not available", "Out of memory", "Error")
+# How the notes that describe no result begin: a cancel's, a failure's, Cancel with nothing running.
+NO_RESULT_NOTE_STARTS = (
+    "**Cancelled",
+    "**The last run failed",
+    "The job had already finished",
+    *(f"**{title}.**" for title in FAILURE_TITLES),
+)
+# Replaces such a note when Run is pressed again, where it would read as the new run's (a result's own note stays
+# until the new one).
 RUNNING_NOTE = "*Running... this tab's earlier result, if any, stays below until this run's result replaces it.*"
+RUNNING_NOTE_JS = (
+    f"(note) => {json.dumps(NO_RESULT_NOTE_STARTS)}.some((start) => (note || '').startsWith(start)) "
+    f"? {json.dumps(RUNNING_NOTE)} : note"
+)
+
+
+def describes_no_result(note: str) -> bool:
+    """Whether `note` is a cancel's or a failure's message (what `RUNNING_NOTE_JS` replaces in the page)."""
+    return note.startswith(NO_RESULT_NOTE_STARTS)
+
+
 FAILED_NOTE = (
     "**The last run failed** (the message said why). Nothing was saved; this tab's earlier result, if any, "
     "stays below."
@@ -124,7 +146,6 @@ class JobRunner:
         self._lock = threading.Lock()
         self._last_notes: dict[tuple[str, str], str] = {}  # (session, kind) -> what its last cancel or failure said
         self._finished: dict[tuple[str, str], float] = {}  # (session, kind) -> when its last result was returned
-        self._unanswered: set[tuple[str, str]] = set()  # (session, kind) whose last run ended without a result
 
     @staticmethod
     def _session(request: gr.Request | None) -> str:
@@ -164,14 +185,6 @@ class JobRunner:
     def _record(self, job: _Job, note: str) -> None:
         with self._lock:
             self._last_notes[(job.session, job.kind)] = note
-            self._unanswered.add((job.session, job.kind))
-
-    def note_while_running(self, request: gr.Request | None, kind: str) -> str | None:
-        """What the note of tab `kind` says once Run is pressed: None (it stays) when it describes the session's last
-        result, else `RUNNING_NOTE` in place of the last run's cancel or failure message, which would read as this
-        run's."""
-        with self._lock:
-            return RUNNING_NOTE if (self._session(request), kind) in self._unanswered else None
 
     def note_after_failure(self, request: gr.Request | None, kind: str) -> str:
         """The note a tab shows when its event ends without a result (Gradio reports a cancelled event as failed):
@@ -211,7 +224,6 @@ class JobRunner:
                 # Only a recent result changes what Cancel says: older ones are dropped, so the table stays small.
                 self._finished = {key: t for key, t in self._finished.items() if now - t < RECENT_RESULT_SECONDS}
                 self._finished[(job.session, kind)] = now
-                self._unanswered.discard((job.session, kind))
             return values
         except Cancelled:
             message = "**Cancelled.** The job was stopped; nothing was saved."
@@ -235,16 +247,17 @@ class JobRunner:
 
 def _failure_message(kind: str, err: Exception) -> tuple[str, str]:
     """The title and message that tell a person why a job failed."""
+    check_input, unavailable, out_of_memory, error = FAILURE_TITLES
     if isinstance(err, InputError):
-        return "Please check the input", str(err)
+        return check_input, str(err)
     if isinstance(err, ModelUnavailable):
-        return "Model not available", str(err)
+        return unavailable, str(err)
     if isinstance(err, torch.cuda.OutOfMemoryError):  # torch.OutOfMemoryError from torch 2.5 on
-        return "Out of memory", (
+        return out_of_memory, (
             "The accelerator ran out of memory. Lower the resolution (or the number of steps) and try again."
         )
     logger.error("%s job failed", kind, exc_info=err)
-    return "Error", f"The job failed: {type(err).__name__}: {err}"
+    return error, f"The job failed: {type(err).__name__}: {err}"
 
 
 def _from_browser(request: gr.Request | None) -> bool:
@@ -356,11 +369,8 @@ def connect_job(
 
     event.failure(after_failure, None, view.note, api_visibility="private", queue=False)
 
-    def while_running(request: gr.Request) -> Any:
-        note = context.jobs.note_while_running(request, kind)
-        return gr.skip() if note is None else note
-
-    run.click(while_running, None, view.note, api_visibility="private", queue=False)
+    # In the page, at the click (a server round trip could land after a Cancel's message and hide it).
+    run.click(None, view.note, view.note, js=RUNNING_NOTE_JS, api_visibility="private", queue=False)
 
     def cancel_job(request: gr.Request) -> str:
         return context.jobs.cancel(request, kind)

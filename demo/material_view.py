@@ -378,7 +378,7 @@ def create_material_view(workspace: Workspace, name: str) -> MaterialView:
     """Lays out the material view in the current Blocks context; `name` prefixes its element ids (`<name>-maps`,
     `<name>-zip`, ...), which must be unique in the page."""
     result = gr.State(None)
-    note = gr.Markdown()
+    note = gr.Markdown(elem_id=f"{name}-note")
     with gr.Row():
         with gr.Column(scale=3):
             texture = gr.Image(

@@ -255,6 +255,14 @@ def test_steering_a_material_and_honest_runs_in_a_browser(app, tmp_path):
             assert page.locator("#text-maps img").count() >= 5  # the earlier result is still shown
             for output in ("#text-maps", "#text-tiled", "#text-relit", "#text-zip"):
                 assert "Error" not in page.locator(output).inner_text(), output  # no error pill on the outputs
+            # Run again: the refusal gives way to a running line at once (it would read as this run's), and the
+            # new result's note follows.
+            prompt.fill("red bricks")
+            page.locator("#text-run").click()
+            note = page.locator("#text-note")
+            note.get_by_text("Running... this tab's earlier result").wait_for(timeout=10_000)
+            note.get_by_text("family 'bricks'").wait_for(timeout=180_000)
+            assert "cannot paint" not in note.inner_text()
 
             # Edit: uploads checked at once.
             page.get_by_role("tab", name="Edit").click()

@@ -3,6 +3,8 @@ with its message beside it (browser), and scripts get an error they can catch.""
 
 from __future__ import annotations
 
+import json
+
 import pytest
 
 gr = pytest.importorskip("gradio")
@@ -10,7 +12,13 @@ gr = pytest.importorskip("gradio")
 from app_support import CONTROLS, StandInView, classic_context, texture, upload  # noqa: E402
 
 from demo import estimate  # noqa: E402
-from demo.context import FAILED_NOTE, RUNNING_NOTE  # noqa: E402
+from demo.context import (  # noqa: E402
+    FAILED_NOTE,
+    NO_RESULT_NOTE_STARTS,
+    RUNNING_NOTE,
+    RUNNING_NOTE_JS,
+    describes_no_result,
+)
 from demo.files import InputError  # noqa: E402
 
 
@@ -88,12 +96,20 @@ def test_a_new_run_forgets_the_last_runs_note(classic):
 
 
 def test_run_replaces_a_failure_or_cancel_note_and_keeps_a_results_note(classic):
-    """Pressing Run again must not leave the last run's "Please check the input" up, where it reads as this run's;
-    after a result, its note stays until the new one."""
-    assert classic.jobs.note_while_running(_Browser(), "estimate") is None  # nothing shown yet
-    classic.jobs.run("estimate", _bad_input, StandInView(), CONTROLS, _Browser())
-    assert classic.jobs.note_while_running(_Browser(), "estimate") == RUNNING_NOTE
-    assert classic.jobs.note_while_running(_Browser(), "text") is None  # another tab's note is its own
+    """Pressing Run again must not leave the last run's "Please check the input" up, where it reads as this run's
+    (the page replaces every note `describes_no_result` accepts, `RUNNING_NOTE_JS`); a result's note stays until
+    the new one."""
+    notes = [
+        classic.jobs.run("estimate", work, StandInView(), CONTROLS, _Browser())[1] for work in (_bad_input, _broken)
+    ]
+    notes += [FAILED_NOTE, classic.jobs.cancel(_Browser(), "estimate")]  # the failure handler's; nothing running
+
+    def cancelled(token, progress):
+        notes.append(classic.jobs.cancel(_Browser(), "estimate"))
+        token.check()
+
+    notes.append(classic.jobs.run("estimate", cancelled, StandInView(), CONTROLS, _Browser())[1])
+    assert len(notes) == 6 and all(describes_no_result(note) for note in notes), notes
 
     path = upload(classic.settings.workdir.parent, "t.png", texture(48, seed=1))
     values = classic.jobs.run(
@@ -103,12 +119,8 @@ def test_run_replaces_a_failure_or_cancel_note_and_keeps_a_results_note(classic)
         CONTROLS,
         _Browser(),
     )
-    assert values[1].startswith("**Estimated material**")
-    assert classic.jobs.note_while_running(_Browser(), "estimate") is None  # the result's note stays
-
-    def cancelled(token, progress):
-        classic.jobs.cancel(_Browser(), "estimate")
-        token.check()
-
-    classic.jobs.run("estimate", cancelled, StandInView(), CONTROLS, _Browser())
-    assert classic.jobs.note_while_running(_Browser(), "estimate") == RUNNING_NOTE
+    assert not describes_no_result(values[1])  # the result's note
+    assert describes_no_result(classic.jobs.cancel(_Browser(), "estimate"))  # Cancel's answer, not the result's
+    assert not describes_no_result(RUNNING_NOTE)
+    for start in NO_RESULT_NOTE_STARTS:  # the page's test is the same list
+        assert json.dumps(start) in RUNNING_NOTE_JS
