@@ -122,17 +122,15 @@ RUNNING_NOTE_JS = (
     f"(note) => {json.dumps(NO_RESULT_NOTE_STARTS)}.some((start) => (note || '').startsWith(start)) "
     f"? {json.dumps(RUNNING_NOTE)} : note"
 )
+FAILED_NOTE = (
+    "**The last run failed** (the message said why). Nothing was saved; this tab's earlier result, if any, "
+    "stays below."
+)
 
 
 def describes_no_result(note: str) -> bool:
     """Whether `note` is a cancel's or a failure's message (what `RUNNING_NOTE_JS` replaces in the page)."""
     return note.startswith(NO_RESULT_NOTE_STARTS)
-
-
-FAILED_NOTE = (
-    "**The last run failed** (the message said why). Nothing was saved; this tab's earlier result, if any, "
-    "stays below."
-)
 
 
 class JobRunner:
