@@ -2,7 +2,7 @@
 (re-adjusting the source maps in memory, the 3x3 tiled and relit previews, the before/after, the gallery's
 thumbnails and the 3D preview's `.glb` at the thumbnails' size: what the page shows first) and the save step that
 follows (the adjusted maps saved over the result side by side with the full-size `.glb` and the zip made from them,
-then the single files: what `demo.material_view.MaterialView.wire_adjust` runs).
+then the single files: `demo.material_view.save_adjustment_downloads`, what the panel runs).
 
 A result folder is made as a job makes it (`publish_material` of a procedural material and its rendering); each
 repeat then applies a different roughness level, as a slider would. Best and median wall-clock seconds per stage
@@ -18,7 +18,6 @@ import statistics
 import sys
 import tempfile
 import time
-from functools import partial
 from pathlib import Path
 
 import torch
@@ -37,17 +36,14 @@ from demo.adjust_panel import (  # noqa: E402
     AdjustCache,
     adjust_result,
     adjustment_previews,
-    save_adjustment,
 )
 from demo.context import AppContext  # noqa: E402
 from demo.material_view import (  # noqa: E402
     ADJUST_PREVIEW_SIDE,
     MAP_LABELS,
-    made_downloads,
-    map_files,
     preview_lights,
     publish_material,
-    saved_gallery,
+    save_adjustment_downloads,
 )
 from demo.settings import Settings  # noqa: E402
 
@@ -77,9 +73,7 @@ def main() -> None:
             )
             adjustment_previews(path, source, adjusted, lights, ADJUST_PREVIEW_SIDE, CONTROLS[3], MAP_LABELS)
             shown_at = time.perf_counter()
-            downloads = partial(made_downloads, shape=CONTROLS[3], profile=CONTROLS[4], bits=CONTROLS[5])
-            _, _, (glb, _) = save_adjustment(context.workspace, cache, str(folder), alongside=downloads)
-            saved_gallery(path), map_files(path, glb)
+            save_adjustment_downloads(context.workspace, cache, str(folder), *CONTROLS[3:])
             end = time.perf_counter()
             if repeat:
                 stages["preview step"].append(shown_at - start)

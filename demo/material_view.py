@@ -196,6 +196,21 @@ def saved_gallery(folder: Path) -> list[tuple[str, str]]:
     return [(str(path), MAP_LABELS[name]) for name, path in saved_maps(folder).items()]
 
 
+def save_adjustment_downloads(
+    workspace: Workspace, cache: AdjustCache, folder: str | None, shape: str, profile: str, bits: str
+) -> tuple[list[tuple[str, str]], str, list[str]] | None:
+    """The adjust panel's save step: the latest adjustment of the result in `folder` saved over its maps, side by
+    side with the full-size `.glb` of `shape` and the zip made from it; returns the saved maps with captions, the zip
+    and the single files (the `.glb` among them); None when there is nothing new to save (a later move saves its
+    own). The previews, the 3D one included, come with the preview step."""
+    downloads = partial(made_downloads, shape=shape, profile=profile, bits=bits)
+    saved = save_adjustment(workspace, cache, folder, alongside=downloads)
+    if saved is None:
+        return None
+    path, _, (glb, archive) = saved
+    return saved_gallery(path), archive, map_files(path, glb)
+
+
 def download_values(folder: Path, shape: str, profile: str, bits: str, material: Material) -> list[Any]:
     """The saved maps with captions, the `.glb` of `shape`, the zip and the single files of the result in `folder`
     (what follows a change of its maps), from its `material` in memory."""
@@ -319,14 +334,10 @@ class MaterialView:
 
         def save(folder, *controls):
             try:
-                # The full-size maps, the zip and the single files (the full-size glb among them), all of the
-                # adjusted maps, made side by side; the previews, the 3D one included, came with the preview step.
-                downloads = partial(made_downloads, shape=controls[3], profile=controls[4], bits=controls[5])
-                saved = save_adjustment(self.workspace, self.sources, folder, alongside=downloads)
+                saved = save_adjustment_downloads(self.workspace, self.sources, folder, *controls[3:])
                 if saved is None:  # a later move saves its own
                     return [gr.skip()] * 4
-                path, _, (glb, archive) = saved
-                gallery, files = saved_gallery(path), map_files(path, glb)
+                gallery, archive, files = saved
             except InputError as err:
                 gr.Warning(str(err), title="Please check the adjustment", duration=15)
                 return [gr.skip()] * 4

@@ -33,7 +33,7 @@ from demo.adjust_panel import (  # noqa: E402
     values_for_result,
 )
 from demo.files import MATERIAL_DIR, InputError  # noqa: E402
-from demo.material_view import MAP_LABELS, preview_lights, result_values  # noqa: E402
+from demo.material_view import MAP_LABELS, preview_lights, result_values, save_adjustment_downloads  # noqa: E402
 
 SIZE = 48
 
@@ -154,3 +154,19 @@ def test_the_preview_step_shows_the_adjustment_before_it_is_saved(result):
     assert Path(glb).parent == path / "previews"
     thumbnails = map_thumbnails(path, adjusted, MAP_LABELS, side=16)
     assert load_image(thumbnails[3][0]).shape[-2:] == (16, 16)
+
+
+def test_the_save_step_saves_the_maps_and_makes_the_downloads_of_the_adjustment(result):
+    context, folder = result
+    cache = AdjustCache()
+    _, _, adjusted = adjust_result(
+        context.workspace, cache, folder, NO_PRESET, False, "all", *_sliders(roughness_level=0.4), None
+    )
+    gallery, archive, files = save_adjustment_downloads(context.workspace, cache, folder, *CONTROLS[3:])
+    saved = Material.load(Path(folder) / MATERIAL_DIR)
+    torch.testing.assert_close(saved.roughness, adjusted.roughness, atol=1 / 255, rtol=0)
+    assert [caption for _, caption in gallery][:2] == ["Base colour", "Normal (DirectX)"]
+    glb = next(name for name in files if name.endswith(".glb"))
+    assert torch.equal(load_glb(glb).metalness, torch.ones_like(load_glb(glb).metalness))  # of the adjusted maps
+    assert zipfile.is_zipfile(archive) and Path(archive).parent == Path(folder) / "exports"
+    assert save_adjustment_downloads(context.workspace, cache, folder, *CONTROLS[3:]) is None  # saved once
